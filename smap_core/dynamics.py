@@ -298,7 +298,11 @@ def generalized_jacobian(model: ChainModel, q: Any) -> Any:
 
     Spatial: ``M_b^-1`` in closed form by its block structure (only the 3x3 inertia about
     the system CoM, ``I_c``, is inverted); planar: the 3x3 planar ``M_b`` is inverted.
-    See ``generalized_jacobian_eq8`` for the derivation. Shape: (*batch, m, n).
+    Spatial derivation: with the system CoM ``c = h / m`` and ``I_c`` the inertia about
+    it, ``M_b nu_b = -[P; L]`` gives ``w_b = -I_c^-1 (L - c x P)`` and
+    ``v_b = c x w_b - P / m``; then ``J* = [v_b + w_b x p_e + J_m^v; w_b + z]`` column by
+    column. ``smap_core.float_kernels`` compiles the same closed form for float batches.
+    Shape: (*batch, m, n).
     """
     if model.motion != "spatial":
         sm = system_matrices(model, q)
@@ -318,65 +322,6 @@ def generalized_jacobian(model: ChainModel, q: Any) -> Any:
 
 
 # --- float-only compositions (the certified criteria compose their own inverses) -----------
-
-
-def generalized_jacobian_eq8(model: ChainModel, q: np.ndarray) -> np.ndarray:
-    """``J* = J_m - J_b M_b^-1 M_bm`` (eq. 8). Shape: (*batch, m, n).
-
-    Spatial case: ``M_b^-1`` in closed form by its block structure. With the system CoM
-    ``c = h / m`` and ``I_c`` the inertia about it, ``M_b nu_b = -[P; L]`` gives
-    ``w_b = -I_c^-1 (L - c x P)`` and ``v_b = c x w_b - P / m``; then
-    ``J* = [v_b + w_b x p_e + J_m^v; w_b + z]`` column by column.
-    """
-    if model.motion != "spatial":
-        return _planar_jacobian_float(model, q)
-    mt = momentum_terms(model, q)
-    kin = mt.kin
-    c = mt.first / mt.mass
-    I_c = mt.inertia_O + mt.mass * skew_squared(c)
-    # Columns on the second-to-last axis (*batch, n, 3), so cross products act on the last axis.
-    P, L = np.stack(mt.P, axis=-2), np.stack(mt.L, axis=-2)
-    Z, Pj = np.stack(kin.z[1:], axis=-2), np.stack(kin.p_joint[1:], axis=-2)
-    c_, p_e = c[..., None, :], kin.p_ee[..., None, :]
-    w_b = -_solve_spd3(I_c, L - np.cross(c_, P))
-    v_b = np.cross(c_, w_b) - P / mt.mass
-    v_e = v_b + np.cross(w_b, p_e) + np.cross(Z, p_e - Pj)
-    return np.swapaxes(np.concatenate([v_e, w_b + Z], axis=-1), -1, -2)
-
-
-def _planar_jacobian_float(model: ChainModel, q: np.ndarray) -> np.ndarray:
-    """Planar ``J*`` (rows and base coordinates ``(v_x, v_z, w_y)``) without assembling 6x6 blocks.
-
-    The planar ``M_b = [[m, 0, h_z], [0, m, -h_x], [h_z, -h_x, I_yy]]`` (rows/columns
-    (0, 2, 4) of eq. 3's ``M_b``), ``M_bm`` rows ``(P_x, P_z, L_y)``, and ``J_b``, ``J_m``
-    likewise; float only.
-    """
-    mt = momentum_terms(model, q)
-    kin = mt.kin
-    h, I_O, m = mt.first, mt.inertia_O, mt.mass
-    zero, one = np.zeros_like(h[..., 0]), np.ones_like(h[..., 0])
-    M_b = np.stack([np.stack([m * one, zero, h[..., 2]], -1), np.stack([zero, m * one, -h[..., 0]], -1), np.stack([h[..., 2], -h[..., 0], I_O[..., 1, 1]], -1)], -2)
-    rows = np.stack([np.stack([P[..., 0], P[..., 2], L[..., 1]], -1) for P, L in zip(mt.P, mt.L)], -2)  # (*batch, n, 3)
-    X = _solve_spd3(M_b, rows)  # row j: M_b^-1 M_bm[:, j]
-    p_e = kin.p_ee
-    Z, Pj = np.stack(kin.z[1:], axis=-2), np.stack(kin.p_joint[1:], axis=-2)
-    v = np.cross(Z, p_e[..., None, :] - Pj)
-    # J_b rows (v_x, v_z, w_y): [1, 0, p_z], [0, 1, -p_x], [0, 0, 1] applied to X's rows.
-    jb_x = X[..., 0] + p_e[..., None, 2] * X[..., 2]
-    jb_z = X[..., 1] - p_e[..., None, 0] * X[..., 2]
-    return np.stack([v[..., 0] - jb_x, v[..., 2] - jb_z, Z[..., 1] - X[..., 2]], axis=-2)
-
-
-def _solve_spd3(A: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Rows of ``B`` (*batch, k, 3) solved against symmetric 3x3 ``A`` by the adjugate (float only)."""
-    a, b, c_ = A[..., 0, 0], A[..., 0, 1], A[..., 0, 2]
-    d, e, f = A[..., 1, 1], A[..., 1, 2], A[..., 2, 2]
-    adj = np.stack(
-        [d * f - e * e, c_ * e - b * f, b * e - c_ * d, a * f - c_ * c_, b * c_ - a * e, a * d - b * b], axis=-1
-    )
-    det = a * adj[..., 0] + b * adj[..., 1] + c_ * adj[..., 2]
-    inv = adj[..., [0, 1, 2, 1, 3, 4, 2, 4, 5]].reshape(A.shape) / det[..., None, None]
-    return np.einsum("...ij,...kj->...ki", inv, B)
 
 
 def generalized_jacobian_eq11(model: ChainModel, q: np.ndarray) -> np.ndarray:

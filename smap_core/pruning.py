@@ -106,12 +106,9 @@ def _sorted_cloud(cloud: np.ndarray, key: int) -> np.ndarray:
 
 
 def _det(model, q: np.ndarray) -> np.ndarray:
-    from smap_core import dynamics
+    from smap_core import float_kernels
 
-    out = np.empty(len(q))
-    for s in range(0, len(q), _CHUNK):
-        out[s : s + _CHUNK] = np.linalg.det(dynamics.generalized_jacobian_eq8(model, q[s : s + _CHUNK]))
-    return out
+    return float_kernels.det_generalized_jacobian(model, q)
 
 
 def _det_grad(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from smap_core import dynamics
+from smap_core import dynamics, float_kernels
 from smap_core.errors import SmapError
 from smap_core.model import ChainModel, build_model
 
 
 _CHUNK = 4096
-"""Configurations per kernel call in the float path (measured best on 2 cores)."""
+"""Configurations per call of the numpy float paths (measured best on 2 cores)."""
 
 
 class Robot:
@@ -108,11 +108,18 @@ class Robot:
         return dynamics.a_matrix(self.model, self._maybe_check(q))
 
     def generalized_jacobian(self, q: Any, *, method: str = "eq8") -> np.ndarray:
-        """J* by eq. 8 (default) or eq. 11 (``method="eq11"``). Shape: (*batch, m, n)."""
+        """J* by eq. 8 (default), eq. 11 (``method="eq11"``), or eq. 8 on the generic numpy code.
+
+        ``"eq8"`` runs the compiled float kernel (``smap_core.float_kernels``);
+        ``"generic"`` the scalar-generic ``dynamics.generalized_jacobian`` that the certified
+        criteria evaluate on boxes; ``"eq11"`` the inverse chain. Shape: (*batch, m, n).
+        """
         q = self.check_q(q)
-        kernels = {"eq8": dynamics.generalized_jacobian_eq8, "eq11": dynamics.generalized_jacobian_eq11}
+        if method == "eq8":
+            return float_kernels.generalized_jacobian(self.model, q)
+        kernels = {"generic": dynamics.generalized_jacobian, "eq11": dynamics.generalized_jacobian_eq11}
         if method not in kernels:
-            raise SmapError(f"method must be 'eq8' or 'eq11', got {method!r}")
+            raise SmapError(f"method must be 'eq8', 'eq11' or 'generic', got {method!r}")
         kernel = kernels[method]
         flat = q.reshape(-1, self.n)
         if len(flat) <= _CHUNK:
@@ -122,8 +129,8 @@ class Robot:
         return out.reshape(q.shape[:-1] + out.shape[-2:])
 
     def det_generalized_jacobian(self, q: Any) -> np.ndarray:
-        """det J*. Shape: (*batch,)."""
-        return np.linalg.det(self.generalized_jacobian(q))
+        """det J* (compiled float kernel). Shape: (*batch,)."""
+        return float_kernels.det_generalized_jacobian(self.model, self.check_q(q))
 
     def manipulability(self, q: Any) -> np.ndarray:
         """|det J*|, the paper's m(q). Shape: (*batch,)."""

@@ -29,7 +29,7 @@ def test_generalized_jacobian_matches_pinocchio(pair):
     robot, ref = pair
     q = _configs(robot, 1000, 0)
     expected = np.array([ref.generalized_jacobian(x) for x in q])
-    for method in ("eq8", "eq11"):
+    for method in ("eq8", "eq11", "generic"):
         J = robot.generalized_jacobian(q, method=method)
         assert J.shape == (1000, robot.task_dim, robot.n)
         assert _rel(J, expected) < 1e-9, method
