@@ -43,9 +43,12 @@ exit abruptly once (it creates FLAGFILE first; an existing FLAGFILE disarms it).
 MAX_POOL_RESTARTS = 5
 """Consecutive pool breakdowns without a finished task before the run gives up."""
 MAX_TASK_SIZE = 64
-"""Default task size: ``2^N / 64`` initial boxes, at most 64 (spatial6-fine: 1024 tasks
-of 64, fine enough for checkpoints and load balance; measured: 64 initial boxes per task
-run as fast as 256, 16 are ~12% slower since the criteria's batches are then small)."""
+TASKS_TARGET = 16
+"""Default task size: ``2^N / 16`` initial boxes, at most 64 (planar3: 16 tasks of 16,
+spatial6: 16 of 64, spatial6-fine: 1024 tasks of 64, fine enough for checkpoints and load
+balance). Measured: planar3 with 64 tasks of 4 took 19.2 s, with 16 of 16 15.8 s (each
+criterion call costs ~20 ms however small its batch); 64 initial boxes per task run as
+fast as 256."""
 
 
 def _init_worker(problem: SearchProblem) -> None:
@@ -156,7 +159,7 @@ def build_problem(
     if not np.any(searched):
         raise SmapError("nothing to search: every coordinate is held (lower == upper)")
     if task_size is None:
-        task_size = max(1, min(MAX_TASK_SIZE, 2 ** int(initial_splits) // 64))
+        task_size = max(1, min(MAX_TASK_SIZE, 2 ** int(initial_splits) // TASKS_TARGET))
     if int(task_size) < 1:
         raise SmapError(f"task size must be at least 1 initial box, got {task_size}")
     problem = SearchProblem(
@@ -250,7 +253,7 @@ def compute_map(
     another computation; an existing checkpoint is never overwritten without ``resume``:
     delete it first); ``scheduler`` (``tcp://HOST:PORT`` of a Dask scheduler) or
     ``dask_local`` (workers of a local Dask cluster) instead of the process pool;
-    ``task_size`` (initial boxes per task; default ``2^N / 64``, at most 64).
+    ``task_size`` (initial boxes per task; default ``2^N / 16``, at most 64).
     """
     problem, frame = build_problem(
         scenario, robot=robot, lower=lower, upper=upper, epsilon=epsilon, initial_splits=initial_splits,

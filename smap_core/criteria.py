@@ -197,17 +197,37 @@ def point_det_sign(model: ChainModel, q: np.ndarray) -> np.ndarray:
     return det_sign(dynamics.a_matrix(model, Interval.point(q)))
 
 
+CORNER_MAX_AXES = 3
+"""Boxes with at most this many varying coordinates are sampled at their corners."""
+
+
 def sample_points(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Centre and face centres of each box (varying coordinates). Shape: (B, 1 + 2 v, n)."""
+    """Sample points of each box: centre and corners, or centre and face centres.
+
+    With ``v`` varying coordinates: ``1 + 2^v`` points (centre and corners) where
+    ``v <= CORNER_MAX_AXES``, else ``1 + 2 v`` (centre and face centres). Shape: (B, S, n).
+    The corners find sign changes the face centres miss (a sheet crossing a box near an
+    edge), so fewer certification attempts are wasted: on planar3 (v = 3) the map took
+    ~20 % less time. In 5 dimensions the 32 corners cost more than they save (spatial6:
+    43.6 s against 38.6 s with face centres).
+    """
     c = 0.5 * (lo + hi)
     r = 0.5 * (hi - lo)
     axes = _var_axes(lo, hi)
     pts = [c]
-    for i in axes:
-        for s in (-1.0, 1.0):
-            p = c.copy()
-            p[:, i] = c[:, i] + s * r[:, i]
-            pts.append(np.clip(p, lo, hi))
+    if len(axes) <= CORNER_MAX_AXES:
+        for corner in range(2 ** len(axes)):
+            p = lo.copy()
+            for bit, i in enumerate(axes):
+                if corner >> bit & 1:
+                    p[:, i] = hi[:, i]
+            pts.append(p)
+    else:
+        for i in axes:
+            for s in (-1.0, 1.0):
+                p = c.copy()
+                p[:, i] = c[:, i] + s * r[:, i]
+                pts.append(np.clip(p, lo, hi))
     return np.stack(pts, axis=1)
 
 
@@ -232,11 +252,18 @@ def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: C
     ``det_fn`` is the float ``det J*`` (a filter): where its samples change sign, the
     signs at the two extreme samples are proven by ``point_det_sign``; opposite proven
     signs and the continuity of ``det J*`` on the connected box prove a zero inside.
+    Neighbouring boxes share corners, so each distinct point is proven once.
     """
     mask, q_pos, q_neg = sign_change_candidates(lo, hi, det_fn)
     out = np.zeros(len(lo), dtype=bool)
     if mask.any():
-        s = point_det_sign(model, np.concatenate([q_pos, q_neg]))
         k = len(q_pos)
+        points, inverse = np.unique(np.concatenate([q_pos, q_neg]), axis=0, return_inverse=True)
+        signs = np.concatenate([point_det_sign(model, points[s : s + _POINT_CHUNK]) for s in range(0, len(points), _POINT_CHUNK)])
+        s = signs[inverse.reshape(-1)]
         out[mask] = (s[:k] > 0) & (s[k:] < 0)
     return out
+
+
+_POINT_CHUNK = 4096
+"""Points per interval evaluation in ``proven_singular`` (larger batches gain nothing)."""

@@ -230,10 +230,10 @@ def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None 
     status = cat(out_st, (0,), np.uint8).astype(np.uint8)
     if problem.prepass and len(lower):
         undecided = np.flatnonzero(status == UNDECIDED)
-        for s in range(0, len(undecided), problem.batch_size):
-            idx = undecided[s : s + problem.batch_size]
-            proven = crit.proven_singular(ev.robot.model, lower[idx], upper[idx], ev.robot.det_generalized_jacobian)
-            status[idx[proven]] = PROVEN
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            proven = crit.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+        status[undecided[proven]] = PROVEN
     return TaskResult(
         task=task,
         lower=lower,

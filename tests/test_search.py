@@ -23,6 +23,22 @@ def test_bisect_halves_the_widest_searched_side():
     np.testing.assert_array_equal(lo2[3], [1.5, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("v", [2, 3, 5])
+def test_sample_points_lie_in_their_boxes(v):
+    rng = np.random.default_rng(v)
+    lo = rng.uniform(-1, 0, (7, 6))
+    hi = lo + rng.uniform(0.01, 1, (7, 6))
+    hi[:, v:] = lo[:, v:]  # held coordinates
+    pts = criteria.sample_points(lo, hi)
+    expected = 1 + (2**v if v <= criteria.CORNER_MAX_AXES else 2 * v)
+    assert pts.shape == (7, expected, 6)
+    assert np.all((pts >= lo[:, None]) & (pts <= hi[:, None]))
+    np.testing.assert_array_equal(pts[:, 0], 0.5 * (lo + hi))
+    if v <= criteria.CORNER_MAX_AXES:  # every corner exactly once
+        corners = {tuple(p) for p in pts[0, 1:]}
+        assert len(corners) == 2**v and all(np.all((np.array(c) == lo[0]) | (np.array(c) == hi[0])) for c in corners)
+
+
 def _problem(**kw):
     base = dict(robot="spatial6", lower=np.array([0.0, -1.0, -0.4, 0.0, 0.5, 0.0]), upper=np.array([0.3, -0.8, -0.3, 0.1, 0.9, 0.0]),
                 searched=np.array([True] * 5 + [False]), epsilon=0.02, initial_splits=5, prepass=False)

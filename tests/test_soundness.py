@@ -71,19 +71,23 @@ def test_same_map_for_any_number_of_workers(small_map):
     np.testing.assert_array_equal(small_map.status, other.status)
 
 
-def test_proven_singular_boxes_contain_a_sign_change(small_map):
+@pytest.mark.parametrize("which", ["spatial6", "planar3"])
+def test_proven_singular_boxes_contain_a_sign_change(which, request):
     """Status 2 is a proof: check it independently with pinocchio on a sample of boxes."""
-    ref = PinocchioRobot("spatial6")
+    smap = request.getfixturevalue("small_map" if which == "spatial6" else "coarse_planar_map")
+    ref = PinocchioRobot(which)
     rng = np.random.default_rng(3)
-    idx = np.flatnonzero(small_map.status == 2)
+    idx = np.flatnonzero(smap.status == 2)
     assert idx.size > 0
     for i in rng.choice(idx, size=min(15, idx.size), replace=False):
-        lo, hi = small_map.lower[i].copy(), small_map.upper[i].copy()
-        lo[-1] = hi[-1] = 0.0
-        corners = lo + (hi - lo) * rng.uniform(size=(200, len(lo)))
-        corners = np.vstack([corners, lo, hi, 0.5 * (lo + hi)])
-        signs = {np.sign(ref.det_generalized_jacobian(c)) for c in corners}
-        assert signs >= {1.0, -1.0}, f"box {i} has no sign change of det J* on 203 samples"
+        lo, hi = smap.lower[i].copy(), smap.upper[i].copy()
+        if not smap.searched[-1]:
+            lo[-1] = hi[-1] = 0.0
+        inner = lo + (hi - lo) * rng.uniform(size=(200, len(lo)))
+        corners = lo + (hi - lo) * np.array([[(c >> b) & 1 for b in range(len(lo))] for c in range(2 ** len(lo))])
+        samples = np.vstack([inner, corners, 0.5 * (lo + hi)])
+        signs = {np.sign(ref.det_generalized_jacobian(c)) for c in samples}
+        assert signs >= {1.0, -1.0}, f"box {i} has no sign change of det J* on {len(samples)} samples"
 
 
 DATA = __import__("pathlib").Path(__file__).resolve().parent.parent / "data"
