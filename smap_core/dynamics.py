@@ -106,8 +106,10 @@ def _rotate_inertia(R: Any, inertia: np.ndarray) -> Any:
     return _sym({(i, j): RI[..., i, 0] * R[..., j, 0] + RI[..., i, 1] * R[..., j, 1] + RI[..., i, 2] * R[..., j, 2] for i in range(3) for j in range(i, 3)})
 
 
-def chain_kinematics(model: ChainModel, q: Any) -> ChainKinematics:
+def chain_kinematics(model: ChainModel, q: Any, *, inertias: bool = True) -> ChainKinematics:
     """Forward kinematics of every body: rotations, joint frames, CoMs and inertias in ``S``.
+
+    ``inertias=False`` leaves ``I_com`` empty (the planar formulas need one row of each).
 
     Generic types use ``Rot(a, q) = a a^T + (c u + s v) u^T + (c v - s u) v^T`` with
     ``(u, v, a)`` a right-handed orthonormal basis: 12 products per joint, not 27.
@@ -137,10 +139,11 @@ def chain_kinematics(model: ChainModel, q: Any) -> ChainKinematics:
         z.append(z_k)
         R_prev, p_prev = R_k, p_k
     r_com = [np.broadcast_to(model.coms[0], batch + (3,))]
-    I_com = [np.broadcast_to(model.inertias[0], batch + (3, 3))]
+    I_com = [np.broadcast_to(model.inertias[0], batch + (3, 3))] if inertias else []
     for k in range(1, model.n + 1):
         r_com.append(p_joint[k] + _matvec(R[k], model.coms[k]))
-        I_com.append(_rotate_inertia(R[k], model.inertias[k]))
+        if inertias:
+            I_com.append(_rotate_inertia(R[k], model.inertias[k]))
     p_ee = p_joint[-1] + _matvec(R[-1], model.T_last_ee[:3, 3])
     R_ee = R[-1] @ model.T_last_ee[:3, :3]
     return ChainKinematics(R=R, p_joint=p_joint, z=z, r_com=r_com, I_com=I_com, p_ee=p_ee, R_ee=R_ee)
@@ -221,6 +224,8 @@ def momentum_terms(model: ChainModel, q: Any, kin: ChainKinematics | None = None
 
 def system_matrices(model: ChainModel, q: Any, kin: ChainKinematics | None = None) -> SystemMatrices:
     """``M_b``, ``M_bm`` (eq. 3-4) and ``J_b``, ``J_m`` (eq. 5), base twist at the origin of ``S``."""
+    if model.motion == "planar-xz":
+        return planar_system_matrices(model, q, kin)
     mt = momentum_terms(model, q, kin)
     kin = mt.kin
     batch = tuple(q.shape[:-1])
@@ -228,8 +233,75 @@ def system_matrices(model: ChainModel, q: Any, kin: ChainKinematics | None = Non
     M_bm = alg.stack([alg.concatenate([P, L], axis=-1) for P, L in zip(mt.P, mt.L)], axis=-1)
     J_m = alg.stack([alg.concatenate([cross(kin.z[j], kin.p_ee - kin.p_joint[j]), kin.z[j]], axis=-1) for j in range(1, model.n + 1)], axis=-1)
     J_b = _block([[_eye(batch), -skew(kin.p_ee)], [np.zeros(batch + (3, 3)), _eye(batch)]])
-    if model.motion == "planar-xz":
-        return SystemMatrices(_planar(M_b, True, True), _planar(M_bm, True, False), _planar(J_b, True, True), _planar(J_m, True, False))
+    return SystemMatrices(M_b, M_bm, J_b, J_m)
+
+
+def planar_system_matrices(model: ChainModel, q: Any, kin: ChainKinematics | None = None) -> SystemMatrices:
+    """Planar x-z ``M_b``, ``M_bm``, ``J_b``, ``J_m``: rows/columns ``(v_x, v_z, w_y)`` of eq. 3-5.
+
+    The same entries as the spatial formulas restricted to those rows and columns, computed
+    without the ones the restriction drops: of each body's inertia about the origin only
+    row y is needed (``I_yy`` for ``M_b``, row y times ``z_j`` for ``L_y``), of the momenta
+    ``P_x, P_z, L_y``, of the end-effector twist ``v_x, v_z, w_y``. Nothing assumes the
+    model to be exactly planar: it is the restriction, in about half the operations
+    (``tests/test_dynamics.py`` checks it against the spatial formulas). With
+    ``p = p_ee``, ``h`` the first moment and ``m`` the total mass::
+
+        M_b = [[m, 0, h_z], [0, m, -h_x], [h_z, -h_x, I_yy]]
+        J_b = [[1, 0, p_z], [0, 1, -p_x], [0, 0, 1]]
+    """
+    kin = kin or chain_kinematics(model, q, inertias=False)
+    n, masses = model.n, model.masses
+    batch = tuple(q.shape[:-1])
+    # Row y of each body's inertia about the origin: (R I R^T)[1, :] - m (r r^T - |r|^2 I)[1, :].
+    rows = []
+    for k in range(n + 1):
+        r = kin.r_com[k]
+        rx, ry, rz = r[..., 0], r[..., 1], r[..., 2]
+        mk = masses[k]
+        if k == 0:
+            inertia_row = [np.broadcast_to(model.inertias[0][1, j], batch) for j in range(3)]
+        else:
+            R, I = kin.R[k], model.inertias[k]
+            Ry = [R[..., 1, a] for a in range(3)]
+            RI = [Ry[0] * I[0, b] + Ry[1] * I[1, b] + Ry[2] * I[2, b] for b in range(3)]
+            inertia_row = [RI[0] * R[..., j, 0] + RI[1] * R[..., j, 1] + RI[2] * R[..., j, 2] for j in range(3)]
+        my = mk * ry
+        rows.append([inertia_row[0] - my * rx, inertia_row[1] + mk * (rx * rx + rz * rz), inertia_row[2] - my * rz])
+    # Tip-to-root sums over k >= j: mass, first moment, inertia row y.
+    M_j, H_j, Y_j = [0.0] * (n + 2), [None] * (n + 2), [None] * (n + 2)
+    for k in range(n, -1, -1):
+        M_j[k] = M_j[k + 1] + masses[k]
+        first = masses[k] * kin.r_com[k]
+        H_j[k] = first if H_j[k + 1] is None else H_j[k + 1] + first
+        Y_j[k] = rows[k] if Y_j[k + 1] is None else [a + b for a, b in zip(Y_j[k + 1], rows[k])]
+    p_e = kin.p_ee
+    pex, pez = p_e[..., 0], p_e[..., 2]
+    P_x, P_z, L_y, v_x, v_z, w_y = [], [], [], [], [], []
+    for j in range(1, n + 1):
+        z, p, H = kin.z[j], kin.p_joint[j], H_j[j]
+        zx, zy, zz = z[..., 0], z[..., 1], z[..., 2]
+        px, py, pz = p[..., 0], p[..., 1], p[..., 2]
+        Hx, Hz = H[..., 0], H[..., 2]
+        d = H - M_j[j] * p
+        dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+        P_x.append(zy * dz - zz * dy)
+        P_z.append(zx * dy - zy * dx)
+        e_x, e_z = zy * pz - zz * py, zx * py - zy * px  # z x p
+        Y = Y_j[j]
+        L_y.append(Y[0] * zx + Y[1] * zy + Y[2] * zz - (Hz * e_x - Hx * e_z))
+        ex, ey, ez = pex - px, p_e[..., 1] - py, pez - pz
+        v_x.append(zy * ez - zz * ey)
+        v_z.append(zx * ey - zy * ex)
+        w_y.append(zy)
+    m = float(M_j[0])
+    hx, hz = H_j[0][..., 0], H_j[0][..., 2]
+    zero, one = np.zeros(batch), np.ones(batch)
+    row = lambda items: alg.stack(items, axis=-1)  # noqa: E731
+    M_b = alg.stack([row([m * one, zero, hz]), row([zero, m * one, -hx]), row([hz, -hx, Y_j[0][1]])], axis=-2)
+    M_bm = alg.stack([row(P_x), row(P_z), row(L_y)], axis=-2)
+    J_b = alg.stack([row([one, zero, pez]), row([zero, one, -pex]), row([zero, zero, one])], axis=-2)
+    J_m = alg.stack([row(v_x), row(v_z), row(w_y)], axis=-2)
     return SystemMatrices(M_b, M_bm, J_b, J_m)
 
 

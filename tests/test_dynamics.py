@@ -165,3 +165,40 @@ def test_user_robot_loads_like_a_preset(tmp_path):
     assert J.shape == (1, 6, 2)
     # The 2-link planar-in-z arm: J* columns have no v_z, w_x, w_y components.
     assert np.allclose(J[0, [2, 3, 4]], 0.0, atol=1e-12)
+
+
+def _spatial_restricted(model, q):
+    """The spatial eq. 3-5 matrices restricted to the planar rows/columns (v_x, v_z, w_y)."""
+    from smap_core import dynamics as d
+
+    mt = d.momentum_terms(model, q)
+    kin, batch = mt.kin, q.shape[:-1]
+    M_b = d._spatial_inertia(mt.mass, mt.first, mt.inertia_O, batch)
+    M_bm = np.stack([np.concatenate([P, L], -1) for P, L in zip(mt.P, mt.L)], -1)
+    J_m = np.stack([np.concatenate([np.cross(kin.z[j], kin.p_ee - kin.p_joint[j]), kin.z[j]], -1) for j in range(1, model.n + 1)], -1)
+    J_b = d._block([[d._eye(batch), -d.skew(kin.p_ee)], [np.zeros(batch + (3, 3)), d._eye(batch)]])
+    idx = np.array([0, 2, 4])
+    return M_b[..., idx[:, None], idx], M_bm[..., idx, :], J_b[..., idx[:, None], idx], J_m[..., idx, :]
+
+
+def test_planar_matrices_are_the_restricted_spatial_ones():
+    """``planar_system_matrices`` computes only the planar entries: the same values, on
+    floats, and enclosures of them on intervals and Taylor models."""
+    from smap_core import dynamics
+    from smap_core.interval import Interval
+    from smap_core.taylor import TMSpace, variables
+
+    robot = smap_core.load_robot("planar3")
+    q = _configs(robot, 400, 21)
+    new = dynamics.system_matrices(robot.model, q)
+    for got, want in zip((new.M_b, new.M_bm, new.J_b, new.J_m), _spatial_restricted(robot.model, q)):
+        assert np.max(np.abs(got - want)) <= 1e-13 * max(1.0, np.max(np.abs(want)))
+    lo, hi = q - 0.02, q + 0.02
+    pts = lo + (hi - lo) * np.random.default_rng(22).uniform(size=(30,) + q.shape)
+    values = _spatial_restricted(robot.model, pts)
+    boxes = dynamics.system_matrices(robot.model, Interval(lo, hi))
+    tms = dynamics.system_matrices(robot.model, variables(TMSpace(3, 2), lo, hi, var_axes=[0, 1, 2]))
+    for enclosure in (boxes, tms):
+        for encl, v in zip((enclosure.M_b, enclosure.M_bm, enclosure.J_b, enclosure.J_m), values):
+            b = encl if isinstance(encl, Interval) else encl.bound()
+            assert np.all((v >= b.lo) & (v <= b.hi))
