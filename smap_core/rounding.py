@@ -19,7 +19,10 @@ least one spacing therefore gives a rigorous bound.  This module provides:
     ``|x| < 2^-969``, where the scaling itself rounds; never zero)
     and costs five cheap in-place passes, two to four times faster than
     ``np.nextafter`` here.  ``down_raw``/``up_raw`` are the same without their own
-    ``np.errstate`` (for callers that hold one).
+    ``np.errstate`` (for callers that hold one); on C-contiguous arrays they run the
+    same operations (``down1``/``up1`` per element) in one compiled pass (numba,
+    ``fastmath=False``: no contraction into FMA, bit-identical, tested), several times
+    faster on the small arrays of the Taylor-model remainders.
     A NaN (from ``inf - inf``, e.g. ``down(inf)``) becomes the trivial bound ``-inf``
     (``+inf`` for ``up``), so an overflow can only loosen a bound, never falsify it.
 
@@ -155,6 +158,10 @@ def down_raw(x: Array) -> Array:
     is silenced there, not prevented); ``smap_core.interval`` enters it once per
     operation instead of once per bound.
     """
+    if _DOWN_FLAT is not None and x.dtype == np.float64 and x.flags.c_contiguous:
+        out = np.empty(x.shape)
+        _DOWN_FLAT(x.reshape(-1), out.reshape(-1))
+        return out
     t = np.abs(x, out=np.empty(x.shape))
     np.multiply(t, EPS, out=t)
     np.add(t, ETA, out=t)
@@ -165,6 +172,10 @@ def down_raw(x: Array) -> Array:
 
 def up_raw(x: Array) -> Array:
     """``up`` for a float64 ndarray, without its own ``np.errstate`` (see ``down_raw``)."""
+    if _UP_FLAT is not None and x.dtype == np.float64 and x.flags.c_contiguous:
+        out = np.empty(x.shape)
+        _UP_FLAT(x.reshape(-1), out.reshape(-1))
+        return out
     t = np.abs(x, out=np.empty(x.shape))
     np.multiply(t, EPS, out=t)
     np.add(t, ETA, out=t)
@@ -491,3 +502,30 @@ def sum_up(x: ArrayLike, axis: Any = None, *, rel: float = 0.0, abs_per_term: fl
             return np.asarray(np.sum(x, axis=axis), dtype=np.float64)
         s, s_abs = _sums(x, axis)
         return up(s + _sum_error(s_abs, n, rel, abs_per_term))
+
+
+# --------------------------------------------------------------------- compiled array forms
+def _compile_flat() -> tuple[Any, Any]:
+    """``down_raw`` / ``up_raw`` on flat float64 arrays as numba loops of ``down1`` / ``up1``."""
+    try:
+        import numba
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return None, None
+    jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+    d1 = numba.njit(fastmath=False, error_model="numpy", inline="always")(down1)
+    u1 = numba.njit(fastmath=False, error_model="numpy", inline="always")(up1)
+
+    @jit
+    def down_flat(x, out):  # pragma: no cover - compiled
+        for i in range(x.size):
+            out[i] = d1(x[i])
+
+    @jit
+    def up_flat(x, out):  # pragma: no cover - compiled
+        for i in range(x.size):
+            out[i] = u1(x[i])
+
+    return down_flat, up_flat
+
+
+_DOWN_FLAT, _UP_FLAT = (None, None) if __import__("os").environ.get("SMAP_COMPILED", "1") == "0" else _compile_flat()

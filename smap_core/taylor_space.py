@@ -623,6 +623,8 @@ def _flat(x: Array, shape: tuple[int, ...]) -> Array:
     """``x`` of shape ``(P, *s)`` broadcast to ``(P, *shape)`` as a C-contiguous ``(P, N)`` array
     (a view when it already is one, else one copy)."""
     P = x.shape[0]
+    if x.shape[1:] == tuple(shape) and x.flags.c_contiguous:
+        return x.reshape(P, -1)
     return np.ascontiguousarray(np.broadcast_to(x, (P,) + tuple(shape))).reshape(P, -1)
 
 

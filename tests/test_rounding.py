@@ -266,3 +266,34 @@ def test_library_margins_cover_compiled_sin_cos(fname: str, seed: int, scale: fl
     lo, hi = rnd.lib_down(y, rnd.LIB_ABS_TRIG), rnd.lib_up(y, rnd.LIB_ABS_TRIG)
     exact = [getattr(flint.arb(v), fname)() for v in x.tolist()]
     _check_bounds_arb(lo, hi, exact)
+
+
+@given(seed=st.integers(0, 2**32 - 1))
+@settings(max_examples=10, deadline=None)
+def test_compiled_down_up_raw_bit_identical_to_numpy(seed: int) -> None:
+    """``down_raw``/``up_raw`` take a compiled pass on contiguous arrays and five numpy
+    passes otherwise: the same bits, every magnitude, infinities and NaN included."""
+    assert rnd._DOWN_FLAT is not None and rnd._UP_FLAT is not None
+    rng = np.random.default_rng(seed)
+    x = np.concatenate([_random_floats(rng, 20000), SPECIAL, -SPECIAL, _NON_FINITE])
+    strided = np.repeat(x, 2)[::2]  # not contiguous: the numpy path
+    assert not strided.flags.c_contiguous
+    with np.errstate(all="ignore"):
+        for f in (rnd.down_raw, rnd.up_raw):
+            got, ref = f(x), f(strided)
+            assert np.array_equal(got.view(np.int64), ref.view(np.int64)), f.__name__
+            assert not np.isnan(got).any()
+        # shapes are kept, 0-d included
+        assert rnd.up_raw(x[:12].reshape(3, 4)).shape == (3, 4)
+        assert rnd.down_raw(np.array(1.0)).shape == ()
+
+
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"), reason="x86-64 mnemonics")
+def test_compiled_down_up_raw_contain_no_fma() -> None:
+    import re
+
+    a = np.zeros(8)
+    for f in (rnd._DOWN_FLAT, rnd._UP_FLAT):
+        f(a, np.empty(8))
+        asm = "\n".join(f.inspect_asm().values())
+        assert asm and not re.search(r"\bv?fn?m(add|sub)\w*", asm)
