@@ -214,21 +214,27 @@ def sample_points(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     c = 0.5 * (lo + hi)
     r = 0.5 * (hi - lo)
     axes = _var_axes(lo, hi)
-    pts = [c]
     if len(axes) <= CORNER_MAX_AXES:
-        for corner in range(2 ** len(axes)):
-            p = lo.copy()
-            for bit, i in enumerate(axes):
-                if corner >> bit & 1:
-                    p[:, i] = hi[:, i]
-            pts.append(p)
-    else:
-        for i in axes:
-            for s in (-1.0, 1.0):
-                p = c.copy()
-                p[:, i] = c[:, i] + s * r[:, i]
-                pts.append(np.clip(p, lo, hi))
+        return np.concatenate([c[:, None], corner_points(lo, hi, axes)], axis=1)
+    pts = [c]
+    for i in axes:
+        for s in (-1.0, 1.0):
+            p = c.copy()
+            p[:, i] = c[:, i] + s * r[:, i]
+            pts.append(np.clip(p, lo, hi))
     return np.stack(pts, axis=1)
+
+
+def corner_points(lo: np.ndarray, hi: np.ndarray, axes: list[int]) -> np.ndarray:
+    """The ``2^v`` corners of each box over the coordinates ``axes``: corner ``c`` takes
+    ``hi`` on ``axes[b]`` where bit ``b`` of ``c`` is set, else ``lo``. Shape: (B, 2^v, n)."""
+    C = 2 ** len(axes)
+    pts = np.repeat(lo[:, None, :], C, axis=1)
+    corner = np.arange(C)
+    for b, i in enumerate(axes):
+        use_hi = (corner >> b & 1) == 1
+        pts[:, use_hi, i] = hi[:, None, i]
+    return pts
 
 
 def sign_change_candidates(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -143,8 +143,51 @@ class _Evaluator:
         self.robot = load_robot(problem.robot)
         self.criterion = crit.CRITERIA[problem.criterion]
 
-    def classify(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """-> (regular, leaf, status) bool/bool/uint8 arrays of shape (B,)."""
+    def corner_axes(self, lo: np.ndarray, hi: np.ndarray) -> list[int] | None:
+        """The varying coordinates when boxes are sampled at their corners, else None."""
+        axes = crit._var_axes(lo, hi)
+        return axes if self.problem.prepass and len(axes) <= crit.CORNER_MAX_AXES else None
+
+    def corner_dets(self, lo: np.ndarray, hi: np.ndarray, axes: list[int]) -> np.ndarray:
+        """Float ``det J*`` at the ``2^v`` corners of each box. Shape: (B, 2^v)."""
+        pts = crit.corner_points(lo, hi, axes)
+        return self.robot.det_generalized_jacobian(pts.reshape(-1, lo.shape[-1])).reshape(pts.shape[:2])
+
+    def child_corner_dets(self, lo: np.ndarray, hi: np.ndarray, dets: np.ndarray, axes: list[int]) -> np.ndarray:
+        """Corner dets of the children ``bisect(lo, hi)`` from the parents' ``dets`` (B, 2^v).
+
+        A child keeps the parent's corners on its side of the cut; the others lie on the
+        cut, shared by the two children: only those ``2^(v-1)`` points per parent are new.
+        Every value equals a fresh evaluation (the same points, bit for bit).
+        """
+        B, C = dets.shape
+        lo2, hi2 = bisect(lo, hi, self.problem.searched)
+        axis, _ = _widest(lo, hi, self.problem.searched)
+        where = np.full(lo.shape[-1], -1)  # coordinate -> corner bit
+        where[axes] = np.arange(len(axes))
+        b = where[axis]  # (B,) corner bit of each cut
+        corner = np.arange(C)
+        on_cut = (corner[None, :] >> b[:, None] & 1) == 1  # child 0's corners on the cut (B, C)
+        # Child 0's corners on the cut, evaluated once: points from child 0's own bounds.
+        c0_lo, c0_hi = lo2[0::2], hi2[0::2]
+        pts = crit.corner_points(c0_lo, c0_hi, axes)  # (B, C, n)
+        new = self.robot.det_generalized_jacobian(pts[on_cut])
+        cut = np.empty((B, C))
+        cut[on_cut] = new
+        out = np.empty((2 * B, C))
+        out[0::2] = np.where(on_cut, cut, dets)
+        # Child 1's corner c off the cut side is child 0's corner c | (1 << b) on the cut.
+        partner = corner[None, :] | (1 << b[:, None])
+        cut_for_1 = np.take_along_axis(cut, partner, axis=1)
+        out[1::2] = np.where(on_cut, dets, cut_for_1)
+        return out
+
+    def classify(self, lo: np.ndarray, hi: np.ndarray, corner_dets: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """-> (regular, leaf, status) bool/bool/uint8 arrays of shape (B,).
+
+        ``corner_dets`` (B, 2^v): float ``det J*`` at the boxes' corners where the caller
+        has them (``child_corner_dets``); the pre-pass then evaluates only the centres.
+        """
         p = self.problem
         B = len(lo)
         _, width = _widest(lo, hi, p.searched)
@@ -165,7 +208,10 @@ class _Evaluator:
             # bisected or stored as not proven regular, which is always sound). Whether the
             # stored box provably contains a singularity is decided once, after merging.
             rest = np.flatnonzero(~heuristic)
-            if rest.size:
+            if rest.size and corner_dets is not None:
+                dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
+                singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
+            elif rest.size:
                 singular[rest], _, _ = crit.sign_change_candidates(lo[rest], hi[rest], self.robot.det_generalized_jacobian)
         regular = np.zeros(B, dtype=bool)
         todo = np.flatnonzero(~singular & ~heuristic)
@@ -189,13 +235,17 @@ def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None 
     levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
     evaluated = []
     regular_volume = 0.0
+    axes = ev.corner_axes(lo, hi) if len(lo) else None
+    corners = ev.corner_dets(lo, hi, axes) if axes is not None else None
     while len(lo):
-        regular, leaf, status = ev.classify(lo, hi)
+        regular, leaf, status = ev.classify(lo, hi, corners)
         outcome = np.where(regular, 0, np.where(leaf, 1, 2)).astype(np.int8)
         levels.append((lo, hi, outcome, status))
         evaluated.append(len(lo))
         regular_volume += float(np.sum(_volume(lo[regular], hi[regular], problem.searched)))
         split = outcome == 2
+        if corners is not None and np.any(split):
+            corners = ev.child_corner_dets(lo[split], hi[split], corners[split], axes)
         lo, hi = bisect(lo[split], hi[split], problem.searched) if np.any(split) else (lo[:0], hi[:0])
     # Bottom-up: a node is "full" if stored, or split with both children full.
     full_next = None

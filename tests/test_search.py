@@ -133,3 +133,42 @@ def test_unknown_scenario_and_joint(tmp_path):
 
 def test_statuses_are_valid_codes():
     assert (search.UNDECIDED, search.HEURISTIC, search.PROVEN) == (0, 1, 2)
+
+
+def _planar_problem(**kw):
+    base = dict(robot="planar3", lower=np.array([-0.6, -1.2, -0.5]), upper=np.array([0.4, 0.2, 0.5]),
+                searched=np.array([True, True, True]), epsilon=0.05, initial_splits=3, task_size=8)
+    base.update(kw)
+    return SearchProblem(**base)
+
+
+def test_child_corner_dets_equal_fresh_evaluations():
+    """The inherited and cut-plane corner values are the fresh values, bit for bit."""
+    p = _planar_problem()
+    ev = search._Evaluator(p)
+    lo, hi = initial_boxes(p)
+    for _ in range(5):  # several levels: cuts along every axis
+        axes = ev.corner_axes(lo, hi)
+        assert axes == [0, 1, 2]
+        parent = ev.corner_dets(lo, hi, axes)
+        children = ev.child_corner_dets(lo, hi, parent, axes)
+        lo, hi = bisect(lo, hi, p.searched)
+        np.testing.assert_array_equal(children, ev.corner_dets(lo, hi, axes))
+
+
+def test_corner_reuse_gives_the_same_map_with_fewer_evaluations(monkeypatch):
+    p = _planar_problem()
+    calls = []
+    ev = search._Evaluator(p)
+    det = ev.robot.det_generalized_jacobian
+    monkeypatch.setattr(ev.robot, "det_generalized_jacobian", lambda q: (calls.append(len(q)), det(q))[1])
+    reused = search_task(p, 0, ev)
+    n_reused = sum(calls)
+    calls.clear()
+    monkeypatch.setattr(ev, "corner_axes", lambda lo, hi: None)  # fresh samples at every level
+    fresh = search_task(p, 0, ev)
+    n_fresh = sum(calls)
+    assert len(reused.lower) > 0 and (reused.status == search.PROVEN).any()
+    for a, b in ((reused.lower, fresh.lower), (reused.upper, fresh.upper), (reused.status, fresh.status), (reused.evaluated, fresh.evaluated)):
+        np.testing.assert_array_equal(a, b)
+    assert n_reused < 0.6 * n_fresh
