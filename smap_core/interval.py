@@ -44,7 +44,8 @@ is bit-identical to a one-shot evaluation, about twice as fast.
 
 Compiled kernels: ``+``, ``-``, ``*``, ``/``, ``square``, ``sin`` and ``cos`` of operands
 with at least ``COMPILED_MIN_SIZE`` elements (C-contiguous, writeable float64 arrays of
-the result's shape, or scalars) run in numba kernels (``smap_core.interval_kernels``)
+the result's shape, or scalars), and inf-sup matrix products of at least that many
+scalar products (inner dimension 2 to 16), run in numba kernels (``smap_core.interval_kernels``)
 that perform the same floating-point operations as the numpy kernels below in one pass
 per element: bit-identical results (the same rounding proofs), measured 3 to 10 times
 faster for the arithmetic at 1e6 elements and about 1.8 times for sin/cos (whose two
@@ -832,6 +833,9 @@ def _matmul_infsup(a: Any, b: Any) -> Interval:
     min/max corner) is folded into the error-bounded sum (``rounding.sum_down``)."""
     a_iv = isinstance(a, Interval)
     b_iv = isinstance(b, Interval)
+    r = _matmul_compiled(a, b, a_iv, b_iv)
+    if r is not None:
+        return r
     if a_iv and b_iv:
         lo, hi = _corner_products(a.lo[..., :, :, None], a.hi[..., :, :, None],
                                   b.lo[..., None, :, :], b.hi[..., None, :, :])
@@ -844,6 +848,34 @@ def _matmul_infsup(a: Any, b: Any) -> Interval:
     rel, eta = rnd.EPS, rnd.ETA
     return Interval._make(rnd.sum_down(lo, axis=-2, rel=rel, abs_per_term=eta),
                           rnd.sum_up(hi, axis=-2, rel=rel, abs_per_term=eta))
+
+
+def _matmul_compiled(a: Any, b: Any, a_iv: bool, b_iv: bool) -> Interval | None:
+    """``_matmul_infsup`` by the compiled kernels (``interval_kernels.matmul_infsup``): the
+    same products, min/max, left-to-right sums and error terms, bit for bit; None where
+    they do not apply (numba off, a small product, an inner dimension beyond the slice
+    sums of ``rounding._sums``, or float operands that are not exact float64)."""
+    sa = a.shape if a_iv else np.shape(a)
+    sb = b.shape if b_iv else np.shape(b)
+    k = sa[-1]
+    batch = tuple(np.broadcast_shapes(sa[:-2], sb[:-2]))
+    work = math.prod(batch) * sa[-2] * k * sb[-1]
+    if COMPILED_MIN_SIZE is None or work < COMPILED_MIN_SIZE or not 2 <= k <= 16:
+        return None
+    ops = []
+    for x, is_iv in ((a, a_iv), (b, b_iv)):
+        if is_iv:
+            ops.append((x.lo, x.hi))
+        else:
+            x = np.asarray(x)
+            if x.dtype != np.float64:
+                return None
+            ops.append(x)
+    from smap_core import interval_kernels as ik
+
+    f = rnd.sum_error_factor(k, rnd.EPS)
+    lo, hi = ik.matmul_infsup(ops[0], ops[1], batch, f, k * rnd.ETA)
+    return Interval._make(lo, hi)
 
 
 def _matmul_midrad(a: Any, b: Any) -> Interval:

@@ -332,7 +332,141 @@ def library_values(fname: str, x: Array) -> Array:
     return out
 
 
-_LOOPS = (_add_vv, _add_vs, _sub_vv, _sub_vs, _sub_sv, _mul_vv, _mul_vs, _mul_point_vv, _mul_point_vs,
+# --------------------------------------------------------------------- batched matrix products
+@_jit
+def _matmul_ii(alo: Array, ahi: Array, blo: Array, bhi: Array, f: float, k_eta: float, lo: Array, hi: Array) -> None:
+    """``interval._matmul_infsup`` of Interval ``(NA, m, k)`` by Interval ``(NB, k, n)``
+    (``NA``, ``NB`` either 1 or the batch): per entry the corner products, their min and
+    max in ``_corner_products``' order, summed left to right like ``rounding._sums``,
+    then ``rounding.sum_down`` / ``sum_up``'s error term ``up(up(sum|.| f) + k eta)``."""
+    N = lo.shape[0]
+    m, k = alo.shape[1], alo.shape[2]
+    n = blo.shape[2]
+    for t in range(N):
+        ta = t if alo.shape[0] > 1 else 0
+        tb = t if blo.shape[0] > 1 else 0
+        for i in range(m):
+            for j in range(n):
+                s_lo = 0.0
+                a_lo = 0.0
+                s_hi = 0.0
+                a_hi = 0.0
+                for q in range(k):
+                    x0, x1 = alo[ta, i, q], ahi[ta, i, q]
+                    y0, y1 = blo[tb, q, j], bhi[tb, q, j]
+                    p1 = x0 * y0
+                    p2 = x0 * y1
+                    p3 = x1 * y0
+                    p4 = x1 * y1
+                    pl = _fmin(_fmin(_fmin(p1, p2), p3), p4)
+                    ph = _fmax(_fmax(_fmax(p1, p2), p3), p4)
+                    if q == 0:
+                        s_lo, a_lo, s_hi, a_hi = pl, abs(pl), ph, abs(ph)
+                    else:
+                        s_lo += pl
+                        a_lo += abs(pl)
+                        s_hi += ph
+                        a_hi += abs(ph)
+                lo[t, i, j] = _down(s_lo - _up(_up(a_lo * f) + k_eta))
+                hi[t, i, j] = _up(s_hi + _up(_up(a_hi * f) + k_eta))
+
+
+@_jit
+def _matmul_if(alo: Array, ahi: Array, b: Array, f: float, k_eta: float, lo: Array, hi: Array) -> None:
+    """Interval ``(NA, m, k)`` by exact floats ``(NB, k, n)``: two corners per product."""
+    N = lo.shape[0]
+    m, k = alo.shape[1], alo.shape[2]
+    n = b.shape[2]
+    for t in range(N):
+        ta = t if alo.shape[0] > 1 else 0
+        tb = t if b.shape[0] > 1 else 0
+        for i in range(m):
+            for j in range(n):
+                s_lo = 0.0
+                a_lo = 0.0
+                s_hi = 0.0
+                a_hi = 0.0
+                for q in range(k):
+                    y = b[tb, q, j]
+                    p1 = alo[ta, i, q] * y
+                    p2 = ahi[ta, i, q] * y
+                    pl = _fmin(p1, p2)
+                    ph = _fmax(p1, p2)
+                    if q == 0:
+                        s_lo, a_lo, s_hi, a_hi = pl, abs(pl), ph, abs(ph)
+                    else:
+                        s_lo += pl
+                        a_lo += abs(pl)
+                        s_hi += ph
+                        a_hi += abs(ph)
+                lo[t, i, j] = _down(s_lo - _up(_up(a_lo * f) + k_eta))
+                hi[t, i, j] = _up(s_hi + _up(_up(a_hi * f) + k_eta))
+
+
+@_jit
+def _matmul_fi(a: Array, blo: Array, bhi: Array, f: float, k_eta: float, lo: Array, hi: Array) -> None:
+    """Exact floats ``(NA, m, k)`` by Interval ``(NB, k, n)``."""
+    N = lo.shape[0]
+    m, k = a.shape[1], a.shape[2]
+    n = blo.shape[2]
+    for t in range(N):
+        ta = t if a.shape[0] > 1 else 0
+        tb = t if blo.shape[0] > 1 else 0
+        for i in range(m):
+            for j in range(n):
+                s_lo = 0.0
+                a_lo = 0.0
+                s_hi = 0.0
+                a_hi = 0.0
+                for q in range(k):
+                    x = a[ta, i, q]
+                    p1 = blo[tb, q, j] * x
+                    p2 = bhi[tb, q, j] * x
+                    pl = _fmin(p1, p2)
+                    ph = _fmax(p1, p2)
+                    if q == 0:
+                        s_lo, a_lo, s_hi, a_hi = pl, abs(pl), ph, abs(ph)
+                    else:
+                        s_lo += pl
+                        a_lo += abs(pl)
+                        s_hi += ph
+                        a_hi += abs(ph)
+                lo[t, i, j] = _down(s_lo - _up(_up(a_lo * f) + k_eta))
+                hi[t, i, j] = _up(s_hi + _up(_up(a_hi * f) + k_eta))
+
+
+def matmul_infsup(a: tuple[Array, Array] | Array, b: tuple[Array, Array] | Array, batch: tuple[int, ...],
+                  f: float, k_eta: float) -> tuple[Array, Array]:
+    """The compiled ``interval._matmul_infsup``: ``a`` and ``b`` are ``(lo, hi)`` pairs of an
+    Interval or one exact float array, shapes ``(*batch_a, m, k)`` and ``(*batch_b, k, n)``
+    broadcasting to ``batch``. Returns ``(lo, hi)`` of shape ``(*batch, m, n)``."""
+    nb = math.prod(batch)
+
+    def flat(x: Array) -> Array:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return np.ascontiguousarray(x)[None]
+        return np.ascontiguousarray(np.broadcast_to(x, (*batch, *x.shape[-2:]))).reshape(nb, *x.shape[-2:])
+
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        A0, A1, B0, B1 = flat(a[0]), flat(a[1]), flat(b[0]), flat(b[1])
+        m, n = A0.shape[1], B0.shape[2]
+        lo, hi = np.empty((nb, m, n)), np.empty((nb, m, n))
+        _matmul_ii(A0, A1, B0, B1, f, k_eta, lo, hi)
+    elif isinstance(a, tuple):
+        A0, A1, B = flat(a[0]), flat(a[1]), flat(b)
+        m, n = A0.shape[1], B.shape[2]
+        lo, hi = np.empty((nb, m, n)), np.empty((nb, m, n))
+        _matmul_if(A0, A1, B, f, k_eta, lo, hi)
+    else:
+        A, B0, B1 = flat(a), flat(b[0]), flat(b[1])
+        m, n = A.shape[1], B0.shape[2]
+        lo, hi = np.empty((nb, m, n)), np.empty((nb, m, n))
+        _matmul_fi(A, B0, B1, f, k_eta, lo, hi)
+    return lo.reshape(*batch, m, n), hi.reshape(*batch, m, n)
+
+
+_LOOPS = (_matmul_ii, _matmul_if, _matmul_fi, _add_vv, _add_vs, _sub_vv, _sub_vs, _sub_sv, _mul_vv, _mul_vs, _mul_point_vv, _mul_point_vs,
           _div_vv, _div_vs, _div_sv, _square_v, _trig_v, _sin_values, _cos_values)
 
 

@@ -456,10 +456,15 @@ def _sums(x: Array, axis: Any) -> tuple[Array, Array]:
     return np.sum(x, axis=axis), np.sum(np.abs(x), axis=axis)
 
 
+def sum_error_factor(n: int, rel: float) -> float:
+    """``f`` of ``_sum_error``: ``|fl(sum x) - sum x| + rel sum |x| <= f fl(sum |x|)``."""
+    g = sum_gamma(n)
+    return g if rel == 0.0 else _float_up((gamma(max(n - 1, 0)) + rel) * (1.0 + g), 4)
+
+
 def _sum_error(s_abs: Array, n: int, rel: float, abs_per_term: float) -> Array:
     """``>= |fl(sum x) - sum x| + rel sum |x| + n abs_per_term`` (see ``sum_down``)."""
-    g = sum_gamma(n)
-    f = g if rel == 0.0 else _float_up((gamma(max(n - 1, 0)) + rel) * (1.0 + g), 4)
+    f = sum_error_factor(n, rel)
     err = up(s_abs * f)
     if abs_per_term:
         err = up(err + n * abs_per_term)

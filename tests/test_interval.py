@@ -1014,8 +1014,10 @@ def test_compiled_kernels_contain_no_fma() -> None:
     import numba
 
     a = np.zeros(8)
+    m3 = np.zeros((2, 3, 3))
     for loop, args in ((ik._add_vv, (a,) * 6), (ik._mul_vs, (a, a, 1.0, 1.0, a, a)), (ik._div_vv, (a,) * 6),
-                       (ik._trig_v, (a, a, 0.5, a, a))):
+                       (ik._trig_v, (a, a, 0.5, a, a)), (ik._matmul_ii, (m3,) * 4 + (1e-16, 1e-300, m3, m3)),
+                       (ik._matmul_if, (m3,) * 3 + (1e-16, 1e-300, m3, m3)), (ik._matmul_fi, (m3,) * 3 + (1e-16, 1e-300, m3, m3))):
         f = numba.njit(fastmath=False, nogil=True, error_model="numpy")(loop.py_func)  # as ik._jit, uncached
         f(*args)
         asm = "\n".join(f.inspect_asm().values())
@@ -1032,3 +1034,24 @@ def test_products_with_ints_beyond_2_53(n: int) -> None:
         for R in (X * x, x * X, X * np.full(n, x, dtype=np.int64)):
             lo, hi = Fraction(float(np.ravel(R.lo)[-1])), Fraction(float(np.ravel(R.hi)[-1]))
             assert lo <= -3 * x and 2 * x <= hi
+
+
+@pytest.mark.parametrize("kinds", ["ii", "if", "fi"])
+@pytest.mark.parametrize("shapes", [((700, 3, 3), (700, 3, 3)), ((600, 6, 4), (4, 5)), ((3, 3), (900, 3, 6)),
+                                    ((40, 1, 6, 6), (1, 30, 6, 6)), ((500, 3, 3), (500, 3, 1))])
+@pytest.mark.parametrize("regimes", [("unit", "straddle"), ("huge", "tiny"), ("mixed", "wide")])
+def test_compiled_matmul_bit_identical_to_numpy(kinds: str, shapes: tuple, regimes: tuple,
+                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    """The compiled inf-sup product: the numpy path's bits, edge cases included, every
+    operand kind and broadcast layout (and the numpy path is the one the arb tests check)."""
+    rng = np.random.default_rng(sum(map(ord, kinds + str(shapes) + str(regimes))))
+    A = _with_specials(rng, make_interval(rng, regimes[0], (int(np.prod(shapes[0])),))).reshape(shapes[0])
+    B = _with_specials(rng, make_interval(rng, regimes[1], (int(np.prod(shapes[1])),))).reshape(shapes[1])
+    a = A if kinds[0] == "i" else np.where(np.isfinite(A.lo), A.lo, 1.5)
+    b = B if kinds[1] == "i" else np.where(np.isfinite(B.hi), B.hi, -2.5)
+    with np.errstate(all="ignore"):
+        R = iv.matmul(a, b)
+        assert iv._matmul_compiled(a, b, kinds[0] == "i", kinds[1] == "i") is not None  # the compiled path ran
+        D = _numpy_path(lambda: iv.matmul(a, b), monkeypatch)
+    assert R.shape == D.shape
+    assert np.array_equal(R.lo, D.lo) and np.array_equal(R.hi, D.hi)
