@@ -6,7 +6,9 @@ are held, or the unsearched last joint, have ``lo == hi``) to a bool array ``(B,
 the box; ``False`` only means the test failed.
 
 * ``ia`` — paper's criterion 1: interval ``J*`` by eq. (14) (interval ``J_m, J_b, M_b,
-  M_bm``, verified enclosure of ``M_b^-1``) and the Rex-Rohn test (eq. 15).
+  M_bm``, verified enclosure of ``M_b^-1``) and the Rex-Rohn test (eq. 15). The interval
+  matrices come from the generic ``dynamics.system_matrices``, recorded once and replayed
+  compiled (``smap_core.interval_tape``).
 * ``tm`` — paper's criterion 2: order-3 Taylor model of ``det M_em`` (inverse chain,
   eq. 11, 13, 16); regular when 0 is not in its bound.
 * ``cf`` — ours: a first-order Taylor model (a centered form with a rigorous remainder)
@@ -42,7 +44,7 @@ from typing import Literal
 
 import numpy as np
 
-from smap_core import dynamics
+from smap_core import dynamics, interval_tape
 from smap_core.interval import Interval
 from smap_core.model import ChainModel
 from smap_core.regularity import approximate_inverse, rex_rohn_regular, spectral_radius_upper, verified_inverse
@@ -59,7 +61,7 @@ def _var_axes(lo: np.ndarray, hi: np.ndarray) -> list[int]:
 def ia(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Paper's criterion 1 (eq. 14-15) on interval J*."""
     Q = Interval(lo, hi)
-    sm = dynamics.system_matrices(model, Q)
+    sm = interval_tape.system_matrices(model, Q)  # dynamics.system_matrices, replayed compiled
     inv = verified_inverse(sm.M_b)
     ok = inv.regular
     Minv = Interval._make(np.where(ok[:, None, None], inv.inverse.lo, 0.0), np.where(ok[:, None, None], inv.inverse.hi, 0.0))

@@ -34,15 +34,19 @@ Nothing here rounds by itself: rounding goes through ``smap_core.rounding``.  Th
 error bounds of float matrix products assume classical (not Strassen-type)
 multiplication in any summation order, with or without FMA, as numpy and OpenBLAS do.
 
-Cost: about 10-20 microseconds per 6x6 matrix in batches of thousands (one batched
-``np.linalg.inv``, a few batched 6x6 products, 8 squarings for the Perron vector).
+Cost: a few microseconds per small matrix in batches of thousands: the approximate
+inverse (Gauss-Jordan) and the Perron vector (8 squarings, then power steps) are compiled
+loops per matrix (numba; neither needs rounding control: any positive vector and any
+float ``C`` keep the tests rigorous), the bounded products are batched numpy.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -64,6 +68,8 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 def _check_square(A: Interval, name: str) -> None:
@@ -88,29 +94,90 @@ def nonneg_matmul_up(X: Array, Y: Array) -> Array:
         return rnd.up(p * (1.0 + 2.0 * g))
 
 
+@_jit
+def _perron_batch(G: Array, squarings: int, x_out: Array) -> None:
+    """``_perron_vector`` on ``G (N, n, n)`` (finite, nonnegative), one matrix at a time."""
+    N, n, _ = G.shape
+    P = np.empty((n, n))
+    Q = np.empty((n, n))
+    x = np.empty(n)
+    y = np.empty(n)
+    for b in range(N):
+        for i in range(n):
+            for j in range(n):
+                P[i, j] = G[b, i, j]
+        for _ in range(squarings):
+            s = 0.0
+            for i in range(n):
+                for j in range(n):
+                    if P[i, j] > s or P[i, j] != P[i, j]:
+                        s = P[i, j]
+            if s > 0.0:
+                for i in range(n):
+                    for j in range(n):
+                        P[i, j] /= s
+            for i in range(n):
+                for j in range(n):
+                    acc = 0.0
+                    for k in range(n):
+                        acc += P[i, k] * P[k, j]
+                    Q[i, j] = acc
+            for i in range(n):
+                for j in range(n):
+                    P[i, j] = Q[i, j]
+        for i in range(n):
+            acc = 0.0
+            for j in range(n):
+                acc += P[i, j]
+            x[i] = acc
+        for _ in range(4):
+            s = 0.0
+            for i in range(n):
+                if x[i] > s or x[i] != x[i]:
+                    s = x[i]
+            for i in range(n):
+                x[i] = (x[i] / s if s > 0.0 else 1.0) + 1e-12  # the delta J shift
+            s = 0.0
+            for i in range(n):
+                if x[i] > s:
+                    s = x[i]
+            for i in range(n):
+                acc = 0.0
+                for j in range(n):
+                    acc += G[b, i, j] * x[j]
+                y[i] = acc + 1e-12 * s
+            for i in range(n):
+                x[i] = y[i]
+        s = 0.0
+        for i in range(n):
+            if x[i] > s or x[i] != x[i]:
+                s = x[i]
+        for i in range(n):
+            v = x[i] / s if s > 0.0 else 1.0
+            if v != v or v == math.inf:
+                v = 1.0
+            elif v < 1e-12:
+                v = 1e-12
+            x_out[b, i] = v
+
+
 def _perron_vector(G: Array, squarings: int) -> Array:
     """A positive approximate Perron vector of nonnegative finite ``G (*batch, n, n)``.
 
     ``P = G^(2^squarings)`` by repeated squaring (scaled to max entry 1 at each step),
-    ``x = P 1``, then a few power steps on ``G + delta J``; only positivity matters for
-    the rigour of the Collatz-Wielandt bound, the rest is for tightness.
+    ``x = P 1``, then a few power steps on ``G + delta J``; only positivity (and
+    finiteness) matters for the rigour of the Collatz-Wielandt bound, the rest is for
+    tightness. Compiled: a loop per matrix (the batched numpy form spent most of its time
+    in small reductions).
     """
     n = G.shape[-1]
-    with np.errstate(invalid="ignore", over="ignore", divide="ignore", under="ignore"):
-        P = G
-        for _ in range(squarings):
-            s = np.max(P, axis=(-2, -1), keepdims=True)
-            P = np.where(s > 0.0, P / np.where(s > 0.0, s, 1.0), P)
-            P = P @ P
-        x = P.sum(axis=-1) if n else np.ones(G.shape[:-1])
-        for _ in range(4):
-            s = np.max(x, axis=-1, keepdims=True)
-            x = np.where(s > 0.0, x / np.where(s > 0.0, s, 1.0), 1.0) + 1e-12  # the delta J shift
-            x = np.einsum("...ij,...j->...i", G, x) + 1e-12 * np.max(x, axis=-1, keepdims=True)
-        s = np.max(x, axis=-1, keepdims=True)
-        x = np.where(s > 0.0, x / np.where(s > 0.0, s, 1.0), 1.0)
-        x = np.maximum(x, 1e-12)
-    return np.where(np.isfinite(x), x, 1.0)
+    batch = G.shape[:-2]
+    if n == 0:
+        return np.ones((*batch, 0))
+    flat = np.ascontiguousarray(G, dtype=np.float64).reshape(-1, n, n)
+    x = np.empty((flat.shape[0], n))
+    _perron_batch(flat, int(squarings), x)
+    return x.reshape((*batch, n))
 
 
 def _collatz_wielandt(G: Array, x: Array) -> Array:
@@ -138,27 +205,62 @@ def spectral_radius_upper(G: Array, *, squarings: int = 8) -> Array:
     return np.where(finite, _collatz_wielandt(Gf, x), np.inf)
 
 
+@_jit
+def _inverse_batch(M: Array, out: Array) -> None:
+    """Gauss-Jordan with partial pivoting per matrix; NaN where singular or non-finite."""
+    N, n, _ = M.shape
+    A = np.empty((n, 2 * n))
+    for b in range(N):
+        ok = True
+        for i in range(n):
+            for j in range(n):
+                v = M[b, i, j]
+                if not (abs(v) < math.inf):
+                    ok = False
+                A[i, j] = v
+                A[i, n + j] = 1.0 if i == j else 0.0
+        for col in range(n):
+            if not ok:
+                break
+            piv = col
+            for r in range(col + 1, n):
+                if abs(A[r, col]) > abs(A[piv, col]):
+                    piv = r
+            if not (A[piv, col] != 0.0):
+                ok = False
+                break
+            if piv != col:
+                for j in range(2 * n):
+                    A[col, j], A[piv, j] = A[piv, j], A[col, j]
+            d = A[col, col]
+            for j in range(2 * n):
+                A[col, j] /= d
+            for r in range(n):
+                if r != col:
+                    f = A[r, col]
+                    if f != 0.0:
+                        for j in range(2 * n):
+                            A[r, j] -= f * A[col, j]
+        for i in range(n):
+            for j in range(n):
+                v = A[i, n + j] if ok else math.nan
+                out[b, i, j] = v if abs(v) < math.inf else math.nan
+
+
 def approximate_inverse(M: Array) -> Array:
     """Float inverses of ``M (*batch, n, n)``; singular or non-finite members give NaN.
 
-    Only an approximation (the tests that use it are rigorous for any matrix).
+    Only an approximation (the tests that use it are rigorous for any matrix): compiled
+    Gauss-Jordan elimination with partial pivoting, a loop per matrix (for the small
+    matrices here several times faster than batched LAPACK through ``numpy.linalg.inv``).
     """
     M = np.asarray(M, dtype=np.float64)
-    ok = np.isfinite(M).all(axis=(-2, -1))
-    Ms = np.where(ok[..., None, None], M, np.eye(M.shape[-1]))
-    try:
-        with np.errstate(all="ignore"):
-            C = np.linalg.inv(Ms)
-    except np.linalg.LinAlgError:
-        flat = Ms.reshape(-1, *Ms.shape[-2:])
-        C = np.empty_like(flat)
-        for i, m in enumerate(flat):  # rare: only when some member is exactly singular
-            try:
-                C[i] = np.linalg.inv(m)
-            except np.linalg.LinAlgError:
-                C[i] = np.nan
-        C = C.reshape(Ms.shape)
-    return np.where(ok[..., None, None], C, np.nan)
+    n = M.shape[-1]
+    batch = M.shape[:-2]
+    flat = np.ascontiguousarray(M).reshape(-1, n, n)
+    C = np.empty_like(flat)
+    _inverse_batch(flat, C)
+    return C.reshape((*batch, n, n))
 
 
 def _preconditioner_ok(C: Array) -> tuple[Array, NDArray[np.bool_]]:

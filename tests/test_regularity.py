@@ -312,3 +312,36 @@ def test_bad_input() -> None:
         reg.full_rank(Interval(np.zeros(3), np.ones(3)))
     with pytest.raises(ValueError, match=r"expected shape \(\*batch, n, n\)"):
         reg.inverse_enclosure(Interval(np.zeros((2, 3)), np.ones((2, 3))))
+
+
+def test_approximate_inverse_matches_lapack_and_flags_singular_members() -> None:
+    from smap_core.regularity import approximate_inverse
+
+    rng = np.random.default_rng(11)
+    for n in (1, 3, 6):
+        M = rng.normal(size=(4, 5, n, n)) + 3.0 * np.eye(n)
+        C = approximate_inverse(M)
+        assert C.shape == M.shape
+        assert np.max(np.abs(C - np.linalg.inv(M))) < 1e-10 * np.max(np.abs(np.linalg.inv(M)))
+    M = rng.normal(size=(4, 3, 3))
+    M[1] = 0.0
+    M[2] = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.5, 1.0, 7.0]])  # rank 2, exactly
+    M[3, 0, 0] = np.inf
+    C = approximate_inverse(M)
+    assert np.all(np.isfinite(C[0])) and np.allclose(C[0] @ M[0], np.eye(3))
+    assert np.all(np.isnan(C[1])) and np.all(np.isnan(C[2])) and np.all(np.isnan(C[3]))
+
+
+def test_perron_vector_is_positive_and_finite() -> None:
+    from smap_core.regularity import _perron_vector
+
+    rng = np.random.default_rng(12)
+    G = np.abs(rng.normal(size=(200, 4, 4))) * rng.choice([0.0, 1e-300, 1.0, 1e300], size=(200, 1, 1))
+    G[0] = 0.0
+    x = _perron_vector(G, 8)
+    assert x.shape == (200, 4) and np.all(np.isfinite(x)) and np.all(x > 0.0)
+    # a converged vector: G x = rho x for a positive matrix
+    P = np.abs(rng.normal(size=(50, 3, 3))) + 0.1
+    x = _perron_vector(P, 8)
+    rho = np.max(np.abs(np.linalg.eigvals(P)), axis=-1)
+    assert np.allclose(np.einsum("bij,bj->bi", P, x), rho[:, None] * x, rtol=1e-8)
