@@ -1,0 +1,47 @@
+"""Profile one search task of a scenario in this process: CPU time per box, and cProfile.
+
+    python benchmarks/profile_task.py --scenario planar3 --criterion ia --task 8 [--profile]
+
+The figures of "Where the time goes" in benchmarks/RESULTS.md come from this script.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import time
+
+from smap_core import search
+from smap_core.compute import build_problem
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenario", default="planar3")
+    ap.add_argument("--criterion", default="pa2")
+    ap.add_argument("--task", type=int, default=1)
+    ap.add_argument("--batch-size", type=int, default=2048)
+    ap.add_argument("--profile", action="store_true", help="print the 30 most expensive calls (cumulative)")
+    args = ap.parse_args()
+    problem, _ = build_problem(args.scenario, criterion=args.criterion, batch_size=args.batch_size)
+    ev = search._Evaluator(problem)
+    lo, hi = search.initial_boxes(problem, 0, 4)
+    ev.classify(lo, hi)  # compile and warm up outside the timing
+    prof = cProfile.Profile() if args.profile else None
+    t0 = time.process_time()
+    if prof:
+        prof.enable()
+    result = search.search_task(problem, args.task, ev)
+    if prof:
+        prof.disable()
+    cpu = time.process_time() - t0
+    n = int(result.evaluated.sum())
+    print(f"{args.scenario} {args.criterion} task {args.task}/{problem.n_tasks}: {n:,} boxes evaluated, "
+          f"{len(result.lower):,} stored, {cpu:.2f} s CPU, {cpu / max(n, 1) * 1e6:.2f} us per box")
+    if prof:
+        pstats.Stats(prof).sort_stats("cumtime").print_stats(30)
+
+
+if __name__ == "__main__":
+    main()
