@@ -66,3 +66,41 @@ def test_compute_then_info_round_trip(tmp_path):
     info = smap("info", str(out))
     assert info.returncode == 0 and "spatial6" in info.stdout and "proven singular" in info.stdout
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_ctrl_c_during_compute_exits_cleanly(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the pool
+    works: exit status 130, a one-line message, no traceback, no map written (finished
+    tasks stay in the checkpoint folder for ``--resume``)."""
+    import os
+    import signal
+    import threading
+    import time
+
+    out = tmp_path / "map.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "smap_core.cli", "compute", "planar3", "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    chunks: list[str] = []
+    reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: proc.stderr.read(64), "")), daemon=True)
+    reader.start()
+    deadline = time.time() + 120
+    while time.time() < deadline and "boxes evaluated" not in "".join(chunks) and proc.poll() is None:
+        time.sleep(0.2)
+    assert proc.poll() is None, "the computation ended before it could be interrupted"
+    assert "boxes evaluated" in "".join(chunks)  # the pool is at work
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        raise
+    reader.join(timeout=10)
+    err = "".join(chunks)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "interrupted" in err
+    # no map, no partial file; only the checkpoint of finished tasks, which the message names
+    assert not out.exists() and not list(tmp_path.glob("*.h5*tmp*"))
+    leftovers = [p.name for p in tmp_path.iterdir()]
+    assert leftovers in ([], ["map.h5.ckpt"]), leftovers
+    if leftovers:
+        assert "--resume" in err
