@@ -39,19 +39,17 @@ class _Recorder:
     def __init__(self, n_inputs: int):
         self.n_inputs = n_inputs
         self.rows: list[tuple[int, int, int, float]] = []
-        self.consts: dict[float, Node] = {}
+        self.consts: dict[bytes, Node] = {}
 
     def emit(self, op: int, a: int = -1, b: int = -1, c: float = 0.0) -> Node:
         self.rows.append((op, a, b, c))
         return Node(self, self.n_inputs + len(self.rows) - 1)
 
     def const(self, c: float) -> Node:
-        c = float(c)
-        key = c if c == c else float("nan")
-        if key not in self.consts or np.signbit(c) != np.signbit(self.consts[key].value):
-            node = self.emit(CONST, c=c)
-            node.value = c
-            self.consts[key] = node
+        """The exact point interval ``[c, c]``, one slot per distinct float (bit pattern)."""
+        key = np.float64(c).tobytes()  # tells -0.0 from 0.0
+        if key not in self.consts:
+            self.consts[key] = self.emit(CONST, c=float(c))
         return self.consts[key]
 
 
@@ -62,10 +60,10 @@ def _is_number(x: Any) -> bool:
 class Node:
     """A symbolic scalar: a slot of the program."""
 
-    __slots__ = ("rec", "slot", "value")
+    __slots__ = ("rec", "slot")
 
     def __init__(self, rec: _Recorder, slot: int):
-        self.rec, self.slot, self.value = rec, slot, None
+        self.rec, self.slot = rec, slot
 
     def _other(self, o: Any) -> Node | float:
         if isinstance(o, Node):
