@@ -142,11 +142,12 @@ class _Evaluator:
         self.problem = problem
         self.robot = load_robot(problem.robot)
         self.criterion = crit.CRITERIA[problem.criterion]
+        self.sign_prepass = problem.prepass and problem.criterion not in crit.SKIP_PREPASS
 
     def corner_axes(self, lo: np.ndarray, hi: np.ndarray) -> list[int] | None:
         """The varying coordinates when boxes are sampled at their corners, else None."""
         axes = crit._var_axes(lo, hi)
-        return axes if self.problem.prepass and len(axes) <= crit.CORNER_MAX_AXES else None
+        return axes if self.sign_prepass and len(axes) <= crit.CORNER_MAX_AXES else None
 
     def corner_dets(self, lo: np.ndarray, hi: np.ndarray, axes: list[int]) -> np.ndarray:
         """Float ``det J*`` at the ``2^v`` corners of each box. Shape: (B, 2^v)."""
@@ -203,7 +204,7 @@ class _Evaluator:
                 heuristic[small] = boxes_containing_points(lo[small], hi[small], p.cloud, p.searched)
                 status[heuristic] = HEURISTIC
         singular = np.zeros(B, dtype=bool)
-        if p.prepass:
+        if self.sign_prepass:
             # A float sign change means the criterion cannot succeed: skip it (the box is
             # bisected or stored as not proven regular, which is always sound). Whether the
             # stored box provably contains a singularity is decided once, after merging.

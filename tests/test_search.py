@@ -172,3 +172,21 @@ def test_corner_reuse_gives_the_same_map_with_fewer_evaluations(monkeypatch):
     for a, b in ((reused.lower, fresh.lower), (reused.upper, fresh.upper), (reused.status, fresh.status), (reused.evaluated, fresh.evaluated)):
         np.testing.assert_array_equal(a, b)
     assert n_reused < 0.6 * n_fresh
+
+
+def test_skipping_the_prepass_changes_nothing_but_time(monkeypatch):
+    """``ia`` runs without the float pre-pass (``criteria.SKIP_PREPASS``): the same boxes
+    and statuses as with it, since the pre-pass only spares boxes no sound criterion can
+    prove regular."""
+    assert "ia" in criteria.SKIP_PREPASS
+    for name, runs in (("ia", False), ("pa2", True)):
+        assert search._Evaluator(_problem(criterion=name, prepass=True)).sign_prepass is runs
+    kw = dict(robot="planar3", lower=[-1.0, -1.0, -0.6], upper=[1.0, 1.0, 0.6], epsilon=0.06, initial_splits=3,
+              search_last=True, criterion="ia", workers=1)
+    skipped = compute_map(**kw)
+    monkeypatch.setattr(criteria, "SKIP_PREPASS", frozenset())
+    with_prepass = compute_map(**kw)
+    assert len(skipped.lower) > 10 and np.any(skipped.status == 2)
+    for a, b in ((skipped.lower, with_prepass.lower), (skipped.upper, with_prepass.upper), (skipped.status, with_prepass.status)):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(skipped.stats["boxes_per_level"], with_prepass.stats["boxes_per_level"])
