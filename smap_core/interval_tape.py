@@ -234,8 +234,7 @@ class Program:
         # Keep only what the outputs need, renumbered (dead-code elimination).
         n_in = 2 * n
         need = np.zeros(n_in + len(rows), dtype=bool)
-        out_slots = {k: v for k, v in outputs.items()}
-        for slots in out_slots.values():
+        for slots in outputs.values():
             need[slots.ravel()] = True
         for i in range(len(rows) - 1, -1, -1):
             if need[n_in + i]:
@@ -253,8 +252,8 @@ class Program:
         self.a = np.array([new[rows[i][1]] if rows[i][1] >= 0 else -1 for i in kept], dtype=np.int64)
         self.b = np.array([new[rows[i][2]] if rows[i][2] >= 0 else -1 for i in kept], dtype=np.int64)
         self.c = np.array([rows[i][3] for i in kept], dtype=np.float64)
-        self.shapes = {k: v.shape for k, v in out_slots.items()}
-        self.out = np.concatenate([new[v.ravel()] for v in out_slots.values()]) if out_slots else np.zeros(0, np.int64)
+        self.shapes = {k: v.shape for k, v in outputs.items()}
+        self.out = np.concatenate([new[v.ravel()] for v in outputs.values()]) if outputs else np.zeros(0, np.int64)
         self.n_slots = n_in + len(kept)
 
     def __len__(self) -> int:
@@ -358,17 +357,16 @@ def _run(op: Array, a: Array, b: Array, c: Array, n_slots: int, in_lo: Array, in
                 out_hi[start + r, jj] = hi[s_, r]
 
 
-_PROGRAMS: dict[tuple[int, str], tuple[Any, Program]] = {}
+_PROGRAMS: dict[int, tuple[Any, Program]] = {}
+"""``id(model) -> (model, program of system_matrices)``; the model is kept so its id stays its own."""
 
 
 def system_matrices(model: Any, Q: Interval) -> Any:
     """``dynamics.system_matrices(model, Q)`` for interval boxes ``Q (B, n)``, replayed."""
     from smap_core import dynamics
 
-    key = (id(model), "system_matrices")
-    entry = _PROGRAMS.get(key)
-    if entry is None or entry[0] is not model:
-        entry = (model, record(lambda q: dynamics.system_matrices(model, q), model.n))
-        _PROGRAMS[key] = entry
+    entry = _PROGRAMS.get(id(model))
+    if entry is None:
+        entry = _PROGRAMS[id(model)] = (model, record(lambda q: dynamics.system_matrices(model, q), model.n))
     out = entry[1].evaluate(Q)
     return dynamics.SystemMatrices(out["M_b"], out["M_bm"], out["J_b"], out["J_m"])
