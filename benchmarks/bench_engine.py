@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import multiprocessing as mp
 import os
+import signal
 import time
 
 import numpy as np
@@ -34,6 +35,7 @@ def _volume_fraction(smap) -> float:
 def _run(queue, scenario, criterion, workers):
     from smap_core.compute import compute_map
 
+    os.setpgrp()  # a group of its own with its pool workers: a timeout stops them all
     t0 = time.perf_counter()
     smap = compute_map(scenario, criterion=criterion, workers=workers)
     queue.put(dict(seconds=time.perf_counter() - t0, evaluated=smap.stats["boxes_evaluated"], stored=len(smap),
@@ -51,7 +53,10 @@ def run_one(scenario: str, criterion: str, workers: int, timeout: float) -> dict
         return None
     finally:
         if proc.is_alive():
-            proc.terminate()
+            try:
+                os.killpg(proc.pid, signal.SIGTERM)  # the runner and its pool workers
+            except ProcessLookupError:
+                pass
         proc.join()
 
 
