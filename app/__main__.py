@@ -29,7 +29,7 @@ def prepare(map_path: str, robot_name: str | None):
     """Load the robot and the map and check them; ``SmapError`` with one line on bad input."""
     from smap_core import load_robot
     from smap_core.errors import SmapError
-    from smap_core.smap import load_map
+    from smap_core.maps.smap import load_map
 
     from app.maps import MapEntry, check_compatible
 

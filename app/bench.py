@@ -3,7 +3,7 @@
     python -m app.bench                 # 186k- and 372k-box maps, readout rate on data/spatial6.h5
     python -m app.bench --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
 
-Maps are synthetic (``smap_core.smap.synthetic_map``: a curved 4-D sheet in 5-D, dyadic
+Maps are synthetic (``smap_core.maps.smap.synthetic_map``: a curved 4-D sheet in 5-D, dyadic
 boxes, Morton order), tiled along the first coordinate to reach the requested size.  A
 slice is timed from the slider value to the arrays handed to viser (query, projection,
 merge, colours, batched-mesh or point-cloud update on a server with no client): the work
@@ -22,7 +22,7 @@ import numpy as np
 
 def tiled_map(boxes: int, seed: int = 1):
     """A synthetic 5-D map of at least ``boxes`` boxes: copies of one sheet side by side along q_1."""
-    from smap_core.smap import SMap, synthetic_map
+    from smap_core.maps.smap import SMap, synthetic_map
 
     base = synthetic_map(5, epsilon=0.09, initial_splits=5, seed=seed)
     k = max(1, int(np.ceil(boxes / len(base))))
@@ -64,7 +64,7 @@ def time_slices(entry, target, *, slices: int = 40, seed: int = 0) -> dict[str, 
 def readout_rate(path: str, seconds: float = 3.0) -> dict[str, float]:
     """Readouts (distance exact and sphere, nearest box, det J*, manipulability) per second along a drag."""
     import smap_core
-    from smap_core.smap import load_map
+    from smap_core.maps.smap import load_map
 
     from app.state import readout, start_configuration
 
@@ -86,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     import viser
 
     from app.maps import DATA_DIR, MapEntry
-    from smap_core.smap import load_map
+    from smap_core.maps.smap import load_map
 
     p = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__.splitlines()[0])
     p.add_argument("--large", type=int, default=0, help="also time a map of this many boxes (e.g. 10000000)")

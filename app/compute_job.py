@@ -2,7 +2,7 @@
 
 The explorer's web server never runs the engine itself: ``ComputeJob`` starts one
 ``spawn``-context process (a fresh interpreter, safe from a threaded server) that calls
-``smap_core.compute.compute_map`` -- which may start its own worker pool -- and sends its
+``smap_core.engine.compute.compute_map`` -- which may start its own worker pool -- and sends its
 ``Progress`` records back through a queue.  The finished map is saved by the child to a
 temporary file, which the parent loads.  ``cancel`` sends SIGTERM: the child turns it into
 ``SystemExit``, so ``compute_map`` terminates its pool on the way out; a child that does
@@ -54,7 +54,7 @@ def _child(kwargs: dict[str, Any], out_path: str, q: Any) -> None:
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C in the terminal stops the server, which cancels us
     try:
-        from smap_core.compute import compute_map
+        from smap_core.engine.compute import compute_map
 
         def progress(p: Any) -> None:
             q.put(("progress", (p.tasks_done, p.tasks_total, p.boxes_evaluated, p.boxes_stored,

@@ -74,7 +74,7 @@ class MapEntry:
     @classmethod
     def open(cls, path: str | Path, robot: Any, *, background: bool | None = None) -> MapEntry:
         """Load and check a map file; ``SmapError`` (one line) when it is missing, foreign or for another robot."""
-        from smap_core.smap import load_map
+        from smap_core.maps.smap import load_map
 
         t0 = time.perf_counter()
         path = Path(path).expanduser()

@@ -1,6 +1,6 @@
 """The planner, compute and map-file panels of a session.
 
-* ``PlannerPanel``: the paper's planner (``smap_core.planner.plan``, Section IV-C) from the
+* ``PlannerPanel``: the paper's planner (``smap_core.maps.planner.plan``, Section IV-C) from the
   current sliders, and the manipulability baseline (``plan_manipulability``, Fig. 4) with
   the same cost; both drawn as polylines in the map view, played back on the robot, and
   plotted (uPlot) as distance and det J* against the iteration.
@@ -98,7 +98,7 @@ class PlannerPanel:
         self._thread.start()
 
     def _run(self) -> None:
-        from smap_core.planner import det_sign_changes, plan, plan_manipulability
+        from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
 
         s = self.s
         try:

@@ -1,7 +1,7 @@
 """Batched det J* for 100,000 configurations vs a pinocchio per-configuration loop.
 
 Run: python benchmarks/bench_dynamics.py [--count 100000] [--robot spatial6]
-The batched side is the compiled float kernel (``smap_core.float_kernels``); the
+The batched side is the compiled float kernel (``smap_core.robot.float_kernels``); the
 generic numpy code the certified engine evaluates on boxes is timed once beside it.
 Both sides compute J* = J_m - J_b M_b^-1 M_bm and its determinant on the same
 configurations; the pinocchio loop (crba + frame Jacobian + solve + det per call) is

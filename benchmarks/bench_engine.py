@@ -33,7 +33,7 @@ def _volume_fraction(smap) -> float:
 
 
 def _run(queue, scenario, criterion, workers):
-    from smap_core.compute import compute_map
+    from smap_core.engine.compute import compute_map
 
     os.setpgrp()  # a group of its own with its pool workers: a timeout stops them all
     t0 = time.perf_counter()
@@ -62,8 +62,8 @@ def run_one(scenario: str, criterion: str, workers: int, timeout: float) -> dict
 
 def fine_fraction(criterion: str, k: int) -> dict:
     """K evenly spaced tasks of spatial6-fine, in this process (one core), extrapolated."""
-    from smap_core.compute import build_problem
-    from smap_core.search import _Evaluator, search_task
+    from smap_core.engine.compute import build_problem
+    from smap_core.engine.search import _Evaluator, search_task
 
     problem, _ = build_problem("spatial6-fine", criterion=criterion)
     ev = _Evaluator(problem)

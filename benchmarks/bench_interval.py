@@ -5,7 +5,7 @@ Run: ``python benchmarks/bench_interval.py`` (options: ``--n`` elements, default
 default ``cpu``; ``--threads`` for the compiled kernels, default 1).
 
 smap's elementwise operations on large arrays run in compiled numba kernels
-(``smap_core.interval_kernels``, bit-identical to the numpy kernels); the column
+(``smap_core.arith.interval_kernels``, bit-identical to the numpy kernels); the column
 "smap numpy" times the same operations with them switched off
 (``interval.COMPILED_MIN_SIZE = None``), i.e. the numpy path, for comparison.
 
@@ -34,9 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from smap_core import interval as smap_interval
-from smap_core import interval_kernels
-from smap_core.interval import Interval, matmul
+from smap_core.arith import interval as smap_interval
+from smap_core.arith import interval_kernels
+from smap_core.arith.interval import Interval, matmul
 
 _CLOCK: Callable[[], float] = time.process_time
 

@@ -2,7 +2,7 @@
 
 Usage: ``python benchmarks/bench_query.py [--queries 100000] [--brute 300]``
 
-The map is synthetic (``smap_core.smap.synthetic_map``): ~200,000 dyadic boxes of a
+The map is synthetic (``smap_core.maps.smap.synthetic_map``): ~200,000 dyadic boxes of a
 curved sheet in [0, 1]^5 (epsilon 0.07, seed 8), the structure of a branch-and-bound
 map.  Queries are uniform in the search box; segments start uniform and have a random
 direction and a length uniform in [0, 0.25] (the planner's beta_max).  The brute-force
@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from smap_core.query import HAVE_NUMBA, brute_distance, brute_segment
-from smap_core.smap import synthetic_map
+from smap_core.maps.query import HAVE_NUMBA, brute_distance, brute_segment
+from smap_core.maps.smap import synthetic_map
 
 
 def _rate(fn, count: int, repeat: int = 3) -> float:

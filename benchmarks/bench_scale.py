@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from smap_core.compute import PruneOptions, assemble_segments, build_problem, make_cloud, pool_results
-from smap_core.search import _volume
+from smap_core.engine.compute import PruneOptions, assemble_segments, build_problem, make_cloud, pool_results
+from smap_core.engine.search import _volume
 
 SCENARIO = "spatial6-fine"
 
@@ -57,7 +57,7 @@ def run_sample(problem, tasks, *, workers=1, dask_local=None):
     t0 = time.perf_counter()
     c0 = _cpu()
     if dask_local:
-        from smap_core.distributed import dask_results
+        from smap_core.engine.distributed import dask_results
 
         results = list(dask_results(problem, tasks, local_workers=dask_local))
     else:
@@ -73,7 +73,7 @@ def run_sample(problem, tasks, *, workers=1, dask_local=None):
 
 def file_size_per_box(problem, frame, results) -> float:
     """Bytes per box of the sample's boxes written as a map file (format v1, Morton order)."""
-    from smap_core.smap import SMap
+    from smap_core.maps.smap import SMap
 
     lo = np.concatenate([r.lower for r in results])
     hi = np.concatenate([r.upper for r in results])
@@ -90,8 +90,8 @@ def file_size_per_box(problem, frame, results) -> float:
 
 def assembly_overhead(problem, frame, boxes: int) -> dict:
     """Checkpoint writes, assembly and the final file for a synthetic map of ``boxes`` boxes."""
-    from smap_core.checkpoint import Checkpoint
-    from smap_core.search import TaskResult
+    from smap_core.engine.checkpoint import Checkpoint
+    from smap_core.engine.search import TaskResult
 
     rng = np.random.default_rng(0)
     n = len(problem.lower)

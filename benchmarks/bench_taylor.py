@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from smap_core.taylor import TMSpace, TaylorModel, variables
+from smap_core.arith.taylor import TMSpace, TaylorModel, variables
 
 
 def _random_tm(space: TMSpace, shape: tuple[int, ...], rng: np.random.Generator) -> TaylorModel:
@@ -43,7 +43,7 @@ def _fresh(x: TaylorModel) -> TaylorModel:
 
 def _pa_rows(reps: int, rng: np.random.Generator) -> list[tuple[str, str, float, float]]:
     import smap_core
-    from smap_core import criteria
+    from smap_core.engine import criteria
 
     rows = []
     sp = TMSpace(5, 2)

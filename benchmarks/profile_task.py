@@ -12,8 +12,8 @@ import cProfile
 import pstats
 import time
 
-from smap_core import search
-from smap_core.compute import build_problem
+from smap_core.engine import search
+from smap_core.engine.compute import build_problem
 
 
 def main() -> None:

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from smap_core.compute import compute_map
+from smap_core.engine.compute import compute_map
 from smap_core.errors import SmapError
-from smap_core.planner import PlanResult, guaranteed_path, plan, plan_manipulability
-from smap_core.robot import Robot, load_robot
-from smap_core.smap import SMap, load_map
+from smap_core.maps.planner import PlanResult, guaranteed_path, plan, plan_manipulability
+from smap_core.robot.robot import Robot, load_robot
+from smap_core.maps.smap import SMap, load_map
 
 __all__ = [
     "PlanResult",

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from smap_core.model import PLANAR_XZ_INDICES, load_spec, resolve_urdf
+from smap_core.robot.model import PLANAR_XZ_INDICES, load_spec, resolve_urdf
 
 
 class PinocchioRobot:

@@ -12,7 +12,7 @@ import pytest
 
 import smap_core
 from smap_core.errors import SmapError
-from smap_core.smap import SMap, synthetic_map
+from smap_core.maps.smap import SMap, synthetic_map
 
 from app import slicing
 from app.compute_job import ComputeJob, wait_until
@@ -132,7 +132,7 @@ def test_shipped_maps_open_and_read_out() -> None:
     for name in ("spatial6.h5", "planar3.h5"):
         if not (DATA_DIR / name).is_file():
             continue
-        smap = smap_core.smap.load_map(DATA_DIR / name)
+        smap = smap_core.maps.smap.load_map(DATA_DIR / name)
         robot = smap_core.load_robot(smap.robot)
         entry = MapEntry.open(DATA_DIR / name, robot)
         q = start_configuration(robot, smap)

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("distributed")
 
-from smap_core.compute import compute_map  # noqa: E402
+from smap_core.engine.compute import compute_map  # noqa: E402
 from smap_core.errors import SmapError  # noqa: E402
 
 KW = dict(scenario="spatial6-small", epsilon=0.05)

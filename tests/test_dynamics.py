@@ -125,7 +125,7 @@ def test_bad_configuration(bad, match):
 def test_bad_specs(tmp_path):
     with pytest.raises(SmapError, match="unknown robot"):
         smap_core.load_robot("no-such-robot")
-    spec = (smap_core.model.PRESETS_DIR / "spatial6.toml").read_text()
+    spec = (smap_core.robot.model.PRESETS_DIR / "spatial6.toml").read_text()
     cases = {
         "malformed.toml": "[base\nmass = 1",
         "missing_urdf.toml": spec.replace('urdf = "erd:panda_description/urdf/panda.urdf"', 'urdf = "nowhere.urdf"'),
@@ -169,7 +169,7 @@ def test_user_robot_loads_like_a_preset(tmp_path):
 
 def _spatial_restricted(model, q):
     """The spatial eq. 3-5 matrices restricted to the planar rows/columns (v_x, v_z, w_y)."""
-    from smap_core import dynamics as d
+    from smap_core.robot import dynamics as d
 
     mt = d.momentum_terms(model, q)
     kin, batch = mt.kin, q.shape[:-1]
@@ -184,9 +184,9 @@ def _spatial_restricted(model, q):
 def test_planar_matrices_are_the_restricted_spatial_ones():
     """``planar_system_matrices`` computes only the planar entries: the same values, on
     floats, and enclosures of them on intervals and Taylor models."""
-    from smap_core import dynamics
-    from smap_core.interval import Interval
-    from smap_core.taylor import TMSpace, variables
+    from smap_core.robot import dynamics
+    from smap_core.arith.interval import Interval
+    from smap_core.arith.taylor import TMSpace, variables
 
     robot = smap_core.load_robot("planar3")
     q = _configs(robot, 400, 21)

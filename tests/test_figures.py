@@ -5,11 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smap_core import figures
+from smap_core.maps import figures
 from smap_core.cli import main
 from smap_core.errors import SmapError
-from smap_core.planner import plan
-from smap_core.smap import SMap, synthetic_map
+from smap_core.maps.planner import plan
+from smap_core.maps.smap import SMap, synthetic_map
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,8 @@ import pytest
 from pin_reference import PinocchioRobot
 
 import smap_core
-from smap_core import SmapError, dynamics, float_kernels
+from smap_core import SmapError
+from smap_core.robot import dynamics, float_kernels
 
 PRESETS = ["spatial6", "planar3"]
 

@@ -1,4 +1,4 @@
-"""Property tests of smap_core.interval: containment f(x) in F(X) against high precision.
+"""Property tests of smap_core.arith.interval: containment f(x) in F(X) against high precision.
 
 Oracle: python-flint ``arb`` balls at 200 bits (rigorous; a comparison counts only when
 arb proves it), cross-checked against mpmath at 60 digits on a subsample.  Each
@@ -9,7 +9,7 @@ cases in the default run (set ``SMAP_CASE_REPORT=path.json`` to write the counts
 ``-m slow`` runs a sweep ten times larger.
 
 Arrays of at least ``interval.COMPILED_MIN_SIZE`` elements run in the compiled kernels
-(``smap_core.interval_kernels``); the tests at the end check them bit for bit against
+(``smap_core.arith.interval_kernels``); the tests at the end check them bit for bit against
 the numpy kernels (edge cases mixed in) and for containment against arb on their own.
 """
 
@@ -30,10 +30,10 @@ from hypothesis import given, settings
 from conftest import write_case_report
 from hypothesis import strategies as st
 
-from smap_core import algebra
-from smap_core import interval as iv
-from smap_core import rounding as rnd
-from smap_core.interval import Interval, matmul
+from smap_core.arith import algebra
+from smap_core.arith import interval as iv
+from smap_core.arith import rounding as rnd
+from smap_core.arith.interval import Interval, matmul
 
 flint.ctx.prec = 200
 arb = flint.arb
@@ -712,7 +712,7 @@ def test_frozen_and_rounding_module_is_the_only_rounder() -> None:
     with pytest.raises(AttributeError):
         X.lo = np.array(2.0)  # type: ignore[misc]
     src = open(iv.__file__).read()
-    assert "nextafter" not in src  # all outward rounding goes through smap_core.rounding
+    assert "nextafter" not in src  # all outward rounding goes through smap_core.arith.rounding
     assert rnd.down is not None
 
 
@@ -770,7 +770,7 @@ def test_large_matmul_matches_unsliced(method: str, sa: tuple[int, ...], sb: tup
 
 
 # ---------------------------------------------------------------------------- compiled kernels (numba)
-from smap_core import interval_kernels as ik  # noqa: E402
+from smap_core.arith import interval_kernels as ik  # noqa: E402
 
 N_COMPILED = 6000  # above COMPILED_MIN_SIZE (4096): these operations run compiled
 

@@ -1,4 +1,4 @@
-"""The recorded interval program (``smap_core.interval_tape``): rigour of each replayed
+"""The recorded interval program (``smap_core.robot.interval_tape``): rigour of each replayed
 operation against mpmath, and agreement with the generic robot code it records."""
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import smap_core
-from smap_core import dynamics, interval_tape
-from smap_core.interval import Interval
+from smap_core.robot import dynamics, interval_tape
+from smap_core.arith.interval import Interval
 
 NAMES = ("M_b", "M_bm", "J_b", "J_m")
 

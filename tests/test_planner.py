@@ -9,8 +9,8 @@ import pytest
 
 from smap_core.cli import main
 from smap_core.errors import SmapError
-from smap_core.planner import det_sign_changes, guaranteed_path, make_cost, plan, plan_manipulability
-from smap_core.smap import SMap, _bisect, synthetic_map
+from smap_core.maps.planner import det_sign_changes, guaranteed_path, make_cost, plan, plan_manipulability
+from smap_core.maps.smap import SMap, _bisect, synthetic_map
 
 
 def check_run(smap: SMap, res, delta: float) -> None:
@@ -155,7 +155,7 @@ def sampled_map(robot, lo0: np.ndarray, hi0: np.ndarray, eps: float) -> SMap:
 
 @pytest.fixture(scope="module")
 def planar3():
-    from smap_core.robot import load_robot
+    from smap_core.robot.robot import load_robot
 
     robot = load_robot("planar3")
     lo0 = np.array([-np.pi / 2, -np.pi / 2, -np.pi / 4])

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import smap_core
-from smap_core.planner import plan, plan_manipulability
+from smap_core.maps.planner import plan, plan_manipulability
 
 
 def _starts(smap, robot, count, seed, delta):

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 import smap_core
-from smap_core import dynamics
-from smap_core.compute import PruneOptions, build_problem, compute_map
-from smap_core.dual import Dual, adjugate, det_and_gradient
-from smap_core.smap import load_map
-from smap_core.pruning import CloudOptions, boxes_containing_points, point_cloud, prune_volume_for_levels
+from smap_core.robot import dynamics
+from smap_core.engine.compute import PruneOptions, build_problem, compute_map
+from smap_core.arith.dual import Dual, adjugate, det_and_gradient
+from smap_core.maps.smap import load_map
+from smap_core.engine.pruning import CloudOptions, boxes_containing_points, point_cloud, prune_volume_for_levels
 
 SCENARIO = dict(scenario="spatial6-small", epsilon=0.05)
 

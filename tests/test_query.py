@@ -1,4 +1,4 @@
-"""Map queries against brute-force references written here, independently of smap_core.query."""
+"""Map queries against brute-force references written here, independently of smap_core.maps.query."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from smap_core.cli import main
 from smap_core.errors import SmapError
-from smap_core.smap import HeldCoordinateWarning, SMap, synthetic_map
+from smap_core.maps.smap import HeldCoordinateWarning, SMap, synthetic_map
 
 
 # ----------------------------------------------------------------------------- references
@@ -243,7 +243,7 @@ def test_paper_segment_test_measures_the_infinite_line() -> None:
 
 
 def test_synthetic_map_queries_agree_with_brute_force() -> None:
-    from smap_core.query import brute_distance, brute_segment
+    from smap_core.maps.query import brute_distance, brute_segment
 
     smap = synthetic_map(4, epsilon=0.13)
     rng = np.random.default_rng(7)

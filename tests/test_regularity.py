@@ -1,4 +1,4 @@
-"""Tests of smap_core.regularity: regularity proofs must never be wrong.
+"""Tests of smap_core.arith.regularity: regularity proofs must never be wrong.
 
 Checks: a matrix declared regular has vertex determinants of one sign (exact rational
 arithmetic where the float determinant is not clearly nonzero) and random members with
@@ -21,8 +21,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smap_core import regularity as reg
-from smap_core.interval import Interval
+from smap_core.arith import regularity as reg
+from smap_core.arith.interval import Interval
 from conftest import write_case_report
 
 flint.ctx.prec = 200
@@ -315,7 +315,7 @@ def test_bad_input() -> None:
 
 
 def test_approximate_inverse_matches_lapack_and_flags_singular_members() -> None:
-    from smap_core.regularity import approximate_inverse
+    from smap_core.arith.regularity import approximate_inverse
 
     rng = np.random.default_rng(11)
     for n in (1, 3, 6):
@@ -333,7 +333,7 @@ def test_approximate_inverse_matches_lapack_and_flags_singular_members() -> None
 
 
 def test_perron_vector_is_positive_and_finite() -> None:
-    from smap_core.regularity import _perron_vector
+    from smap_core.arith.regularity import _perron_vector
 
     rng = np.random.default_rng(12)
     G = np.abs(rng.normal(size=(200, 4, 4))) * rng.choice([0.0, 1e-300, 1.0, 1e300], size=(200, 1, 1))

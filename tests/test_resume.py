@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smap_core.checkpoint import Checkpoint, default_path
-from smap_core.compute import build_problem, compute_map, identity
+from smap_core.engine.checkpoint import Checkpoint, default_path
+from smap_core.engine.compute import build_problem, compute_map, identity
 from smap_core.errors import SmapError
-from smap_core.smap import load_map
+from smap_core.maps.smap import load_map
 
 ARGS = ["spatial6-small", "--epsilon", "0.05"]
 KW = dict(scenario="spatial6-small", epsilon=0.05)
@@ -101,7 +101,7 @@ def test_crashed_worker_is_replaced(tmp_path, monkeypatch, reference):
 
 
 def test_full_disk_keeps_the_previous_checkpoint(tmp_path, monkeypatch, reference):
-    import smap_core.checkpoint as ckmod
+    import smap_core.engine.checkpoint as ckmod
 
     ck = tmp_path / "c.ckpt"
     calls = {"n": 0}

@@ -1,4 +1,4 @@
-"""Tests of smap_core.rounding: directed bounds, library-function margins, error-bounded sums.
+"""Tests of smap_core.arith.rounding: directed bounds, library-function margins, error-bounded sums.
 
 The oracle is python-flint's ``arb`` (rigorous ball arithmetic, 200 bits) and exact
 ``fractions.Fraction`` sums; a comparison counts only when arb proves it.
@@ -16,7 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smap_core import rounding as rnd
+from smap_core.arith import rounding as rnd
 
 flint.ctx.prec = 200
 
@@ -254,7 +254,7 @@ def test_scalar_forms_bit_identical_to_array_forms(compiled: bool, seed: int) ->
 def test_library_margins_cover_compiled_sin_cos(fname: str, seed: int, scale: float) -> None:
     """The sin/cos that numba compiles (the C library via LLVM intrinsics, maybe another
     libm than numpy's), widened by lib_down/lib_up, contain the exact value (arb)."""
-    from smap_core import interval_kernels as ik
+    from smap_core.arith import interval_kernels as ik
 
     rng = np.random.default_rng(seed)
     x = rng.uniform(-1.0, 1.0, 4000) * scale

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smap_core import criteria, search
-from smap_core.compute import compute_map
+from smap_core.engine import criteria, search
+from smap_core.engine.compute import compute_map
 from smap_core.errors import SmapError
-from smap_core.search import SearchProblem, bisect, initial_boxes, search_task
+from smap_core.engine.search import SearchProblem, bisect, initial_boxes, search_task
 
 
 def test_bisect_halves_the_widest_searched_side():

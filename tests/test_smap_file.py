@@ -8,9 +8,9 @@ import h5py
 import numpy as np
 import pytest
 
-import smap_core.smap as smap_module
+import smap_core.maps.smap as smap_module
 from smap_core.errors import SmapError
-from smap_core.smap import SMap, load_map, synthetic_map
+from smap_core.maps.smap import SMap, load_map, synthetic_map
 
 
 def make_map(n: int = 4, **kw) -> SMap:

@@ -12,7 +12,7 @@ import pytest
 from pin_reference import PinocchioRobot
 
 import smap_core
-from smap_core.compute import compute_map
+from smap_core.engine.compute import compute_map
 
 
 def _singular_points(ref: PinocchioRobot, a: np.ndarray, b: np.ndarray, samples: int = 48) -> list[np.ndarray]:

@@ -1,4 +1,4 @@
-"""Taylor models (smap_core.taylor): enclosure against 50-digit mpmath, bounds, API.
+"""Taylor models (smap_core.arith.taylor): enclosure against 50-digit mpmath, bounds, API.
 
 The central property (Makino & Berz 2003): for every box ``[lo, hi]`` and point ``q``
 in it, with ``x = (2q - lo - hi) / (hi - lo)`` the normalized point, the exact value
@@ -16,10 +16,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from smap_core import algebra as alg
+from smap_core.arith import algebra as alg
 from smap_core.errors import SmapError
-from smap_core.interval import Interval
-from smap_core.taylor import TMSpace, TaylorModel, variables
+from smap_core.arith.interval import Interval
+from smap_core.arith.taylor import TMSpace, TaylorModel, variables
 
 MP = mpmath.mp
 MP.dps = 50
@@ -54,7 +54,7 @@ class MPNS:
 
 
 class GenNS:
-    """Generic namespace (TaylorModel, Interval) through smap_core.algebra."""
+    """Generic namespace (TaylorModel, Interval) through smap_core.arith.algebra."""
 
     sin = staticmethod(alg.sin)
     cos = staticmethod(alg.cos)
@@ -589,8 +589,8 @@ def _assert_bounds_sums(sp, D, norm, c):
 @pytest.mark.parametrize("n,k", [(0, 1), (2, 1), (0, 2), (1, 2), (5, 2)])
 def test_low_order_product_kernels_match_pair_kernel(n, k):
     """Explicit order <= 2 products (numpy and fused) = the pair kernel; raw sums bound |c|."""
-    from smap_core import taylor_space as tsp
-    from smap_core.taylor import _lift
+    from smap_core.arith import taylor_space as tsp
+    from smap_core.arith.taylor import _lift
 
     sp = TMSpace(n, k)
     rng = np.random.default_rng(10 * n + k)
@@ -618,7 +618,7 @@ def test_ub_expr_bounds_exact_expressions():
     """ub_expr: sums of products of nonnegative floats, subnormal and huge values included."""
     from fractions import Fraction
 
-    from smap_core.taylor_space import ub_expr
+    from smap_core.arith.taylor_space import ub_expr
 
     rng = np.random.default_rng(3)
     for scale in (1.0, 1e-300, 1e-320, 1e300):
@@ -636,7 +636,7 @@ def test_ub_expr_bounds_exact_expressions():
 @pytest.mark.parametrize("fused", [True, False])
 def test_numpy_and_fused_paths_agree_and_enclose(fused, monkeypatch):
     """The numba kernels and the numpy fallback: same coefficients, both enclose (order 1, 2)."""
-    from smap_core import taylor_space as tsp
+    from smap_core.arith import taylor_space as tsp
 
     rng = np.random.default_rng(7)
     for k in (1, 2):
@@ -655,7 +655,7 @@ def test_numpy_and_fused_paths_agree_and_enclose(fused, monkeypatch):
 
 def test_derived_summaries_bound_the_coefficients():
     """Summaries passed on without a pass (index, swap, negate, float ops, stack) stay upper bounds."""
-    from smap_core.taylor import _summary
+    from smap_core.arith.taylor import _summary
 
     sp = TMSpace(3, 2)
     rng = np.random.default_rng(5)

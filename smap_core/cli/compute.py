@@ -11,7 +11,7 @@ from smap_core.errors import SmapError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from smap_core.criteria import CRITERIA, DEFAULT_CRITERION
+    from smap_core.engine.criteria import CRITERIA, DEFAULT_CRITERION
 
     p = sub.add_parser("compute", help="compute a certified S-Map and write it to an HDF5 file")
     p.add_argument("scenario", nargs="?", help="scenario name (planar3, spatial6, spatial6-fine, spatial6-small) or TOML file")
@@ -47,7 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smap_core.compute import compute_map, default_output
+    from smap_core.engine.compute import compute_map, default_output
 
     out = Path(args.out) if args.out else default_output(args.scenario)
     if not out.parent.is_dir():
@@ -58,8 +58,8 @@ def run(args: argparse.Namespace) -> int:
         raise SmapError(f"--epsilon must be positive, got {args.epsilon}")
     if args.checkpoint_every <= 0:
         raise SmapError(f"--checkpoint-every must be positive seconds, got {args.checkpoint_every}")
-    from smap_core.checkpoint import default_path
-    from smap_core.compute import PruneOptions
+    from smap_core.engine.checkpoint import default_path
+    from smap_core.engine.compute import PruneOptions
 
     ckpt = None if args.no_checkpoint else (Path(args.checkpoint) if args.checkpoint else default_path(out))
     if args.resume and ckpt is None:

@@ -55,7 +55,7 @@ def _slice(text: str, n: int) -> dict[int, float]:
 def _map_n(path: str) -> int:
     import h5py
 
-    from smap_core.smap import load_map
+    from smap_core.maps.smap import load_map
 
     try:
         with h5py.File(path, "r") as f:
@@ -68,7 +68,7 @@ def _map_n(path: str) -> int:
 def _read_slab(path: str, values: dict[int, float], half: float):
     import h5py
 
-    from smap_core.smap import SMap
+    from smap_core.maps.smap import SMap
 
     with h5py.File(path, "r") as f:
         lo, hi = f["search_lower"][()], f["search_upper"][()]
@@ -80,8 +80,8 @@ def _read_slab(path: str, values: dict[int, float], half: float):
 
 
 def run(args: argparse.Namespace) -> int:
-    from smap_core import figures
-    from smap_core.smap import load_map
+    from smap_core.maps import figures
+    from smap_core.maps.smap import load_map
 
     x, y = args.x - 1, args.y - 1
     if args.kind == "fig3":
@@ -103,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         from smap_core.cli.plan import _mask
         from smap_core.cli.query import map_robot
-        from smap_core.planner import det_sign_changes, plan, plan_manipulability
+        from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
 
         if args.q0 is None:
             raise SmapError("fig4 needs --q0")

@@ -18,11 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.target.endswith((".h5", ".hdf5")):
-        from smap_core.smap import load_map
+        from smap_core.maps.smap import load_map
 
         print(load_map(args.target).summary())
         return 0
-    from smap_core.robot import load_robot
+    from smap_core.robot.robot import load_robot
 
     robot = load_robot(args.target)
     q = robot.neutral if args.q is None else robot.check_q(parse_vector(args.q, "--q", robot.n))

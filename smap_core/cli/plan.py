@@ -58,8 +58,8 @@ def _print_run(name: str, smap, res) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from smap_core.cli.query import map_robot
-    from smap_core.planner import det_sign_changes, plan, plan_manipulability
-    from smap_core.smap import load_map
+    from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
+    from smap_core.maps.smap import load_map
 
     if args.out and not args.out.endswith((".csv", ".json")):
         raise SmapError(f"--out must end in .csv or .json, got {args.out!r}")

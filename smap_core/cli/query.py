@@ -23,7 +23,7 @@ def map_robot(smap: Any, name: str | None) -> tuple[Any, str]:
 
     A robot whose digest differs from the map's is a ``SmapError``.
     """
-    from smap_core.robot import load_robot
+    from smap_core.robot.robot import load_robot
 
     target = name or smap.robot
     if not target or target == "synthetic":
@@ -45,7 +45,7 @@ def map_robot(smap: Any, name: str | None) -> tuple[Any, str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smap_core.smap import load_map
+    from smap_core.maps.smap import load_map
 
     smap = load_map(args.map)
     q = parse_vector(args.q, "--q", smap.n)

@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from smap_core.smap import load_map
+    from smap_core.maps.smap import load_map
 
     smap = load_map(args.map)
     a = parse_vector(args.q_from, "--from", smap.n)

@@ -3,7 +3,7 @@
 ``dask_results(problem, tasks, scheduler="tcp://HOST:PORT")`` connects to a running
 scheduler; ``local_workers=N`` starts a ``LocalCluster`` of N single-threaded worker
 processes instead. The problem is scattered once to every worker; each task is one Dask
-task calling ``search_task`` (``smap_core.search``) with an evaluator cached per worker
+task calling ``search_task`` (``smap_core.engine.search``) with an evaluator cached per worker
 process, exactly as the process pool does, so the map is identical box for box. Dask
 retries a task whose worker died (``retries``). See docs/distributed.md for the commands
 that start a scheduler and workers on several machines.
@@ -18,8 +18,8 @@ import pickle
 from collections.abc import Iterable, Iterator
 
 from smap_core.errors import SmapError
-from smap_core.pruning import make_evaluator
-from smap_core.search import SearchProblem, TaskResult, _Evaluator, search_task
+from smap_core.engine.pruning import make_evaluator
+from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, search_task
 
 CONNECT_TIMEOUT_S = 10.0
 """Seconds to wait for a scheduler before failing."""

@@ -2,7 +2,7 @@
 
 Every function returns a Taylor model that encloses the exact result function on the
 box whenever its arguments enclose theirs (Makino & Berz 2003), with the rounding of
-every coefficient computation bounded into the remainder (see ``smap_core.taylor``).
+every coefficient computation bounded into the remainder (see ``smap_core.arith.taylor``).
 
 * :func:`matmul`: batched ``(..., m, k) @ (..., k, n)`` of Taylor models, float arrays
   and Intervals.  Model @ model gathers the monomial pairs of the two coefficient
@@ -38,10 +38,10 @@ from typing import Any, Literal
 
 import numpy as np
 
-from smap_core import rounding as rnd
+from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
-from smap_core.interval import Interval
-from smap_core.taylor import (
+from smap_core.arith.interval import Interval
+from smap_core.arith.taylor import (
     TaylorModel,
     _as_tm,
     _const,
@@ -50,7 +50,7 @@ from smap_core.taylor import (
     _summary,
     _widen,
 )
-from smap_core.taylor_space import (
+from smap_core.arith.taylor_space import (
     _matmul,
     matmul_coeffs,
     product_error,

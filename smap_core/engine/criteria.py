@@ -8,7 +8,7 @@ the box; ``False`` only means the test failed.
 * ``ia`` — paper's criterion 1: interval ``J*`` by eq. (14) (interval ``J_m, J_b, M_b,
   M_bm``, verified enclosure of ``M_b^-1``) and the Rex-Rohn test (eq. 15). The interval
   matrices come from the generic ``dynamics.system_matrices``, recorded once and replayed
-  compiled (``smap_core.interval_tape``).
+  compiled (``smap_core.robot.interval_tape``).
 * ``tm`` — paper's criterion 2: order-3 Taylor model of ``det M_em`` (inverse chain,
   eq. 11, 13, 16); regular when 0 is not in its bound.
 * ``cf`` — ours: a first-order Taylor model (a centered form with a rigorous remainder)
@@ -44,11 +44,11 @@ from typing import Literal
 
 import numpy as np
 
-from smap_core import dynamics, interval_tape
-from smap_core.interval import Interval
-from smap_core.model import ChainModel
-from smap_core.regularity import approximate_inverse, rex_rohn_regular, spectral_radius_upper, verified_inverse
-from smap_core.taylor import TMSpace, variables
+from smap_core.robot import dynamics, interval_tape
+from smap_core.arith.interval import Interval
+from smap_core.robot.model import ChainModel
+from smap_core.arith.regularity import approximate_inverse, rex_rohn_regular, spectral_radius_upper, verified_inverse
+from smap_core.arith.taylor import TMSpace, variables
 
 CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3"]
 

@@ -26,9 +26,9 @@ from typing import Literal
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.urdf import UrdfJoint, UrdfRobot, read_urdf, transform
+from smap_core.robot.urdf import UrdfJoint, UrdfRobot, read_urdf, transform
 
-ASSETS = Path(__file__).resolve().parent.parent / "assets"
+ASSETS = Path(__file__).resolve().parents[2] / "assets"
 PRESETS_DIR = ASSETS / "robots"
 
 Motion = Literal["spatial", "planar-xz"]

@@ -29,7 +29,7 @@ from typing import Any, Literal
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.smap import SMap
+from smap_core.maps.smap import SMap
 
 CostFn = Callable[[np.ndarray], tuple[float, np.ndarray]]
 

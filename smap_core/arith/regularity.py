@@ -22,7 +22,7 @@ so ``C A' = I - (I - C A')`` is nonsingular and hence so is ``A'``.
   available approximately, as a float matrix ``C``; since ``C A' = C Ac + C (A' - Ac)``,
   ``|I - C A'| <= |I - C Ac| + |C| D =: G``, and ``G = |Ac^-1| D`` when ``C = Ac^-1``
   exactly, so the test is eq. (15) made rigorous.  ``G`` is bounded from above with
-  directed rounding (``smap_core.interval`` / ``smap_core.rounding``).
+  directed rounding (``smap_core.arith.interval`` / ``smap_core.arith.rounding``).
 * ``regular_preconditioned(A, C)`` uses ``G = mag(I - C A)`` with ``C A`` enclosed by an
   interval matrix product, for any preconditioner ``C``.
 * ``spectral_radius_upper`` bounds ``rho(G)`` of a nonnegative ``G`` from above by the
@@ -30,7 +30,7 @@ so ``C A' = I - (I - C A')`` is nonsingular and hence so is ``A'``.
   (Horn & Johnson, "Matrix Analysis", Thm. 8.1.26), with ``x`` from a few power
   iterations and the quotient evaluated with upward rounding.
 
-Nothing here rounds by itself: rounding goes through ``smap_core.rounding``.  The
+Nothing here rounds by itself: rounding goes through ``smap_core.arith.rounding``.  The
 error bounds of float matrix products assume classical (not Strassen-type)
 multiplication in any summation order, with or without FMA, as numpy and OpenBLAS do.
 
@@ -50,9 +50,9 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from smap_core import rounding as rnd
+from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
-from smap_core.interval import Interval, matmul
+from smap_core.arith.interval import Interval, matmul
 
 __all__ = [
     "VerifiedInverse",

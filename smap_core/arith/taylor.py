@@ -3,7 +3,7 @@
 A :class:`TaylorModel` ``T = (p, I)`` of shape ``(*shape)`` holds, for every element, a
 polynomial ``p`` of total degree ``<= order`` in ``n`` normalized variables
 ``x in [-1, 1]^n`` (coefficients ``coeffs`` of shape ``(P, *shape)``, monomial axis
-first, monomials listed by :class:`~smap_core.taylor_space.TMSpace`) and a remainder
+first, monomials listed by :class:`~smap_core.arith.taylor_space.TMSpace`) and a remainder
 interval ``I = rem`` of shape ``(*shape)`` (Berz & Hoffstaetter 1998; Makino & Berz
 2003).  A box ``[lo, hi]`` of the search maps to ``q_j = c_j + r_j x_j`` (``c`` the
 midpoint, ``r`` the radius, per box, so a batch of boxes is a batch of coefficient
@@ -26,7 +26,7 @@ The guarantee includes all floating-point rounding:
   use the magnitude bound ``|p| <= sum_t |c_t|`` (the product rule of Makino & Berz 2003);
 * ``sin``, ``cos`` and ``reciprocal`` expand around the constant coefficient with
   rigorous enclosures of the derivative values and a Lagrange remainder;
-* every bound is moved with ``smap_core.rounding`` (``up``/``down``, at least one ulp)
+* every bound is moved with ``smap_core.arith.rounding`` (``up``/``down``, at least one ulp)
   and the library sin/cos of the expansion point are enclosed by ``Interval.sin``/``cos``;
   an error sum of nonnegative terms may instead be evaluated whole in round-to-nearest
   and moved up once by ``taylor_space.ub_expr`` (``(1 - u)^-depth`` plus ``eta`` per
@@ -76,10 +76,10 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smap_core import rounding as rnd
+from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
-from smap_core.interval import Interval
-from smap_core.taylor_space import (
+from smap_core.arith.interval import Interval
+from smap_core.arith.taylor_space import (
     TMSpace,
     add_fused,
     fused_ok,
@@ -181,7 +181,7 @@ class TaylorModel:
     """An array of Taylor models ``p(x) + I`` over ``x in [-1, 1]^nvars``.
 
     ``TaylorModel(coeffs, rem, space)`` validates the shapes; operations use the
-    unchecked ``TaylorModel._make``.  Generic scalar type of ``smap_core.algebra``.
+    unchecked ``TaylorModel._make``.  Generic scalar type of ``smap_core.arith.algebra``.
     """
 
     coeffs: Array
@@ -413,14 +413,14 @@ class TaylorModel:
         return result if result is not None else _const(self.space, np.ones(self.shape), self.shape)
 
     def __matmul__(self, other: Any) -> TaylorModel:
-        from smap_core.taylor_ops import matmul
+        from smap_core.arith.taylor_ops import matmul
 
         if isinstance(other, (TaylorModel, Interval, *_FLOATS)):
             return matmul(self, other)
         return NotImplemented
 
     def __rmatmul__(self, other: Any) -> TaylorModel:
-        from smap_core.taylor_ops import matmul
+        from smap_core.arith.taylor_ops import matmul
 
         if isinstance(other, (Interval, *_FLOATS)):
             return matmul(other, self)
@@ -439,25 +439,25 @@ class TaylorModel:
     # ------------------------------------------------------------- functions
     def sin(self) -> TaylorModel:
         """Enclosure of ``sin`` of the model (see ``taylor_ops.sincos``)."""
-        from smap_core.taylor_ops import sincos
+        from smap_core.arith.taylor_ops import sincos
 
         return sincos(self)[0]
 
     def cos(self) -> TaylorModel:
         """Enclosure of ``cos`` of the model (see ``taylor_ops.sincos``)."""
-        from smap_core.taylor_ops import sincos
+        from smap_core.arith.taylor_ops import sincos
 
         return sincos(self)[1]
 
     def reciprocal(self, *, on_zero: Literal["entire", "raise"] = "entire") -> TaylorModel:
         """Enclosure of ``1 / self`` (see ``taylor_ops.reciprocal``)."""
-        from smap_core.taylor_ops import reciprocal
+        from smap_core.arith.taylor_ops import reciprocal
 
         return reciprocal(self, on_zero=on_zero)
 
     def det(self) -> TaylorModel:
         """Determinant of a square model matrix ``(..., d, d)`` (see ``taylor_ops.det``)."""
-        from smap_core.taylor_ops import det
+        from smap_core.arith.taylor_ops import det
 
         return det(self)
 

@@ -25,7 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.query import BoxIndex, morton_order, warn_without_numba
+from smap_core.maps.query import BoxIndex, morton_order, warn_without_numba
 
 FORMAT = "smap"
 FORMAT_VERSION = 1

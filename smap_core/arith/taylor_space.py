@@ -1,4 +1,4 @@
-"""Monomial spaces and the rigorous kernels under ``smap_core.taylor``.
+"""Monomial spaces and the rigorous kernels under ``smap_core.arith.taylor``.
 
 A :class:`TMSpace` ``(nvars, order)`` lists the monomials ``x^e = x_0^e_0 ... x_{n-1}^e_{n-1}``
 with ``|e| <= order`` in graded order (degree 0, then the ``n`` variables, then degree 2
@@ -15,7 +15,7 @@ the same rounded operations as numpy's, so the same a-priori bounds hold.
 
 The helpers below (and :func:`range_bound`, the body of ``TaylorModel.bound``) return
 *upper bounds of exact real quantities* from float data,
-computed in round-to-nearest and then moved up with :func:`smap_core.rounding.up`
+computed in round-to-nearest and then moved up with :func:`smap_core.arith.rounding.up`
 (the one module that rounds bounds): the proofs are the error bounds of
 Higham, *Accuracy and Stability of Numerical Algorithms*, 2nd ed., eqs. 3.8, 3.13 and
 4.4, as folded into ``rounding.gamma``, ``rounding.sum_gamma`` and
@@ -34,7 +34,7 @@ import scipy.sparse as sps
 from numpy.typing import NDArray
 
 from smap_core.errors import SmapError
-from smap_core.rounding import (
+from smap_core.arith.rounding import (
     ETA,
     add_down,
     add_up,

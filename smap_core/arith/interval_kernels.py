@@ -1,4 +1,4 @@
-"""Compiled (numba) kernels for the elementwise hot operations of ``smap_core.interval``.
+"""Compiled (numba) kernels for the elementwise hot operations of ``smap_core.arith.interval``.
 
 ``Interval`` runs ``+``, ``-``, ``*``, ``/``, ``square``, ``sin`` and ``cos`` through these
 kernels when the operands are large (``interval.COMPILED_MIN_SIZE`` elements or more)
@@ -7,13 +7,13 @@ float64 arrays that are C-contiguous, writeable and all of the result's shape, o
 against a scalar, strided views, read-only arrays, small arrays) takes the numpy path.
 
 Guarantee: each kernel computes *the same floating-point operations* as the numpy kernel
-of ``smap_core.interval`` it replaces (``_add_k``, ``_sub_k``, ``_mul_k``,
+of ``smap_core.arith.interval`` it replaces (``_add_k``, ``_sub_k``, ``_mul_k``,
 ``_mul_point_k``, ``_div_k``, ``_square_k``, ``_trig_k``), in one pass per element instead
 of one pass per operation, so the inclusion proofs of that module apply unchanged:
 
 * outward rounding is ``rounding.down1`` / ``up1`` / ``lib_down1`` / ``lib_up1`` /
   ``div_pi_down1`` / ``div_pi_up1``, the scalar forms of the array functions, compiled
-  here (the formulas live only in ``smap_core.rounding``);
+  here (the formulas live only in ``smap_core.arith.rounding``);
 * ``fastmath=False`` (numba's default, stated explicitly): LLVM may neither reassociate
   nor contract ``a * b + c`` into an FMA (``tests/test_interval.py`` checks the machine
   code for FMA instructions), keeps IEEE NaN/inf semantics and subnormals (no
@@ -56,7 +56,7 @@ Caching: the kernels are compiled on first use and cached on disk (``cache=True`
 first compilation takes several seconds; later, a process's first kernel call costs about
 half a second while numba sets up its code generator, the others milliseconds).
 numba's cache does not notice edits to functions a kernel calls from other modules, so
-``_drop_stale_cache`` flushes the cached kernels whenever ``smap_core/rounding.py``
+``_drop_stale_cache`` flushes the cached kernels whenever ``smap_core/arith/rounding.py``
 changes (the bit-identity tests would also catch a stale kernel).
 """
 
@@ -73,7 +73,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from smap_core import rounding as rnd
+from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
 
 __all__ = ["THREAD_MIN_SIZE", "binary", "get_threads", "library_values", "mul_point", "set_threads", "square", "trig"]
@@ -471,7 +471,7 @@ _LOOPS = (_matmul_ii, _matmul_if, _matmul_fi, _add_vv, _add_vs, _sub_vv, _sub_vs
 
 
 def _drop_stale_cache() -> None:
-    """Drop this module's cached kernels when ``smap_core/rounding.py`` has changed.
+    """Drop this module's cached kernels when ``smap_core/arith/rounding.py`` has changed.
 
     numba keys a cached kernel on its own source file and bytecode, not on the functions
     (``rounding.down1``, ...) and constants it inlines from another module; a kernel

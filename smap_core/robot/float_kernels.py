@@ -20,7 +20,7 @@ configuration and without temporaries, exactly the closed form of
 It is float arithmetic only (no rounding control): nothing certified rests on it. The
 engine uses it to *find* candidate sign changes, which ``criteria.proven_singular`` then
 proves with interval arithmetic. ``tests/test_float_kernels.py`` checks it against the
-generic numpy/interval code of ``smap_core.dynamics`` and against pinocchio.
+generic numpy/interval code of ``smap_core.robot.dynamics`` and against pinocchio.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import numba
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.model import ChainModel
+from smap_core.robot.model import ChainModel
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 

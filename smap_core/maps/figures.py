@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.smap import SMap
+from smap_core.maps.smap import SMap
 
 _STATUS_COLOURS = {0: "#d62728", 1: "#ff7f0e", 2: "#7f0000"}
 _STATUS_LABELS = {0: "undecided at epsilon", 1: "heuristic", 2: "proven singular"}

@@ -2,7 +2,7 @@
 
 Everything here works in the map's *searched subspace*: the coordinates ``i`` with
 ``searched[i]`` True.  Held and unsearched coordinates are projected out by the caller
-(``smap_core.smap.SMap``), see docs/map-format.md.
+(``smap_core.maps.smap.SMap``), see docs/map-format.md.
 
 Index
 -----

@@ -1,7 +1,7 @@
 """Branch and bound (paper Section III-C): split, test, bisect, store, merge.
 
 The search box is bisected ``N`` times along its widest searched side into ``2^N``
-initial boxes. Each box is tested by a criterion (``smap_core.criteria``); a box not
+initial boxes. Each box is tested by a criterion (``smap_core.engine.criteria``); a box not
 proven regular is bisected along its widest searched side, unless that side is at most
 ``epsilon``, in which case it is stored. When every sub-box of a box ends up stored, the
 enclosing box is stored instead (the paper's rule), recursively.
@@ -12,7 +12,7 @@ and the task ranges depend only on the problem (not on the number of workers), s
 map is the same, box for box, for any number of workers or backend.
 
 Statuses of stored boxes: 0 undecided at epsilon, 1 declared singular by a heuristic
-(pruning, ``smap_core.pruning``), 2 proven to contain a singular configuration (a sign
+(pruning, ``smap_core.engine.pruning``), 2 proven to contain a singular configuration (a sign
 change of ``det J*`` with both signs proven, ``criteria.proven_singular``). The float
 pre-pass runs first: a box proven singular needs no certification attempt.
 """
@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from smap_core import criteria as crit
+from smap_core.engine import criteria as crit
 from smap_core.errors import SmapError
 
 UNDECIDED, HEURISTIC, PROVEN = 0, 1, 2
@@ -137,7 +137,7 @@ class _Evaluator:
     """Classifies batches of boxes: regular / stored leaf (status) / to split."""
 
     def __init__(self, problem: SearchProblem):
-        from smap_core.robot import load_robot
+        from smap_core.robot.robot import load_robot
 
         self.problem = problem
         self.robot = load_robot(problem.robot)
@@ -199,7 +199,7 @@ class _Evaluator:
             # Pruning (paper III-D) first: near the sheet, where it matters, samples change sign.
             small = _volume(lo, hi, p.searched) <= p.prune_volume
             if np.any(small):
-                from smap_core.pruning import boxes_containing_points
+                from smap_core.engine.pruning import boxes_containing_points
 
                 heuristic[small] = boxes_containing_points(lo[small], hi[small], p.cloud, p.searched)
                 status[heuristic] = HEURISTIC

@@ -42,12 +42,12 @@ least one spacing therefore gives a rigorous bound.  This module provides:
     error) plus ``LIB_ABS`` absolute (``2^-64`` for sin and cos, which covers an
     argument reduction carried out with as little as 64 bits of pi for the arguments
     ``|x| <= SIN_COS_MAX_ARG = 2^20`` on which smap trusts the library; larger arguments
-    get the trivial range ``[-1, 1]`` in ``smap_core.interval``).  The proof is the
+    get the trivial range ``[-1, 1]`` in ``smap_core.arith.interval``).  The proof is the
     same as for ``down``: the widening exceeds the documented error by more than the
     spacing of the result.  ``tests/test_rounding.py`` checks these margins against
     python-flint ``arb`` balls on the installed numpy (including arguments at and
     next to multiples of pi/2, where the results are tiny), and likewise for the sin and
-    cos that the compiled kernels call (``smap_core.interval_kernels``: numba lowers
+    cos that the compiled kernels call (``smap_core.arith.interval_kernels``: numba lowers
     ``math.sin`` / ``math.cos`` to the C library's functions, without SVML here; on this
     build they return the same bits as ``np.sin`` / ``np.cos``).
 
@@ -71,12 +71,12 @@ least one spacing therefore gives a rigorous bound.  This module provides:
 ``down1``, ``up1``, ``lib_down1``, ``lib_up1``, ``div_pi_down1``, ``div_pi_up1``
     the same formulas for one Python float, operation for operation (so bit-identical to
     the array forms: the same sequence of correctly rounded operations, and NaN mapped the
-    same way).  They are plain Python; ``smap_core.interval_kernels`` compiles them with
+    same way).  They are plain Python; ``smap_core.arith.interval_kernels`` compiles them with
     numba (``fastmath=False``: no reassociation, no FMA contraction, IEEE NaN and
     subnormal semantics), which is how the compiled interval kernels round.
 
-Nothing outside this module moves a bound; ``smap_core.interval`` and
-``smap_core.taylor`` call these functions.
+Nothing outside this module moves a bound; ``smap_core.arith.interval`` and
+``smap_core.arith.taylor`` call these functions.
 """
 
 from __future__ import annotations
@@ -155,7 +155,7 @@ def down_raw(x: Array) -> Array:
     """``down`` for a float64 ndarray, without its own ``np.errstate``.
 
     The caller must hold ``np.errstate(invalid="ignore", over="ignore")`` (``inf - inf``
-    is silenced there, not prevented); ``smap_core.interval`` enters it once per
+    is silenced there, not prevented); ``smap_core.arith.interval`` enters it once per
     operation instead of once per bound.
     """
     if _DOWN_FLAT is not None and x.dtype == np.float64 and x.flags.c_contiguous:

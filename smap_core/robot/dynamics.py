@@ -1,7 +1,7 @@
 """Kinematics and dynamics of the free-floating robot, generic over the scalar type.
 
 Every function takes ``q`` of shape ``(*batch, n)`` as a float array, an ``Interval`` or a
-``TaylorModel`` and uses only ``+ - * @``, indexing and ``smap_core.algebra``; so the
+``TaylorModel`` and uses only ``+ - * @``, indexing and ``smap_core.arith.algebra``; so the
 certified engine evaluates these very functions on boxes. Frames and units follow
 ``docs/conventions.md``: all quantities are expressed in the spacecraft frame ``S``
 (spacecraft at identity); twists are ``(v, w)``.
@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from smap_core import algebra as alg
-from smap_core.model import PLANAR_XZ_INDICES, ChainModel
+from smap_core.arith import algebra as alg
+from smap_core.robot.model import PLANAR_XZ_INDICES, ChainModel
 
 _E = np.zeros((3, 3, 3))
 _E[0, 2, 1], _E[0, 1, 2] = 1.0, -1.0
@@ -373,7 +373,7 @@ def generalized_jacobian(model: ChainModel, q: Any) -> Any:
     Spatial derivation: with the system CoM ``c = h / m`` and ``I_c`` the inertia about
     it, ``M_b nu_b = -[P; L]`` gives ``w_b = -I_c^-1 (L - c x P)`` and
     ``v_b = c x w_b - P / m``; then ``J* = [v_b + w_b x p_e + J_m^v; w_b + z]`` column by
-    column. ``smap_core.float_kernels`` compiles the same closed form for float batches.
+    column. ``smap_core.robot.float_kernels`` compiles the same closed form for float batches.
     Shape: (*batch, m, n).
     """
     if model.motion != "spatial":

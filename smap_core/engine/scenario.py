@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.model import ASSETS
+from smap_core.robot.model import ASSETS
 
 SCENARIOS_DIR = ASSETS / "scenarios"
 
@@ -88,7 +88,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     head, search = data.get("scenario"), data.get("search")
     if not isinstance(head, dict) or not isinstance(search, dict):
         raise SmapError(f"malformed scenario {path}: needs [scenario] and [search] sections")
-    from smap_core.robot import load_robot
+    from smap_core.robot.robot import load_robot
 
     robot_ref = str(head.get("robot", ""))
     if robot_ref.endswith(".toml") and not Path(robot_ref).is_absolute():

@@ -1,16 +1,16 @@
 """``compute_map``: run the branch and bound over a backend and return an ``SMap``.
 
-The work is split into fixed tasks (``smap_core.search``: a contiguous range of initial
+The work is split into fixed tasks (``smap_core.engine.search``: a contiguous range of initial
 boxes each, fixed by the problem, never by the workers). Tasks run in a pool of worker
 processes (``spawn``-safe: each worker loads the robot once) or on a Dask cluster
-(``smap_core.distributed``); their results are put back in task order, so the map is the
+(``smap_core.engine.distributed``); their results are put back in task order, so the map is the
 same for any number of workers and either backend.
 
 Around the search:
 
-* pruning (paper III-D, ``smap_core.pruning``): a point cloud computed once, before the
+* pruning (paper III-D, ``smap_core.engine.pruning``): a point cloud computed once, before the
   tasks, stored in the problem (every worker gets it) and in the map;
-* checkpoints (``smap_core.checkpoint``): finished tasks stream to a folder beside the
+* checkpoints (``smap_core.engine.checkpoint``): finished tasks stream to a folder beside the
   output, a resumed run skips them and ends with the very same map;
 * faults: a crashed worker process breaks the pool; it is replaced and the unfinished
   tasks are submitted again (tasks are idempotent and keyed by index, so nothing is lost
@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.pruning import make_evaluator
-from smap_core.search import SearchProblem, TaskResult, _Evaluator, _volume, search_task
+from smap_core.engine.pruning import make_evaluator
+from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, search_task
 
 _WORKER_EVALUATOR: _Evaluator | None = None
 _FAULT_ENV = "SMAP_FAULT_CRASH_TASK"
@@ -104,7 +104,7 @@ class PruneOptions:
             raise SmapError(f"prune levels must be >= 0, got {self.levels}")
         if self.volume is not None and not (np.isfinite(self.volume) and self.volume > 0):
             raise SmapError(f"prune volume must be a positive number, got {self.volume}")
-        from smap_core.pruning import CloudOptions
+        from smap_core.engine.pruning import CloudOptions
 
         CloudOptions(starts=self.starts, keep=self.keep, iterations=self.iterations, seed=self.seed)  # validates
 
@@ -124,9 +124,9 @@ def build_problem(
     task_size: int | None = None,
 ) -> tuple[SearchProblem, dict]:
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
-    from smap_core.criteria import DEFAULT_CRITERION
-    from smap_core.robot import load_robot
-    from smap_core.scenario import load_scenario
+    from smap_core.engine.criteria import DEFAULT_CRITERION
+    from smap_core.robot.robot import load_robot
+    from smap_core.engine.scenario import load_scenario
 
     if scenario is not None:
         sc = load_scenario(scenario)
@@ -202,8 +202,8 @@ def identity(problem: SearchProblem, frame: dict, scenario: str | None, prune: P
 
 def make_cloud(problem: SearchProblem, prune: PruneOptions) -> tuple[np.ndarray, float, dict]:
     """The pruning cloud and volume threshold of ``problem``; returns (cloud, volume, stats)."""
-    from smap_core.pruning import CloudOptions, point_cloud
-    from smap_core.robot import load_robot
+    from smap_core.engine.pruning import CloudOptions, point_cloud
+    from smap_core.robot.robot import load_robot
 
     opts = CloudOptions(starts=prune.starts, keep=prune.keep, iterations=prune.iterations, seed=prune.seed)
     res = point_cloud(load_robot(problem.robot), problem.lower, problem.upper, opts)
@@ -212,7 +212,7 @@ def make_cloud(problem: SearchProblem, prune: PruneOptions) -> tuple[np.ndarray,
 
 def prune_volume(problem: SearchProblem, prune: PruneOptions) -> float:
     """The volume threshold: explicit, or that of boxes ``prune.levels`` bisections above epsilon."""
-    from smap_core.pruning import prune_volume_for_levels
+    from smap_core.engine.pruning import prune_volume_for_levels
 
     if prune.volume is not None:
         return float(prune.volume)
@@ -270,14 +270,14 @@ def compute_map(
     ident = identity(problem, frame, scenario, prune_opts)
     t0 = time.perf_counter()
     extra: dict[str, Any] = {}
-    from smap_core.checkpoint import Checkpoint
+    from smap_core.engine.checkpoint import Checkpoint
 
     ck = None
     cloud = None
     if checkpoint is not None:
         ck_path = Path(checkpoint)
         if scheduler is not None:
-            from smap_core.distributed import CONNECT_TIMEOUT_S, _probe
+            from smap_core.engine.distributed import CONNECT_TIMEOUT_S, _probe
 
             _probe(scheduler, CONNECT_TIMEOUT_S)  # before anything is written
         if (ck_path / "problem.h5").is_file() and (resume or any(ck_path.glob("part-*.h5"))):
@@ -301,7 +301,7 @@ def compute_map(
     memory = _MemoryStore()
     sink = ck.add if ck is not None else memory.add
     if dask_local is not None or scheduler is not None:
-        from smap_core.distributed import dask_results
+        from smap_core.engine.distributed import dask_results
 
         results = dask_results(problem, tasks, scheduler=scheduler, local_workers=dask_local)
         workers_used = int(dask_local or 0)
@@ -461,7 +461,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
     the second copies the boxes into preallocated arrays, so no more than one segment's
     boxes are held besides the final map.
     """
-    from smap_core.smap import SMap
+    from smap_core.maps.smap import SMap
 
     n = len(problem.lower)
     tasks_rows: dict[int, int] = {}

@@ -12,7 +12,7 @@ Python floats stand for the exact real they hold (a Python ``int`` beyond ``2^53
 widened to the floats around it).
 
 Rounding: every bound computed by a floating-point operation is moved outward by
-``smap_core.rounding`` (``down`` / ``up``: at least one ulp, see that module's proof);
+``smap_core.arith.rounding`` (``down`` / ``up``: at least one ulp, see that module's proof);
 results of the library functions ``np.sin``, ``np.cos``, ``np.exp`` are widened by the
 documented margin ``rounding.lib_down`` / ``lib_up``.  Bounds that are exact (negation,
 ``abs``, selection of existing endpoints, indexing) are not moved.  This module itself
@@ -45,7 +45,7 @@ is bit-identical to a one-shot evaluation, about twice as fast.
 Compiled kernels: ``+``, ``-``, ``*``, ``/``, ``square``, ``sin`` and ``cos`` of operands
 with at least ``COMPILED_MIN_SIZE`` elements (C-contiguous, writeable float64 arrays of
 the result's shape, or scalars), and inf-sup matrix products of at least that many
-scalar products (inner dimension 2 to 16), run in numba kernels (``smap_core.interval_kernels``)
+scalar products (inner dimension 2 to 16), run in numba kernels (``smap_core.arith.interval_kernels``)
 that perform the same floating-point operations as the numpy kernels below in one pass
 per element: bit-identical results (the same rounding proofs), measured 3 to 10 times
 faster for the arithmetic at 1e6 elements and about 1.8 times for sin/cos (whose two
@@ -64,7 +64,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from smap_core import rounding as rnd
+from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
 
 __all__ = [
@@ -582,11 +582,11 @@ def _elementwise(kernel: Any, *args: Any) -> Interval:
 
 
 def _compiled(kernel: Any, args: tuple[Any, ...], shape: tuple[int, ...]) -> tuple[Array, Array] | None:
-    """The compiled counterpart of ``kernel(*args)`` (``smap_core.interval_kernels``), or
+    """The compiled counterpart of ``kernel(*args)`` (``smap_core.arith.interval_kernels``), or
     None where it does not apply (other operand layouts; numba missing)."""
     global COMPILED_MIN_SIZE
     try:
-        from smap_core import interval_kernels as ik
+        from smap_core.arith import interval_kernels as ik
     except ImportError:  # pragma: no cover - numba is a dependency
         COMPILED_MIN_SIZE = None
         return None
@@ -871,7 +871,7 @@ def _matmul_compiled(a: Any, b: Any, a_iv: bool, b_iv: bool) -> Interval | None:
             if x.dtype != np.float64:
                 return None
             ops.append(x)
-    from smap_core import interval_kernels as ik
+    from smap_core.arith import interval_kernels as ik
 
     f = rnd.sum_error_factor(k, rnd.EPS)
     lo, hi = ik.matmul_infsup(ops[0], ops[1], batch, f, k * rnd.ETA)

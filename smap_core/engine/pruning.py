@@ -6,13 +6,13 @@
    so that each start converges to a *nearby* minimum and the cloud covers the whole
    singular set, not just its most attractive parts). Each kept start then descends
    ``m`` by gradient steps (eq. 17) with the exact gradient (forward-mode AD of the float
-   kernel, ``smap_core.dual``) and the Polyak step ``alpha = m / |grad m|^2`` (the
+   kernel, ``smap_core.arith.dual``) and the Polyak step ``alpha = m / |grad m|^2`` (the
    minimum value of ``m`` is 0, so this is Newton's step for ``det J* = 0`` along the
    gradient), halved until ``m`` decreases, projected on the search box; a point stops
    when an iteration no longer improves ``m`` by the relative amount ``rel_tol`` or after
    ``iterations`` steps. The points whose final ``m`` is below ``accept`` times the median
    manipulability of the starts form the cloud ``S_q``.
-2. Use (III-D.2, in ``smap_core.search``): a box whose searched volume is at most
+2. Use (III-D.2, in ``smap_core.engine.search``): a box whose searched volume is at most
    ``prune_volume`` and that contains a cloud point is declared singular (status 1,
    "heuristic") and stored without further bisection or certification.
 
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.search import SearchProblem, _Evaluator
+from smap_core.engine.search import SearchProblem, _Evaluator
 
 _CHUNK = 4096
 
@@ -106,13 +106,13 @@ def _sorted_cloud(cloud: np.ndarray, key: int) -> np.ndarray:
 
 
 def _det(model, q: np.ndarray) -> np.ndarray:
-    from smap_core import float_kernels
+    from smap_core.robot import float_kernels
 
     return float_kernels.det_generalized_jacobian(model, q)
 
 
 def _det_grad(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from smap_core.dual import det_and_gradient
+    from smap_core.arith.dual import det_and_gradient
 
     d, g = np.empty(len(q)), np.empty(q.shape)
     for s in range(0, len(q), _CHUNK):

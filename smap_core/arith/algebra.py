@@ -1,16 +1,16 @@
 """Scalar-type dispatch: one robot code path for floats, intervals and Taylor models.
 
-The robot kinematics and dynamics (``smap_core.dynamics``) are written once, with
+The robot kinematics and dynamics (``smap_core.robot.dynamics``) are written once, with
 only ``+``, ``-``, ``*``, ``@``, unary minus, indexing (``x[..., i]``, ``x[..., None]``)
 and the functions below.  Each function dispatches on the argument's type:
 
 * ``numpy.ndarray`` / Python floats: numpy;
-* ``smap_core.interval.Interval`` and ``smap_core.taylor.TaylorModel``: the type's
+* ``smap_core.arith.interval.Interval`` and ``smap_core.arith.taylor.TaylorModel``: the type's
   own methods (``x.sin()``, ``x.cos()``, ``x.swapaxes(a, b)``) and its classmethods
   ``_stack(items, axis)`` / ``_concatenate(items, axis)``, which accept a mix of
   the type itself and plain float arrays (promoted to exact constants).
 
-Nothing here rounds; rounding lives in ``smap_core.rounding``.
+Nothing here rounds; rounding lives in ``smap_core.arith.rounding``.
 """
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.search import TaskResult
+from smap_core.engine.search import TaskResult
 
 FORMAT = "smap-checkpoint"
 FORMAT_VERSION = 1

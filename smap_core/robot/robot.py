@@ -1,7 +1,7 @@
 """``Robot``: the public face of a free-floating robot model (``load_robot``).
 
 Public methods validate their input (shape ``(*batch, n)``, finite values) and call the
-generic kernels of ``smap_core.dynamics``; the certified engine calls those kernels
+generic kernels of ``smap_core.robot.dynamics``; the certified engine calls those kernels
 directly on intervals and Taylor models.
 """
 
@@ -13,9 +13,9 @@ from typing import Any
 
 import numpy as np
 
-from smap_core import dynamics, float_kernels
+from smap_core.robot import dynamics, float_kernels
 from smap_core.errors import SmapError
-from smap_core.model import ChainModel, build_model
+from smap_core.robot.model import ChainModel, build_model
 
 
 _CHUNK = 4096
@@ -110,7 +110,7 @@ class Robot:
     def generalized_jacobian(self, q: Any, *, method: str = "eq8") -> np.ndarray:
         """J* by eq. 8 (default), eq. 11 (``method="eq11"``), or eq. 8 on the generic numpy code.
 
-        ``"eq8"`` runs the compiled float kernel (``smap_core.float_kernels``);
+        ``"eq8"`` runs the compiled float kernel (``smap_core.robot.float_kernels``);
         ``"generic"`` the scalar-generic ``dynamics.generalized_jacobian`` that the certified
         criteria evaluate on boxes; ``"eq11"`` the inverse chain. Shape: (*batch, m, n).
         """

@@ -5,7 +5,7 @@
 like the monomial axis of a Taylor model). It implements the generic scalar contract of
 docs/conventions.md (``+ - *``, unary ``-``, ``@``, indexing of the value axes, ``sin``,
 ``cos``, ``swapaxes``, ``_stack``, ``_concatenate``), so the generic dynamics
-(``smap_core.dynamics``) run on it unchanged and return exact derivatives (exact up to
+(``smap_core.robot.dynamics``) run on it unchanged and return exact derivatives (exact up to
 float rounding: no truncation error, unlike finite differences).
 
 ``det_and_gradient`` composes ``J* = J_m - J_b M_b^-1 M_bm`` (eq. 8) and its derivative
@@ -168,7 +168,7 @@ def det_and_gradient(model: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     composed in floats with its derivative ``dJ* = dJ_m - dJ_b X - J_b M_b^-1 (dM_bm - dM_b X)``,
     ``X = M_b^-1 M_bm``; then ``d det J* = tr(adj(J*) dJ*)``.
     """
-    from smap_core import dynamics
+    from smap_core.robot import dynamics
 
     sm = dynamics.system_matrices(model, Dual.variables(q))
     Mb, Mbm, Jb, Jm = sm.M_b, sm.M_bm, sm.J_b, sm.J_m

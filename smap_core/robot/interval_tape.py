@@ -24,8 +24,8 @@ from typing import Any
 import numba
 import numpy as np
 
-from smap_core import interval_kernels as ik
-from smap_core.interval import Interval
+from smap_core.arith import interval_kernels as ik
+from smap_core.arith.interval import Interval
 
 Array = np.ndarray
 
@@ -363,7 +363,7 @@ _PROGRAMS: dict[int, tuple[Any, Program]] = {}
 
 def system_matrices(model: Any, Q: Interval) -> Any:
     """``dynamics.system_matrices(model, Q)`` for interval boxes ``Q (B, n)``, replayed."""
-    from smap_core import dynamics
+    from smap_core.robot import dynamics
 
     entry = _PROGRAMS.get(id(model))
     if entry is None:
