@@ -15,7 +15,7 @@ of one pass per operation, so the inclusion proofs of that module apply unchange
   ``div_pi_down1`` / ``div_pi_up1``, the scalar forms of the array functions, compiled
   here (the formulas live only in ``smap_core.arith.rounding``);
 * ``fastmath=False`` (numba's default, stated explicitly): LLVM may neither reassociate
-  nor contract ``a * b + c`` into an FMA (``tests/test_interval.py`` checks the machine
+  nor contract ``a * b + c`` into an FMA (``tests/arith/test_interval.py`` checks the machine
   code for FMA instructions), keeps IEEE NaN/inf semantics and subnormals (no
   flush-to-zero), and runs in the default round-to-nearest mode;
 * ``error_model="numpy"``: a division by zero gives IEEE inf/NaN as in numpy instead of
@@ -31,7 +31,7 @@ of one pass per operation, so the inclusion proofs of that module apply unchange
   SVML-patched LLVM; numba's SVML use is off here): the same glibc functions numpy's
   ``np.sin`` / ``np.cos`` call for float64 on this build.  Either way the library margin
   ``rounding.LIB_REL`` / ``LIB_ABS_TRIG`` covers the documented error (<= 1 ulp glibc,
-  <= 4 ulp SVML), and ``tests/test_rounding.py`` checks the compiled functions against
+  <= 4 ulp SVML), and ``tests/arith/test_rounding.py`` checks the compiled functions against
   python-flint ``arb`` like the numpy ones.  Where the interval is wider than 7 (so it
   holds a maximum and a minimum), or has an argument beyond ``SIN_COS_MAX_ARG``, no
   library call is made: the numpy kernel's result there is exactly ``[-1, 1]`` whatever
@@ -40,7 +40,7 @@ of one pass per operation, so the inclusion proofs of that module apply unchange
 
 Because every step is the same correctly rounded operation on the same operands, the
 results are bit-identical to the numpy path (for sin/cos: wherever numba's and numpy's
-library return the same values, as they do here); ``tests/test_interval.py`` checks
+library return the same values, as they do here); ``tests/arith/test_interval.py`` checks
 this on large random arrays of every magnitude regime (subnormals, overflow, infinite
 bounds, ``0 * inf``), and containment against ``arb`` independently.  The results' ``lo``
 and ``hi`` are the two rows of one ``(2, n)`` block (fewer page faults, see ``_run``), so

@@ -44,7 +44,7 @@ least one spacing therefore gives a rigorous bound.  This module provides:
     ``|x| <= SIN_COS_MAX_ARG = 2^20`` on which smap trusts the library; larger arguments
     get the trivial range ``[-1, 1]`` in ``smap_core.arith.interval``).  The proof is the
     same as for ``down``: the widening exceeds the documented error by more than the
-    spacing of the result.  ``tests/test_rounding.py`` checks these margins against
+    spacing of the result.  ``tests/arith/test_rounding.py`` checks these margins against
     python-flint ``arb`` balls on the installed numpy (including arguments at and
     next to multiples of pi/2, where the results are tiny), and likewise for the sin and
     cos that the compiled kernels call (``smap_core.arith.interval_kernels``: numba lowers

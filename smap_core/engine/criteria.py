@@ -153,7 +153,7 @@ DEFAULT_CRITERION = "pa2"
 SKIP_PREPASS = frozenset({"ia"})
 """Criteria the search runs without the float sign-change pre-pass. The pre-pass only
 spares the criterion boxes it could never prove (a sign change means a singularity), so
-the map is the same with or without it (``tests/test_search.py``); it pays where the
+the map is the same with or without it (``tests/engine/test_search.py``); it pays where the
 criterion is expensive and fails mostly at the sheet (``pa*``, ``pj*``, ``tm``, ``cf``),
 not for ``ia``, which is cheap and fails mostly away from it (planar3, one task: 10.7 s
 CPU with the pre-pass, 7.5 s without, the same boxes). The statuses of the stored boxes

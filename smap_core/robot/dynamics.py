@@ -244,7 +244,7 @@ def planar_system_matrices(model: ChainModel, q: Any, kin: ChainKinematics | Non
     row y is needed (``I_yy`` for ``M_b``, row y times ``z_j`` for ``L_y``), of the momenta
     ``P_x, P_z, L_y``, of the end-effector twist ``v_x, v_z, w_y``. Nothing assumes the
     model to be exactly planar: it is the restriction, in about half the operations
-    (``tests/test_dynamics.py`` checks it against the spatial formulas). With
+    (``tests/robot/test_dynamics.py`` checks it against the spatial formulas). With
     ``p = p_ee``, ``h`` the first moment and ``m`` the total mass::
 
         M_b = [[m, 0, h_z], [0, m, -h_x], [h_z, -h_x, I_yy]]

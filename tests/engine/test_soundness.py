@@ -90,7 +90,7 @@ def test_proven_singular_boxes_contain_a_sign_change(which, request):
         assert signs >= {1.0, -1.0}, f"box {i} has no sign change of det J* on {len(samples)} samples"
 
 
-DATA = __import__("pathlib").Path(__file__).resolve().parent.parent / "data"
+DATA = __import__("pathlib").Path(__file__).resolve().parents[2] / "data"
 
 
 @pytest.mark.parametrize("name, segments", [("planar3", 60), ("spatial6", 40)])
