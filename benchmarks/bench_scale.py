@@ -126,9 +126,9 @@ def profile_summary(problem, tasks, top: int = 18) -> str:
     st = pstats.Stats(prof)
     total = sum(v[2] for v in st.stats.values())  # sum of tottime
     groups = {
-        "criterion pa (Taylor models of A)": ("criteria.py", "pa"),
-        "pre-pass sign change (float det J* at 11 points)": ("criteria.py", "sign_change_candidates"),
-        "proven_singular (interval det sign at 2 points)": ("criteria.py", "proven_singular"),
+        "criterion pa (Taylor models of A)": ("certificates.py", "pa"),
+        "pre-pass sign change (float det J* at 11 points)": ("probes.py", "sign_change_candidates"),
+        "proven_singular (interval det sign at 2 points)": ("probes.py", "proven_singular"),
         "search_task (bisect, merge, bookkeeping)": ("search.py", "search_task"),
         "pruning containment": ("pruning.py", "boxes_containing_points"),
     }

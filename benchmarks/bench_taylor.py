@@ -5,7 +5,7 @@ operation the batch, the minimum CPU time (``time.process_time``, robust on a sh
 machine) over repeats and the throughput in Taylor models (results) per second.  All
 operations include the rigorous remainder.  The ``pa`` block is the hot path of the
 default criterion: order 2, ``(1024, 3, 3)`` models in 5 variables (the spatial robot),
-then ``criteria.pa`` itself on 1024 boxes of ``spatial6`` and ``planar3`` (``--pa`` runs
+then ``certificates.pa`` itself on 1024 boxes of ``spatial6`` and ``planar3`` (``--pa`` runs
 only that block).
 """
 
@@ -43,7 +43,7 @@ def _fresh(x: TaylorModel) -> TaylorModel:
 
 def _pa_rows(reps: int, rng: np.random.Generator) -> list[tuple[str, str, float, float]]:
     import smap_core
-    from smap_core.engine import criteria
+    from smap_core.engine import certificates
 
     rows = []
     sp = TMSpace(5, 2)
@@ -68,8 +68,8 @@ def _pa_rows(reps: int, rng: np.random.Generator) -> list[tuple[str, str, float,
         lo, hi = c - 0.01, c + 0.01
         if r.task_dim == 6:
             lo[:, -1] = hi[:, -1] = 0.0  # the last joint is held
-        t = _time(lambda: criteria.pa(r.model, lo, hi, order=2), reps)
-        rows.append((f"criteria.pa order 2, {robot}", "1024", t, 1024 / t))
+        t = _time(lambda: certificates.pa(r.model, lo, hi, order=2), reps)
+        rows.append((f"certificates.pa order 2, {robot}", "1024", t, 1024 / t))
     return rows
 
 

@@ -6,8 +6,7 @@ The package re-exports the public names; each concept lives in its own module
 
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
+from smap_core._version import __version__
 from smap_core.engine.compute import compute_map
 from smap_core.errors import SmapError
 from smap_core.maps.planner import PlanResult, guaranteed_path, plan, plan_manipulability

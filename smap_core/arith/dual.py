@@ -8,10 +8,9 @@ docs/conventions.md (``+ - *``, unary ``-``, ``@``, indexing of the value axes, 
 (``smap_core.robot.dynamics``) run on it unchanged and return exact derivatives (exact up to
 float rounding: no truncation error, unlike finite differences).
 
-``det_and_gradient`` composes ``J* = J_m - J_b M_b^-1 M_bm`` (eq. 8) and its derivative
-from the dual system matrices, and ``d det J* = tr(adj(J*) dJ*)`` (Jacobi's formula with
-the adjugate, which stays accurate at and near singular configurations, unlike
-``det(J) tr(J^-1 dJ)``).
+``smap_core.robot.det_gradient`` uses it for ``det J*`` and its gradient; ``adjugate`` here
+is the matrix part of Jacobi's formula ``d det J = tr(adj(J) dJ)``, accurate at and near
+singular matrices, unlike ``det(J) tr(J^-1 dJ)``.
 """
 
 from __future__ import annotations
@@ -159,25 +158,3 @@ def adjugate(A: np.ndarray) -> np.ndarray:
     others = np.stack([np.prod(np.delete(S, i, axis=-1), axis=-1) for i in range(d)], axis=-1)
     sign = np.linalg.det(U) * np.linalg.det(Vt)
     return sign[..., None, None] * (np.swapaxes(Vt, -1, -2) * others[..., None, :]) @ np.swapaxes(U, -1, -2)
-
-
-def det_and_gradient(model: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``det J*(q)`` and its exact gradient ``d det J* / dq``. Shapes: (B,), (B, n).
-
-    ``q`` has shape ``(B, n)``. The system matrices (eq. 3-5) run on dual numbers; eq. 8 is
-    composed in floats with its derivative ``dJ* = dJ_m - dJ_b X - J_b M_b^-1 (dM_bm - dM_b X)``,
-    ``X = M_b^-1 M_bm``; then ``d det J* = tr(adj(J*) dJ*)``.
-    """
-    from smap_core.robot import dynamics
-
-    sm = dynamics.system_matrices(model, Dual.variables(q))
-    Mb, Mbm, Jb, Jm = sm.M_b, sm.M_bm, sm.J_b, sm.J_m
-    X = np.linalg.solve(Mb.val, Mbm.val)
-    J = Jm.val - Jb.val @ X
-    # (K, B, ., .): derivative of X along each seed direction
-    dX = np.linalg.solve(Mb.val[None], Mbm.tan - Mb.tan @ X[None])
-    dJ = Jm.tan - Jb.tan @ X[None] - Jb.val[None] @ dX
-    adj = adjugate(J)
-    det = np.linalg.det(J)
-    grad = np.einsum("bij,kbji->bk", adj, dJ)
-    return det, grad

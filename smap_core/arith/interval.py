@@ -65,6 +65,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from smap_core.arith import rounding as rnd
+from smap_core.arith.interval_endpoints import (
+    _add_k,
+    _corner_products,
+    _div_k,
+    _matmul_compiled_k,
+    _matmul_midrad_k,
+    _mul_k,
+    _mul_point_k,
+    _pow_nonneg,
+    _square_k,
+    _sub_k,
+    _trig_k,
+)
 from smap_core.errors import SmapError
 
 __all__ = [
@@ -607,123 +620,12 @@ def _compiled(kernel: Any, args: tuple[Any, ...], shape: tuple[int, ...]) -> tup
     return None
 
 
-def _add_k(alo: Array, ahi: Array, blo: Array, bhi: Array) -> tuple[Array, Array]:
-    """``[alo, ahi] + [blo, bhi]``."""
-    return rnd.down_raw(np.asarray(alo + blo)), rnd.up_raw(np.asarray(ahi + bhi))
-
-
-def _sub_k(alo: Array, ahi: Array, blo: Array, bhi: Array) -> tuple[Array, Array]:
-    """``[alo, ahi] - [blo, bhi] = [down(alo - bhi), up(ahi - blo)]`` (IEEE ``a - b`` is
-    ``a + (-b)`` exactly, so this equals ``_add_k`` of the negated, swapped bounds)."""
-    return rnd.down_raw(np.asarray(alo - bhi)), rnd.up_raw(np.asarray(ahi - blo))
-
-
-def _square_k(lo: Array, hi: Array) -> tuple[Array, Array]:
-    """``[mig^2, mag^2]`` rounded outward (``mig`` is 0 where ``0`` is in the interval)."""
-    alo = np.abs(lo)
-    ahi = np.abs(hi)
-    mig = np.where((lo <= 0.0) & (hi >= 0.0), 0.0, np.minimum(alo, ahi))
-    mag = np.maximum(alo, ahi)
-    return np.maximum(rnd.down_raw(np.asarray(mig * mig)), 0.0), rnd.up_raw(np.asarray(mag * mag))
-
-
-def _mul_k(alo: Array, ahi: Array, blo: Array, bhi: Array) -> tuple[Array, Array]:
-    """Hull of the four endpoint products, rounded outward (Moore 1966)."""
-    p1 = np.asarray(alo * blo)
-    p2 = alo * bhi
-    p3 = ahi * blo
-    p4 = ahi * bhi
-    lo = np.asarray(np.fmin(p1, p2))
-    np.fmin(lo, p3, out=lo)
-    np.fmin(lo, p4, out=lo)
-    hi = np.fmax(p1, p2, out=p1)
-    np.fmax(hi, p3, out=hi)
-    np.fmax(hi, p4, out=hi)
-    return rnd.down_raw(lo), rnd.up_raw(hi)
-
-
-def _mul_point_k(alo: Array, ahi: Array, c: Array) -> tuple[Array, Array]:
-    """``[alo, ahi] * c`` for exact reals ``c``."""
-    p1 = np.asarray(alo * c)
-    p2 = ahi * c
-    lo = np.asarray(np.fmin(p1, p2))
-    hi = np.fmax(p1, p2, out=p1)
-    return rnd.down_raw(lo), rnd.up_raw(hi)
-
-
 def _mul(alo: Array, ahi: Array, blo: Array, bhi: Array) -> Interval:
     return _elementwise(_mul_k, alo, ahi, blo, bhi)
 
 
 def _mul_point(alo: Array, ahi: Array, c: Array) -> Interval:
     return _elementwise(_mul_point_k, alo, ahi, c)
-
-
-def _div_k(alo: Array, ahi: Array, blo: Array, bhi: Array) -> tuple[Array, Array]:
-    """Hull of the four endpoint quotients, rounded outward; entire where 0 is in the divisor."""
-    q1 = alo / blo
-    q2 = alo / bhi
-    q3 = ahi / blo
-    q4 = ahi / bhi
-    lo = rnd.down_raw(np.asarray(np.fmin(np.fmin(q1, q2), np.fmin(q3, q4))))
-    hi = rnd.up_raw(np.asarray(np.fmax(np.fmax(q1, q2), np.fmax(q3, q4))))
-    zero = (blo <= 0.0) & (bhi >= 0.0)
-    if zero.any():
-        # 0 in the divisor: the quotient set is unbounded (or undefined) -> entire line
-        lo = np.where(zero, -np.inf, lo)
-        hi = np.where(zero, np.inf, hi)
-    return lo, hi
-
-
-def _pow_nonneg(x: Array, n: int, rounder: Any) -> Array:
-    """``x^n`` for ``x >= 0``, rounded with ``rounder`` after each product (monotone)."""
-    result: Array | None = None
-    base = x
-    while True:
-        if n & 1:
-            result = base if result is None else rounder(result * base)
-        n >>= 1
-        if not n:
-            break
-        base = rounder(base * base)
-    assert result is not None
-    if rounder is rnd.down:
-        return np.maximum(result, 0.0)
-    return result
-
-
-def _trig_k(lo: Array, hi: Array, shift: float) -> tuple[Array, Array]:
-    """Range of ``cos(x - shift * pi)`` over ``[lo, hi]``: cos for shift 0, sin for 0.5."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        # rigorous L <= lo/pi - shift and H >= hi/pi - shift: critical points j pi + shift pi
-        L = rnd.div_pi_down(lo, shift)
-        H = rnd.div_pi_up(hi, shift)
-        jlo = np.ceil(L)
-        jhi = np.floor(H)
-        half = jlo * 0.5
-        jlo_even = np.floor(half) == half
-        has_two = jhi > jlo
-        has_one = jhi >= jlo
-        has_max = has_one & (has_two | jlo_even)  # an even j: a maximum (value 1)
-        has_min = has_one & (has_two | ~jlo_even)  # an odd j: a minimum (value -1)
-        if shift:
-            f_lo = np.sin(lo)
-            f_hi = np.sin(hi)
-        else:
-            f_lo = np.cos(lo)
-            f_hi = np.cos(hi)
-        rlo = rnd.lib_down(np.minimum(f_lo, f_hi))
-        rhi = rnd.lib_up(np.maximum(f_lo, f_hi))
-    # a critical point inside: the bound is +-1 (arithmetic blend instead of np.where,
-    # which is slow on random masks; the clamp to [-1, 1] is exact)
-    rlo = np.maximum(rlo - 4.0 * has_min, -1.0)
-    rhi = np.minimum(rhi + 4.0 * has_max, 1.0)
-    if lo.size and max(-np.min(lo), np.max(hi)) > rnd.SIN_COS_MAX_ARG:
-        # beyond SIN_COS_MAX_ARG (and at infinite bounds) the library is not trusted
-        big = np.maximum(np.abs(lo), np.abs(hi)) > rnd.SIN_COS_MAX_ARG
-        rlo = np.where(big, -1.0, rlo)
-        rhi = np.where(big, 1.0, rhi)
-    return rlo, rhi
 
 
 def _as_matrix_operands(a: Any, b: Any) -> tuple[Any, Any, bool, bool]:
@@ -807,26 +709,6 @@ def _matmul_chunked(fn: Any, a: Any, b: Any, sa: tuple[int, ...], sb: tuple[int,
     return Interval._make(lo.reshape(*batch, m, n), hi.reshape(*batch, m, n))
 
 
-def _corner_products(alo: Array, ahi: Array, blo: Array, bhi: Array | None) -> tuple[Array, Array]:
-    """Min and max of the nearest-rounded endpoint products (not yet rounded outward)."""
-    with np.errstate(invalid="ignore", over="ignore"):
-        if bhi is None:  # exact real factor
-            p1 = alo * blo
-            p2 = ahi * blo
-            return np.fmin(p1, p2), np.fmax(p1, p2, out=p1)
-        p1 = alo * blo
-        p2 = alo * bhi
-        p3 = ahi * blo
-        p4 = ahi * bhi
-        lo = np.fmin(p1, p2)
-        np.fmin(lo, p3, out=lo)
-        np.fmin(lo, p4, out=lo)
-        hi = np.fmax(p1, p2, out=p1)
-        np.fmax(hi, p3, out=hi)
-        np.fmax(hi, p4, out=hi)
-    return lo, hi
-
-
 def _matmul_infsup(a: Any, b: Any) -> Interval:
     """Sum over k of the elementwise interval products; the products' own rounding error
     (``<= 2^-52 |fl(p)| + 2^-1074`` each, monotone in the corner, so it holds for the
@@ -851,54 +733,19 @@ def _matmul_infsup(a: Any, b: Any) -> Interval:
 
 
 def _matmul_compiled(a: Any, b: Any, a_iv: bool, b_iv: bool) -> Interval | None:
-    """``_matmul_infsup`` by the compiled kernels (``interval_kernels.matmul_infsup``): the
-    same products, min/max, left-to-right sums and error terms, bit for bit; None where
-    they do not apply (numba off, a small product, an inner dimension beyond the slice
-    sums of ``rounding._sums``, or float operands that are not exact float64)."""
-    sa = a.shape if a_iv else np.shape(a)
-    sb = b.shape if b_iv else np.shape(b)
-    k = sa[-1]
-    batch = tuple(np.broadcast_shapes(sa[:-2], sb[:-2]))
-    work = math.prod(batch) * sa[-2] * k * sb[-1]
-    if COMPILED_MIN_SIZE is None or work < COMPILED_MIN_SIZE or not 2 <= k <= 16:
+    """``_matmul_infsup`` by the compiled kernels, bit for bit, or None where they do not
+    apply (see ``interval_endpoints._matmul_compiled_k``)."""
+    if COMPILED_MIN_SIZE is None:
         return None
-    ops = []
-    for x, is_iv in ((a, a_iv), (b, b_iv)):
-        if is_iv:
-            ops.append((x.lo, x.hi))
-        else:
-            x = np.asarray(x)
-            if x.dtype != np.float64:
-                return None
-            ops.append(x)
-    from smap_core.arith import interval_kernels as ik
-
-    f = rnd.sum_error_factor(k, rnd.EPS)
-    lo, hi = ik.matmul_infsup(ops[0], ops[1], batch, f, k * rnd.ETA)
-    return Interval._make(lo, hi)
+    r = _matmul_compiled_k((a.lo, a.hi) if a_iv else a, (b.lo, b.hi) if b_iv else b, COMPILED_MIN_SIZE)
+    return None if r is None else Interval._make(*r)
 
 
 def _matmul_midrad(a: Any, b: Any) -> Interval:
     """Rump's midpoint-radius product with the a-priori error bound (see ``matmul``)."""
     A = Interval._coerce(a)
     B = Interval._coerce(b)
-    k = A.shape[-1]
-    g = rnd.matmul_gamma(k)
-    am, ar = A.midrad()
-    bm, br = B.midrad()
-    abs_am = np.abs(am)
-    abs_bm = np.abs(bm)
-    with np.errstate(invalid="ignore", over="ignore"):
-        cm = am @ bm
-        # |Am| (g |Bm| + Br) + Ar (|Bm| + Br): exact value <= these rounded-up operands
-        r1 = abs_am @ rnd.up(rnd.up(g * abs_bm) + br)
-        r2 = ar @ rnd.up(abs_bm + br)
-        r = rnd.up(r1 + r2)
-        r = rnd.up(r * (1.0 + 2.0 * g))  # fl(X @ Y) of nonnegatives underestimates by <= 1 - gamma_k
-        r = rnd.up(r + 3.0 * k * rnd.ETA)  # underflowed products in the three real products
-        lo = rnd.down(cm - r)
-        hi = rnd.up(cm + r)
-    return Interval._make(lo, hi)
+    return Interval._make(*_matmul_midrad_k(*A.midrad(), *B.midrad()))
 
 
 # --------------------------------------------------------------------- module-level functions

@@ -78,9 +78,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
+from smap_core.arith import taylor_ops
 from smap_core.arith.interval import Interval
 from smap_core.arith.taylor_space import (
     TMSpace,
+    _lift,
+    _summary,
+    _widen,
     add_fused,
     fused_ok,
     mul_coeffs,
@@ -109,39 +113,9 @@ _ETA = rnd.ETA
 _FLOATS = (np.ndarray, np.generic, float, int)
 
 
-def _lift(c: Array, nd: int) -> Array:
-    """``c`` of shape ``(P, *s)`` with unit axes inserted after the monomial axis so that
-    it has ``nd`` value axes (numpy broadcasting aligns the value axes from the right)."""
-    extra = nd - (c.ndim - 1)
-    if extra <= 0:
-        return c
-    return c.reshape((c.shape[0],) + (1,) * extra + c.shape[1:])
-
-
-def _widen(lo: Array, hi: Array, e: Array) -> tuple[Array, Array]:
-    """``[lo - e, hi + e]`` rounded outward (``e >= 0``)."""
-    return rnd.sub_down(lo, e), rnd.add_up(hi, e)
-
-
 _U1 = float(rnd.up(_U * (1.0 + 2.0 * _U)))  # >= u (1 + u)
 """``|fl(y) - y| <= u |fl(y)|`` and ``|fl(y)| <= (1 + u)|y|``: a product ``fl(a_t s)`` errs by at
 most ``U1 |a_t s|`` (plus ``eta`` where it underflows)."""
-
-
-def _summary(t: TaylorModel) -> tuple[Array, Array]:
-    """Degree sums and norm of ``t`` (upper bounds, ``taylor_space.summary``), memoized on ``t``.
-
-    An operation that can bound the summary of its result from those of its operands
-    without a pass over the coefficients leaves a function under ``"summary_fn"``
-    (evaluated here on first use; see :func:`_derive_summary`).
-    """
-    memo = t._memo
-    got = memo.get("summary")
-    if got is None:
-        fn = memo.pop("summary_fn", None)
-        got = fn() if fn is not None else summary(t.space, t.coeffs)
-        memo["summary"] = got
-    return got
 
 
 def _has_summary(t: TaylorModel) -> bool:
@@ -413,17 +387,13 @@ class TaylorModel:
         return result if result is not None else _const(self.space, np.ones(self.shape), self.shape)
 
     def __matmul__(self, other: Any) -> TaylorModel:
-        from smap_core.arith.taylor_ops import matmul
-
         if isinstance(other, (TaylorModel, Interval, *_FLOATS)):
-            return matmul(self, other)
+            return taylor_ops.matmul(self, other)
         return NotImplemented
 
     def __rmatmul__(self, other: Any) -> TaylorModel:
-        from smap_core.arith.taylor_ops import matmul
-
         if isinstance(other, (Interval, *_FLOATS)):
-            return matmul(other, self)
+            return taylor_ops.matmul(other, self)
         return NotImplemented
 
     def sum(self, axis: int = -1) -> TaylorModel:
@@ -439,27 +409,19 @@ class TaylorModel:
     # ------------------------------------------------------------- functions
     def sin(self) -> TaylorModel:
         """Enclosure of ``sin`` of the model (see ``taylor_ops.sincos``)."""
-        from smap_core.arith.taylor_ops import sincos
-
-        return sincos(self)[0]
+        return taylor_ops.sincos(self)[0]
 
     def cos(self) -> TaylorModel:
         """Enclosure of ``cos`` of the model (see ``taylor_ops.sincos``)."""
-        from smap_core.arith.taylor_ops import sincos
-
-        return sincos(self)[1]
+        return taylor_ops.sincos(self)[1]
 
     def reciprocal(self, *, on_zero: Literal["entire", "raise"] = "entire") -> TaylorModel:
         """Enclosure of ``1 / self`` (see ``taylor_ops.reciprocal``)."""
-        from smap_core.arith.taylor_ops import reciprocal
-
-        return reciprocal(self, on_zero=on_zero)
+        return taylor_ops.reciprocal(self, on_zero=on_zero)
 
     def det(self) -> TaylorModel:
         """Determinant of a square model matrix ``(..., d, d)`` (see ``taylor_ops.det``)."""
-        from smap_core.arith.taylor_ops import det
-
-        return det(self)
+        return taylor_ops.det(self)
 
     def truncate(self, order: int) -> TaylorModel:
         """The same function in ``TMSpace(nvars, order)`` (``order <= self.order``).

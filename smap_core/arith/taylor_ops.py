@@ -41,16 +41,10 @@ import numpy as np
 from smap_core.arith import rounding as rnd
 from smap_core.errors import SmapError
 from smap_core.arith.interval import Interval
-from smap_core.arith.taylor import (
-    TaylorModel,
-    _as_tm,
-    _const,
+from smap_core.arith.taylor_space import (
     _lift,
-    _mul_interval,
     _summary,
     _widen,
-)
-from smap_core.arith.taylor_space import (
     _matmul,
     matmul_coeffs,
     product_error,
@@ -60,23 +54,32 @@ from smap_core.arith.taylor_space import (
     ub_mul,
 )
 
+TaylorModel = Any
+"""A ``smap_core.arith.taylor.TaylorModel`` (not imported: ``taylor`` imports this module).
+Results are built as the type of the model operand (``type(x)._make``)."""
+
 ETA = rnd.ETA
 _DET_CHUNK = 1 << 22
 """Coefficient elements per determinant level and chunk of boxes (memory bound)."""
 
 
 # ----------------------------------------------------------------- matrix product
+def _is_tm(x: Any) -> bool:
+    """A Taylor model (it has a coefficient space); floats and Intervals have none."""
+    return hasattr(x, "space") and hasattr(x, "coeffs")
+
+
 def matmul(a: Any, b: Any) -> TaylorModel:
     """``a @ b`` for ``(..., m, k) @ (..., k, n)`` with at least one Taylor model."""
-    if isinstance(a, TaylorModel) and isinstance(b, TaylorModel):
+    if _is_tm(a) and _is_tm(b):
         return _matmul_tm(a, b)
-    if isinstance(a, TaylorModel):
+    if _is_tm(a):
         if isinstance(b, Interval):
-            return _matmul_tm(a, _as_tm(b, a.space))
+            return _matmul_tm(a, type(a).constant(a.space, b))
         return _matmul_float(a, np.asarray(b, dtype=np.float64), left=True)
-    if isinstance(b, TaylorModel):
+    if _is_tm(b):
         if isinstance(a, Interval):
-            return _matmul_tm(_as_tm(a, b.space), b)
+            return _matmul_tm(type(b).constant(b.space, a), b)
         return _matmul_float(b, np.asarray(a, dtype=np.float64), left=False)
     raise SmapError("taylor matmul: expected a TaylorModel operand")
 
@@ -103,7 +106,7 @@ def _matmul_tm(a: TaylorModel, b: TaylorModel) -> TaylorModel:
     mb = ub_mag(b.rem.lo, b.rem.hi)
     e = product_error(sp, _summary(a), _summary(b), ma, mb, inner=k)
     e = np.broadcast_to(e, out_shape)
-    return TaylorModel._make(sp, acc.reshape((sp.size,) + out_shape), -e, e)
+    return type(a)._make(sp, acc.reshape((sp.size,) + out_shape), -e, e)
 
 
 def _matmul_float(t: TaylorModel, f: Any, *, left: bool) -> TaylorModel:
@@ -128,7 +131,7 @@ def _matmul_float(t: TaylorModel, f: Any, *, left: bool) -> TaylorModel:
         rnd_err, rem = ub_matmul(af, norm), ub_matmul(af, mt)
     e = ub_add(ub_add(ub_mul(rnd_err, rnd.gamma(k)), t.space.size * k * ETA), rem)
     e = np.broadcast_to(e, c.shape[1:])
-    return TaylorModel._make(t.space, c, -e, e)
+    return type(t)._make(t.space, c, -e, e)
 
 
 # ----------------------------------------------------------------- sin and cos
@@ -165,6 +168,7 @@ def sincos(x: TaylorModel) -> tuple[TaylorModel, TaylorModel]:
 
 def _sincos(x: TaylorModel) -> tuple[TaylorModel, TaylorModel]:
     sp = x.space
+    TM = type(x)  # results are built as the argument's type
     n, k, P = sp.nvars, sp.order, sp.size
     shape = x.shape
     flat = x.coeffs.reshape(P, -1)
@@ -186,7 +190,7 @@ def _sincos(x: TaylorModel) -> tuple[TaylorModel, TaylorModel]:
             rp.append(rp[-1] * r)
             ub.append(ub_mul(ub[-1], bh))
     else:
-        h = TaylorModel._make(sp, np.concatenate([np.zeros((1, N)), flat[1:]]), np.zeros(N), np.zeros(N))
+        h = TM._make(sp, np.concatenate([np.zeros((1, N)), flat[1:]]), np.zeros(N), np.zeros(N))
         bh_iv = h.bound()
         bh = ub_mag(bh_iv.lo, bh_iv.hi)
         powers = [h]
@@ -212,18 +216,20 @@ def _sincos(x: TaylorModel) -> tuple[TaylorModel, TaylorModel]:
                 g = rnd.gamma(i + 2)
                 term = ub_mul(ub_add(ub_mul(np.abs(mid), g), rad), ub_mul(ub[i], _inv_fact_up(i)))
                 err = ub_add(err, ub_add(term, (i + 2) * ETA))
-            out.append(TaylorModel._make(sp, coeffs.reshape((P,) + shape), -err.reshape(shape), err.reshape(shape)))
+            out.append(TM._make(sp, coeffs.reshape((P,) + shape), -err.reshape(shape), err.reshape(shape)))
         else:
             dlo, dhi = _deriv(S0, C0, func, 0)
             m0, r0 = Interval._make(dlo, dhi).midrad()
-            acc = _const(sp, m0, (N,), -r0, r0)
+            c = np.zeros((sp.size, N))
+            c[0] = m0
+            acc = TM._make(sp, c, np.broadcast_to(-r0, (N,)).copy(), np.broadcast_to(r0, (N,)).copy())
             for i in range(1, k + 1):
                 dlo, dhi = _deriv(S0, C0, func, i)
-                term = _mul_interval(powers[i - 1], rnd.div_down(dlo, _FACT[i]), rnd.div_up(dhi, _FACT[i]))
+                term = powers[i - 1] * Interval._make(rnd.div_down(dlo, _FACT[i]), rnd.div_up(dhi, _FACT[i]))
                 acc = acc + term
             err = ub_add(rin, ub_mul(ub_mul(hk1, dmax), _inv_fact_up(k + 1)))
             lo, hi = _widen(acc.rem.lo, acc.rem.hi, err)
-            out.append(TaylorModel._make(sp, acc.coeffs.reshape((P,) + shape), lo.reshape(shape), hi.reshape(shape)))
+            out.append(TM._make(sp, acc.coeffs.reshape((P,) + shape), lo.reshape(shape), hi.reshape(shape)))
     return out[0], out[1]
 
 
@@ -248,16 +254,16 @@ def reciprocal(x: TaylorModel, *, on_zero: Literal["entire", "raise"] = "entire"
     ilo, ihi = rnd.div_down(1.0, c0s), rnd.div_up(1.0, c0s)
     dco = x.coeffs.copy()
     dco[0] = 0.0  # d = x - c0, exactly (the remainder stays)
-    d = TaylorModel._make(sp, dco, x.rem.lo, x.rem.hi)
+    d = type(x)._make(sp, dco, x.rem.lo, x.rem.hi)
     db = d.bound()
     dm = ub_mag(db.lo, db.hi)
-    nw = -_mul_interval(d, ilo, ihi)  # -d / c0
+    nw = -(d * Interval._make(ilo, ihi))  # -d / c0
     g = 1.0 + nw
     p = nw
     for _ in range(k - 1):
         p = p * nw
         g = g + p
-    res = _mul_interval(g, ilo, ihi)
+    res = g * Interval._make(ilo, ihi)
     mig = np.where(bad, 1.0, np.where(ylo > 0.0, ylo, -yhi))
     num, den = dm, mig
     for _ in range(k):
@@ -272,7 +278,7 @@ def reciprocal(x: TaylorModel, *, on_zero: Literal["entire", "raise"] = "entire"
         coeffs = np.where(bad, 0.0, coeffs)
         lo = np.where(bad, -np.inf, lo)
         hi = np.where(bad, np.inf, hi)
-    return TaylorModel._make(sp, coeffs, lo, hi)
+    return type(x)._make(sp, coeffs, lo, hi)
 
 
 # ----------------------------------------------------------------- determinant
@@ -298,7 +304,7 @@ def _det_tables(d: int) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]
 def _signed(t: TaylorModel, sign: np.ndarray) -> TaylorModel:
     """``t * sign`` for ``sign`` in ``{-1, 1}`` (exact)."""
     pos = sign > 0
-    return TaylorModel._make(
+    return type(t)._make(
         t.space, t.coeffs * sign, np.where(pos, t.rem.lo, -t.rem.hi), np.where(pos, t.rem.hi, -t.rem.lo)
     )
 
@@ -324,7 +330,7 @@ def det(a: TaylorModel) -> TaylorModel:
     per_box = a.space.size * math.comb(d, d // 2) * (d // 2 + 1)
     chunk = max(1, _DET_CHUNK // per_box)
     parts = [_det_flat(flat[s : s + chunk], d) for s in range(0, nb, chunk)]
-    out = parts[0] if len(parts) == 1 else TaylorModel._concatenate(parts, axis=0)
+    out = parts[0] if len(parts) == 1 else type(a)._concatenate(parts, axis=0)
     return out.reshape(batch)
 
 

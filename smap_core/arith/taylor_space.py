@@ -718,3 +718,34 @@ def summary_fused(space: TMSpace, c: Array) -> tuple[Array, Array]:
     S = np.zeros((space.order + 2, C.shape[1]))
     _abs_sums_kernel(C, S, space.degree)
     return raw_summary(space, S.reshape((space.order + 2,) + shape))
+
+
+# ------------------------------------------------ helpers shared by taylor and taylor_ops
+def _lift(c: Array, nd: int) -> Array:
+    """``c`` of shape ``(P, *s)`` with unit axes inserted after the monomial axis so that
+    it has ``nd`` value axes (numpy broadcasting aligns the value axes from the right)."""
+    extra = nd - (c.ndim - 1)
+    if extra <= 0:
+        return c
+    return c.reshape((c.shape[0],) + (1,) * extra + c.shape[1:])
+
+
+def _widen(lo: Array, hi: Array, e: Array) -> tuple[Array, Array]:
+    """``[lo - e, hi + e]`` rounded outward (``e >= 0``)."""
+    return sub_down(lo, e), add_up(hi, e)
+
+
+def _summary(t: Any) -> tuple[Array, Array]:
+    """Degree sums and norm of ``t`` (upper bounds, ``taylor_space.summary``), memoized on ``t``.
+
+    An operation that can bound the summary of its result from those of its operands
+    without a pass over the coefficients leaves a function under ``"summary_fn"``
+    (evaluated here on first use; see ``taylor._derive_summary``).
+    """
+    memo = t._memo
+    got = memo.get("summary")
+    if got is None:
+        fn = memo.pop("summary_fn", None)
+        got = fn() if fn is not None else summary(t.space, t.coeffs)
+        memo["summary"] = got
+    return got

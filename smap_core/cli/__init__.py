@@ -24,7 +24,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="smap", description="Certified singularity maps of free-floating space robots.")
-    from smap_core import __version__
+    from smap_core._version import __version__
 
     parser.add_argument("--version", action="version", version=f"smap {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)

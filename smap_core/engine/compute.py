@@ -33,8 +33,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.engine.pruning import make_evaluator
-from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, search_task
+from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task
 
 _WORKER_EVALUATOR: _Evaluator | None = None
 _FAULT_ENV = "SMAP_FAULT_CRASH_TASK"
@@ -124,7 +123,7 @@ def build_problem(
     task_size: int | None = None,
 ) -> tuple[SearchProblem, dict]:
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
-    from smap_core.engine.criteria import DEFAULT_CRITERION
+    from smap_core.engine.certificates import DEFAULT_CRITERION
     from smap_core.robot.robot import load_robot
     from smap_core.engine.scenario import load_scenario
 
@@ -180,7 +179,7 @@ def build_problem(
 
 def identity(problem: SearchProblem, frame: dict, scenario: str | None, prune: PruneOptions | None) -> dict:
     """What makes two runs the same computation (JSON-able): checked on resume."""
-    from smap_core import __version__
+    from smap_core._version import __version__
 
     return {
         "scenario": str(scenario or ""),

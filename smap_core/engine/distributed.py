@@ -18,8 +18,7 @@ import pickle
 from collections.abc import Iterable, Iterator
 
 from smap_core.errors import SmapError
-from smap_core.engine.pruning import make_evaluator
-from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, search_task
+from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, make_evaluator, search_task
 
 CONNECT_TIMEOUT_S = 10.0
 """Seconds to wait for a scheduler before failing."""

@@ -6,7 +6,7 @@
    so that each start converges to a *nearby* minimum and the cloud covers the whole
    singular set, not just its most attractive parts). Each kept start then descends
    ``m`` by gradient steps (eq. 17) with the exact gradient (forward-mode AD of the float
-   kernel, ``smap_core.arith.dual``) and the Polyak step ``alpha = m / |grad m|^2`` (the
+   kernel, ``smap_core.robot.det_gradient``) and the Polyak step ``alpha = m / |grad m|^2`` (the
    minimum value of ``m`` is 0, so this is Newton's step for ``det J* = 0`` along the
    gradient), halved until ``m`` decreases, projected on the search box; a point stops
    when an iteration no longer improves ``m`` by the relative amount ``rel_tol`` or after
@@ -30,7 +30,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.engine.search import SearchProblem, _Evaluator
 
 _CHUNK = 4096
 
@@ -112,7 +111,7 @@ def _det(model, q: np.ndarray) -> np.ndarray:
 
 
 def _det_grad(model, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    from smap_core.arith.dual import det_and_gradient
+    from smap_core.robot.det_gradient import det_and_gradient
 
     d, g = np.empty(len(q)), np.empty(q.shape)
     for s in range(0, len(q), _CHUNK):
@@ -201,8 +200,3 @@ def prune_volume_for_levels(lower: np.ndarray, upper: np.ndarray, searched: np.n
         depth += 1
     total = float(np.prod(np.where(searched, np.asarray(upper, float) - np.asarray(lower, float), 1.0)))
     return total / 2.0 ** max(0, depth - levels) * (1 + 1e-9)
-
-
-def make_evaluator(problem: SearchProblem) -> _Evaluator:
-    """The search's evaluator for ``problem`` (it applies pruning first when ``problem.cloud`` is set)."""
-    return _Evaluator(problem)

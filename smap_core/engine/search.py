@@ -1,7 +1,7 @@
 """Branch and bound (paper Section III-C): split, test, bisect, store, merge.
 
 The search box is bisected ``N`` times along its widest searched side into ``2^N``
-initial boxes. Each box is tested by a criterion (``smap_core.engine.criteria``); a box not
+initial boxes. Each box is tested by a criterion (``smap_core.engine.certificates``); a box not
 proven regular is bisected along its widest searched side, unless that side is at most
 ``epsilon``, in which case it is stored. When every sub-box of a box ends up stored, the
 enclosing box is stored instead (the paper's rule), recursively.
@@ -13,7 +13,7 @@ map is the same, box for box, for any number of workers or backend.
 
 Statuses of stored boxes: 0 undecided at epsilon, 1 declared singular by a heuristic
 (pruning, ``smap_core.engine.pruning``), 2 proven to contain a singular configuration (a sign
-change of ``det J*`` with both signs proven, ``criteria.proven_singular``). The float
+change of ``det J*`` with both signs proven, ``probes.proven_singular``). The float
 pre-pass runs first: a box proven singular needs no certification attempt.
 """
 
@@ -24,7 +24,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from smap_core.engine import criteria as crit
+from smap_core.engine import certificates as cert
+from smap_core.engine import probes
+from smap_core.engine.boxes import corner_points, var_axes
+from smap_core.engine.pruning import boxes_containing_points
 from smap_core.errors import SmapError
 
 UNDECIDED, HEURISTIC, PROVEN = 0, 1, 2
@@ -43,7 +46,7 @@ class SearchProblem:
     """Coordinates the search bisects. Shape: (n,) bool."""
     epsilon: float
     initial_splits: int
-    criterion: str = crit.DEFAULT_CRITERION
+    criterion: str = cert.DEFAULT_CRITERION
     batch_size: int = 1024
     task_size: int = 16
     """Initial boxes per task (fixed by the problem, not by the workers)."""
@@ -54,8 +57,8 @@ class SearchProblem:
     """Boxes whose searched-volume is below this and contain a cloud point get status 1."""
 
     def __post_init__(self) -> None:
-        if self.criterion not in crit.CRITERIA:
-            raise SmapError(f"unknown criterion {self.criterion!r}: choose one of {', '.join(crit.CRITERIA)}")
+        if self.criterion not in cert.CRITERIA:
+            raise SmapError(f"unknown criterion {self.criterion!r}: choose one of {', '.join(cert.CRITERIA)}")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise SmapError(f"epsilon must be a positive number of radians, got {self.epsilon!r}")
         if not 0 <= self.initial_splits <= 24:
@@ -141,17 +144,17 @@ class _Evaluator:
 
         self.problem = problem
         self.robot = load_robot(problem.robot)
-        self.criterion = crit.CRITERIA[problem.criterion]
-        self.sign_prepass = problem.prepass and problem.criterion not in crit.SKIP_PREPASS
+        self.criterion = cert.CRITERIA[problem.criterion]
+        self.sign_prepass = problem.prepass and problem.criterion not in cert.SKIP_PREPASS
 
     def corner_axes(self, lo: np.ndarray, hi: np.ndarray) -> list[int] | None:
         """The varying coordinates when boxes are sampled at their corners, else None."""
-        axes = crit._var_axes(lo, hi)
-        return axes if self.sign_prepass and len(axes) <= crit.CORNER_MAX_AXES else None
+        axes = var_axes(lo, hi)
+        return axes if self.sign_prepass and len(axes) <= probes.CORNER_MAX_AXES else None
 
     def corner_dets(self, lo: np.ndarray, hi: np.ndarray, axes: list[int]) -> np.ndarray:
         """Float ``det J*`` at the ``2^v`` corners of each box. Shape: (B, 2^v)."""
-        pts = crit.corner_points(lo, hi, axes)
+        pts = corner_points(lo, hi, axes)
         return self.robot.det_generalized_jacobian(pts.reshape(-1, lo.shape[-1])).reshape(pts.shape[:2])
 
     def child_corner_dets(self, lo: np.ndarray, hi: np.ndarray, dets: np.ndarray, axes: list[int]) -> np.ndarray:
@@ -171,7 +174,7 @@ class _Evaluator:
         on_cut = (corner[None, :] >> b[:, None] & 1) == 1  # child 0's corners on the cut (B, C)
         # Child 0's corners on the cut, evaluated once: points from child 0's own bounds.
         c0_lo, c0_hi = lo2[0::2], hi2[0::2]
-        pts = crit.corner_points(c0_lo, c0_hi, axes)  # (B, C, n)
+        pts = corner_points(c0_lo, c0_hi, axes)  # (B, C, n)
         new = self.robot.det_generalized_jacobian(pts[on_cut])
         cut = np.empty((B, C))
         cut[on_cut] = new
@@ -199,8 +202,6 @@ class _Evaluator:
             # Pruning (paper III-D) first: near the sheet, where it matters, samples change sign.
             small = _volume(lo, hi, p.searched) <= p.prune_volume
             if np.any(small):
-                from smap_core.engine.pruning import boxes_containing_points
-
                 heuristic[small] = boxes_containing_points(lo[small], hi[small], p.cloud, p.searched)
                 status[heuristic] = HEURISTIC
         singular = np.zeros(B, dtype=bool)
@@ -213,7 +214,7 @@ class _Evaluator:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
             elif rest.size:
-                singular[rest], _, _ = crit.sign_change_candidates(lo[rest], hi[rest], self.robot.det_generalized_jacobian)
+                singular[rest], _, _ = probes.sign_change_candidates(lo[rest], hi[rest], self.robot.det_generalized_jacobian)
         regular = np.zeros(B, dtype=bool)
         todo = np.flatnonzero(~singular & ~heuristic)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
@@ -223,6 +224,11 @@ class _Evaluator:
                 regular[idx] = self.criterion(self.robot.model, lo[idx], hi[idx])
         leaf = ~regular & (at_eps | heuristic)
         return regular, leaf, status
+
+
+def make_evaluator(problem: SearchProblem) -> _Evaluator:
+    """The search's evaluator for ``problem`` (it applies pruning first when ``problem.cloud`` is set)."""
+    return _Evaluator(problem)
 
 
 def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None = None) -> TaskResult:
@@ -283,7 +289,7 @@ def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None 
         undecided = np.flatnonzero(status == UNDECIDED)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            proven = crit.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+            proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
         status[undecided[proven]] = PROVEN
     return TaskResult(
         task=task,

@@ -42,7 +42,7 @@ class HeldCoordinateWarning(UserWarning):
 
 def _software_version() -> str:
     try:
-        from smap_core import __version__
+        from smap_core._version import __version__
 
         return str(__version__)
     except Exception:  # pragma: no cover - partial installs

@@ -18,7 +18,7 @@ configuration and without temporaries, exactly the closed form of
 * ``det J*`` by LU with partial pivoting.
 
 It is float arithmetic only (no rounding control): nothing certified rests on it. The
-engine uses it to *find* candidate sign changes, which ``criteria.proven_singular`` then
+engine uses it to *find* candidate sign changes, which ``engine.probes.proven_singular`` then
 proves with interval arithmetic. ``tests/robot/test_float_kernels.py`` checks it against the
 generic numpy/interval code of ``smap_core.robot.dynamics`` and against pinocchio.
 """

@@ -711,8 +711,11 @@ def test_frozen_and_rounding_module_is_the_only_rounder() -> None:
     X = Interval(0.0, 1.0)
     with pytest.raises(AttributeError):
         X.lo = np.array(2.0)  # type: ignore[misc]
-    src = open(iv.__file__).read()
-    assert "nextafter" not in src  # all outward rounding goes through smap_core.arith.rounding
+    from smap_core.arith import interval_endpoints
+
+    for module in (iv, interval_endpoints):
+        src = open(module.__file__).read()
+        assert "nextafter" not in src  # all outward rounding goes through smap_core.arith.rounding
     assert rnd.down is not None
 
 

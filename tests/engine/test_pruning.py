@@ -9,7 +9,8 @@ import pytest
 import smap_core
 from smap_core.robot import dynamics
 from smap_core.engine.compute import PruneOptions, build_problem, compute_map
-from smap_core.arith.dual import Dual, adjugate, det_and_gradient
+from smap_core.arith.dual import Dual, adjugate
+from smap_core.robot.det_gradient import det_and_gradient
 from smap_core.maps.smap import load_map
 from smap_core.engine.pruning import CloudOptions, boxes_containing_points, point_cloud, prune_volume_for_levels
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smap_core.engine import criteria, search
+from smap_core.engine import certificates, probes, search
 from smap_core.engine.compute import compute_map
 from smap_core.errors import SmapError
 from smap_core.engine.search import SearchProblem, bisect, initial_boxes, search_task
@@ -29,12 +29,12 @@ def test_sample_points_lie_in_their_boxes(v):
     lo = rng.uniform(-1, 0, (7, 6))
     hi = lo + rng.uniform(0.01, 1, (7, 6))
     hi[:, v:] = lo[:, v:]  # held coordinates
-    pts = criteria.sample_points(lo, hi)
-    expected = 1 + (2**v if v <= criteria.CORNER_MAX_AXES else 2 * v)
+    pts = probes.sample_points(lo, hi)
+    expected = 1 + (2**v if v <= probes.CORNER_MAX_AXES else 2 * v)
     assert pts.shape == (7, expected, 6)
     assert np.all((pts >= lo[:, None]) & (pts <= hi[:, None]))
     np.testing.assert_array_equal(pts[:, 0], 0.5 * (lo + hi))
-    if v <= criteria.CORNER_MAX_AXES:  # every corner exactly once
+    if v <= probes.CORNER_MAX_AXES:  # every corner exactly once
         corners = {tuple(p) for p in pts[0, 1:]}
         assert len(corners) == 2**v and all(np.all((np.array(c) == lo[0]) | (np.array(c) == hi[0])) for c in corners)
 
@@ -69,10 +69,10 @@ def fake_criterion():
     def plane(model, lo, hi):
         return (hi[:, 0] < 0.137) | (lo[:, 0] > 0.137)
 
-    criteria.CRITERIA["_plane"] = plane
-    criteria.CRITERIA["_never"] = lambda model, lo, hi: np.zeros(len(lo), dtype=bool)
+    certificates.CRITERIA["_plane"] = plane
+    certificates.CRITERIA["_never"] = lambda model, lo, hi: np.zeros(len(lo), dtype=bool)
     yield
-    del criteria.CRITERIA["_plane"], criteria.CRITERIA["_never"]
+    del certificates.CRITERIA["_plane"], certificates.CRITERIA["_never"]
 
 
 def test_stored_boxes_cover_the_plane_and_only_meet_it(fake_criterion):
@@ -175,16 +175,16 @@ def test_corner_reuse_gives_the_same_map_with_fewer_evaluations(monkeypatch):
 
 
 def test_skipping_the_prepass_changes_nothing_but_time(monkeypatch):
-    """``ia`` runs without the float pre-pass (``criteria.SKIP_PREPASS``): the same boxes
+    """``ia`` runs without the float pre-pass (``certificates.SKIP_PREPASS``): the same boxes
     and statuses as with it, since the pre-pass only spares boxes no sound criterion can
     prove regular."""
-    assert "ia" in criteria.SKIP_PREPASS
+    assert "ia" in certificates.SKIP_PREPASS
     for name, runs in (("ia", False), ("pa2", True)):
         assert search._Evaluator(_problem(criterion=name, prepass=True)).sign_prepass is runs
     kw = dict(robot="planar3", lower=[-1.0, -1.0, -0.6], upper=[1.0, 1.0, 0.6], epsilon=0.06, initial_splits=3,
               search_last=True, criterion="ia", workers=1)
     skipped = compute_map(**kw)
-    monkeypatch.setattr(criteria, "SKIP_PREPASS", frozenset())
+    monkeypatch.setattr(certificates, "SKIP_PREPASS", frozenset())
     with_prepass = compute_map(**kw)
     assert len(skipped.lower) > 10 and np.any(skipped.status == 2)
     for a, b in ((skipped.lower, with_prepass.lower), (skipped.upper, with_prepass.upper), (skipped.status, with_prepass.status)):

@@ -1,4 +1,4 @@
-"""Regularity criteria on batches of boxes: "proven free of singularities" or "not proven".
+"""Certificates on batches of boxes: "proven free of singularities" or "not proven".
 
 Every criterion maps a batch of boxes ``lo, hi`` of shape ``(B, n)`` (coordinates that
 are held, or the unsearched last joint, have ``lo == hi``) to a bool array ``(B,)``.
@@ -31,10 +31,8 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
-``proven_singular`` is the two-sided part: a sign change of ``det J*`` between two
-points of a box, each sign proven by interval Gaussian elimination at the point, proves
-that the box contains a singular configuration (``det J*`` is continuous, the box is
-connected).
+The search runs the float probes and the proofs of singularity (``smap_core.engine.probes``)
+beside these certificates.
 """
 
 from __future__ import annotations
@@ -46,16 +44,12 @@ import numpy as np
 
 from smap_core.robot import dynamics, interval_tape
 from smap_core.arith.interval import Interval
+from smap_core.engine.boxes import var_axes as _var_axes
 from smap_core.robot.model import ChainModel
 from smap_core.arith.regularity import approximate_inverse, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
 
 CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3"]
-
-
-def _var_axes(lo: np.ndarray, hi: np.ndarray) -> list[int]:
-    """Coordinates that vary in the batch (the same in every box of one search batch)."""
-    return [int(i) for i in np.flatnonzero(np.any(hi > lo, axis=0))]
 
 
 def ia(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -158,129 +152,3 @@ criterion is expensive and fails mostly at the sheet (``pa*``, ``pj*``, ``tm``, 
 not for ``ia``, which is cheap and fails mostly away from it (planar3, one task: 10.7 s
 CPU with the pre-pass, 7.5 s without, the same boxes). The statuses of the stored boxes
 ("proven singular") are decided after the search either way."""
-
-
-# --- the two-sided part: proving that a box contains a singular configuration ------------
-
-
-def det_sign(A: Interval) -> np.ndarray:
-    """Rigorous sign of det of every member of a batch of interval matrices ``(K, d, d)``.
-
-    Interval Gaussian elimination with partial pivoting on the midpoints: ``det`` lies
-    in ``parity * prod(pivots)``; returns +1 or -1 where every pivot interval excludes 0,
-    else 0 (unknown). Returns shape ``(K,)``, int8.
-    """
-    lo, hi = A.lo.copy(), A.hi.copy()
-    K, d = lo.shape[0], lo.shape[-1]
-    rows = np.arange(K)
-    sign = np.ones(K, dtype=np.int8)
-    known = np.ones(K, dtype=bool)
-    for k in range(d):
-        mid = 0.5 * (lo[:, k:, k] + hi[:, k:, k])
-        piv = np.argmax(np.abs(mid), axis=1) + k
-        swap = piv != k
-        sign[swap] *= -1
-        for arr in (lo, hi):
-            row_k, row_p = arr[rows, k].copy(), arr[rows, piv].copy()
-            arr[rows, k], arr[rows, piv] = row_p, row_k
-        plo, phi = lo[:, k, k], hi[:, k, k]
-        nonzero = (plo > 0) | (phi < 0)
-        known &= nonzero
-        sign[phi < 0] *= -1
-        if k == d - 1:
-            break
-        # Where the pivot may vanish the answer is already "unknown"; divide by 1 there.
-        p = Interval._make(np.where(nonzero, plo, 1.0), np.where(nonzero, phi, 1.0))
-        col = Interval._make(lo[:, k + 1 :, k], hi[:, k + 1 :, k]) / p[:, None]
-        row = Interval._make(lo[:, k, k + 1 :], hi[:, k, k + 1 :])
-        sub = Interval._make(lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :]) - col[:, :, None] * row[:, None, :]
-        lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :] = sub.lo, sub.hi
-    return np.where(known, sign, 0).astype(np.int8)
-
-
-def point_det_sign(model: ChainModel, q: np.ndarray) -> np.ndarray:
-    """Rigorous sign of det J* at configurations ``q (K, n)`` (0 where not decided).
-
-    Uses ``sign det A = sign det J*`` (``det M_b > 0``), ``A`` enclosed on the point box.
-    """
-    if len(q) == 0:
-        return np.zeros(0, dtype=np.int8)
-    return det_sign(dynamics.a_matrix(model, Interval.point(q)))
-
-
-CORNER_MAX_AXES = 3
-"""Boxes with at most this many varying coordinates are sampled at their corners."""
-
-
-def sample_points(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Sample points of each box: centre and corners, or centre and face centres.
-
-    With ``v`` varying coordinates: ``1 + 2^v`` points (centre and corners) where
-    ``v <= CORNER_MAX_AXES``, else ``1 + 2 v`` (centre and face centres). Shape: (B, S, n).
-    The corners find sign changes the face centres miss (a sheet crossing a box near an
-    edge), so fewer certification attempts are wasted: on planar3 (v = 3) the map took
-    ~20 % less time. In 5 dimensions the 32 corners cost more than they save (spatial6:
-    43.6 s against 38.6 s with face centres).
-    """
-    c = 0.5 * (lo + hi)
-    r = 0.5 * (hi - lo)
-    axes = _var_axes(lo, hi)
-    if len(axes) <= CORNER_MAX_AXES:
-        return np.concatenate([c[:, None], corner_points(lo, hi, axes)], axis=1)
-    pts = [c]
-    for i in axes:
-        for s in (-1.0, 1.0):
-            p = c.copy()
-            p[:, i] = c[:, i] + s * r[:, i]
-            pts.append(np.clip(p, lo, hi))
-    return np.stack(pts, axis=1)
-
-
-def corner_points(lo: np.ndarray, hi: np.ndarray, axes: list[int]) -> np.ndarray:
-    """The ``2^v`` corners of each box over the coordinates ``axes``: corner ``c`` takes
-    ``hi`` on ``axes[b]`` where bit ``b`` of ``c`` is set, else ``lo``. Shape: (B, 2^v, n)."""
-    C = 2 ** len(axes)
-    pts = np.repeat(lo[:, None, :], C, axis=1)
-    corner = np.arange(C)
-    for b, i in enumerate(axes):
-        use_hi = (corner >> b & 1) == 1
-        pts[:, use_hi, i] = hi[:, None, i]
-    return pts
-
-
-def sign_change_candidates(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Float ``det J*`` at the sample points; where it changes sign, the two extreme samples.
-
-    A heuristic filter only (float signs are not proven): returns ``(mask (B,), q_pos (K, n),
-    q_neg (K, n))`` with ``K = mask.sum()``.
-    """
-    pts = sample_points(lo, hi)
-    B, S, n = pts.shape
-    det = det_fn(pts.reshape(-1, n)).reshape(B, S)
-    rows = np.arange(B)
-    i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
-    mask = (det[rows, i_max] > 0) & (det[rows, i_min] < 0)
-    return mask, pts[mask, i_max[mask]], pts[mask, i_min[mask]]
-
-
-def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
-    """True where the box provably contains a singular configuration. Shape: (B,).
-
-    ``det_fn`` is the float ``det J*`` (a filter): where its samples change sign, the
-    signs at the two extreme samples are proven by ``point_det_sign``; opposite proven
-    signs and the continuity of ``det J*`` on the connected box prove a zero inside.
-    Neighbouring boxes share corners, so each distinct point is proven once.
-    """
-    mask, q_pos, q_neg = sign_change_candidates(lo, hi, det_fn)
-    out = np.zeros(len(lo), dtype=bool)
-    if mask.any():
-        k = len(q_pos)
-        points, inverse = np.unique(np.concatenate([q_pos, q_neg]), axis=0, return_inverse=True)
-        signs = np.concatenate([point_det_sign(model, points[s : s + _POINT_CHUNK]) for s in range(0, len(points), _POINT_CHUNK)])
-        s = signs[inverse.reshape(-1)]
-        out[mask] = (s[:k] > 0) & (s[k:] < 0)
-    return out
-
-
-_POINT_CHUNK = 4096
-"""Points per interval evaluation in ``proven_singular`` (larger batches gain nothing)."""

@@ -1,0 +1,133 @@
+"""Float probes and proofs of singularity that the search runs beside the certificates.
+
+* The float sign-change pre-pass (``sample_points``, ``sign_change_candidates``): float
+  ``det J*`` at the centre and corners (or face centres) of each box. A heuristic filter:
+  a sign change means no certificate can succeed, so the search skips it; nothing
+  certified rests on these float values.
+* ``proven_singular`` is the two-sided part: a sign change of ``det J*`` between two
+  points of a box, each sign proven by interval Gaussian elimination at the point, proves
+  that the box contains a singular configuration (``det J*`` is continuous, the box is
+  connected).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from smap_core.arith.interval import Interval
+from smap_core.engine.boxes import corner_points, var_axes
+from smap_core.robot import dynamics
+from smap_core.robot.model import ChainModel
+
+
+def det_sign(A: Interval) -> np.ndarray:
+    """Rigorous sign of det of every member of a batch of interval matrices ``(K, d, d)``.
+
+    Interval Gaussian elimination with partial pivoting on the midpoints: ``det`` lies
+    in ``parity * prod(pivots)``; returns +1 or -1 where every pivot interval excludes 0,
+    else 0 (unknown). Returns shape ``(K,)``, int8.
+    """
+    lo, hi = A.lo.copy(), A.hi.copy()
+    K, d = lo.shape[0], lo.shape[-1]
+    rows = np.arange(K)
+    sign = np.ones(K, dtype=np.int8)
+    known = np.ones(K, dtype=bool)
+    for k in range(d):
+        mid = 0.5 * (lo[:, k:, k] + hi[:, k:, k])
+        piv = np.argmax(np.abs(mid), axis=1) + k
+        swap = piv != k
+        sign[swap] *= -1
+        for arr in (lo, hi):
+            row_k, row_p = arr[rows, k].copy(), arr[rows, piv].copy()
+            arr[rows, k], arr[rows, piv] = row_p, row_k
+        plo, phi = lo[:, k, k], hi[:, k, k]
+        nonzero = (plo > 0) | (phi < 0)
+        known &= nonzero
+        sign[phi < 0] *= -1
+        if k == d - 1:
+            break
+        # Where the pivot may vanish the answer is already "unknown"; divide by 1 there.
+        p = Interval._make(np.where(nonzero, plo, 1.0), np.where(nonzero, phi, 1.0))
+        col = Interval._make(lo[:, k + 1 :, k], hi[:, k + 1 :, k]) / p[:, None]
+        row = Interval._make(lo[:, k, k + 1 :], hi[:, k, k + 1 :])
+        sub = Interval._make(lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :]) - col[:, :, None] * row[:, None, :]
+        lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :] = sub.lo, sub.hi
+    return np.where(known, sign, 0).astype(np.int8)
+
+
+def point_det_sign(model: ChainModel, q: np.ndarray) -> np.ndarray:
+    """Rigorous sign of det J* at configurations ``q (K, n)`` (0 where not decided).
+
+    Uses ``sign det A = sign det J*`` (``det M_b > 0``), ``A`` enclosed on the point box.
+    """
+    if len(q) == 0:
+        return np.zeros(0, dtype=np.int8)
+    return det_sign(dynamics.a_matrix(model, Interval.point(q)))
+
+
+CORNER_MAX_AXES = 3
+"""Boxes with at most this many varying coordinates are sampled at their corners."""
+
+
+def sample_points(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Sample points of each box: centre and corners, or centre and face centres.
+
+    With ``v`` varying coordinates: ``1 + 2^v`` points (centre and corners) where
+    ``v <= CORNER_MAX_AXES``, else ``1 + 2 v`` (centre and face centres). Shape: (B, S, n).
+    The corners find sign changes the face centres miss (a sheet crossing a box near an
+    edge), so fewer certification attempts are wasted: on planar3 (v = 3) the map took
+    ~20 % less time. In 5 dimensions the 32 corners cost more than they save (spatial6:
+    43.6 s against 38.6 s with face centres).
+    """
+    c = 0.5 * (lo + hi)
+    r = 0.5 * (hi - lo)
+    axes = var_axes(lo, hi)
+    if len(axes) <= CORNER_MAX_AXES:
+        return np.concatenate([c[:, None], corner_points(lo, hi, axes)], axis=1)
+    pts = [c]
+    for i in axes:
+        for s in (-1.0, 1.0):
+            p = c.copy()
+            p[:, i] = c[:, i] + s * r[:, i]
+            pts.append(np.clip(p, lo, hi))
+    return np.stack(pts, axis=1)
+
+
+def sign_change_candidates(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Float ``det J*`` at the sample points; where it changes sign, the two extreme samples.
+
+    A heuristic filter only (float signs are not proven): returns ``(mask (B,), q_pos (K, n),
+    q_neg (K, n))`` with ``K = mask.sum()``.
+    """
+    pts = sample_points(lo, hi)
+    B, S, n = pts.shape
+    det = det_fn(pts.reshape(-1, n)).reshape(B, S)
+    rows = np.arange(B)
+    i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
+    mask = (det[rows, i_max] > 0) & (det[rows, i_min] < 0)
+    return mask, pts[mask, i_max[mask]], pts[mask, i_min[mask]]
+
+
+def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """True where the box provably contains a singular configuration. Shape: (B,).
+
+    ``det_fn`` is the float ``det J*`` (a filter): where its samples change sign, the
+    signs at the two extreme samples are proven by ``point_det_sign``; opposite proven
+    signs and the continuity of ``det J*`` on the connected box prove a zero inside.
+    Neighbouring boxes share corners, so each distinct point is proven once.
+    """
+    mask, q_pos, q_neg = sign_change_candidates(lo, hi, det_fn)
+    out = np.zeros(len(lo), dtype=bool)
+    if mask.any():
+        k = len(q_pos)
+        points, inverse = np.unique(np.concatenate([q_pos, q_neg]), axis=0, return_inverse=True)
+        signs = np.concatenate([point_det_sign(model, points[s : s + _POINT_CHUNK]) for s in range(0, len(points), _POINT_CHUNK)])
+        s = signs[inverse.reshape(-1)]
+        out[mask] = (s[:k] > 0) & (s[k:] < 0)
+    return out
+
+
+_POINT_CHUNK = 4096
+"""Points per interval evaluation in ``proven_singular`` (larger batches gain nothing)."""
