@@ -1,7 +1,10 @@
 """smap_core: certified singularity maps of free-floating space robots.
 
-The package re-exports the public names; each concept lives in its own module
-(``docs/conventions.md`` maps the paper's equations to modules).
+The package re-exports the public names. The code lives in layers, each a subpackage that
+imports only the layers below it: ``arith`` (rounding, intervals, Taylor models), ``robot``
+(model and free-floating dynamics), ``maps`` (the map file, queries, planner, figures),
+``engine`` (certificates and branch and bound), ``cli``. ``docs/architecture.md`` maps
+the layers, the path of the data and the paper's equations to functions.
 """
 
 from __future__ import annotations
