@@ -1,47 +1,55 @@
-"""``smap query MAP.h5 --q Q``: distance to the map (exact and sphere), nearest box, det J*."""
+"""``smap query MAP.h5 --q Q``: certified clearance, distance to the map (exact and sphere), nearest box, det J*.
+
+Exit status: 0 for a configuration in the map's search box (certified clearance printed,
+0 inside a box), 3 for one outside the search box ("outside the search box: nothing is
+certified", clearance 0), 2 for bad input (one line on stderr, nothing on stdout).
+"""
 
 from __future__ import annotations
 
 import argparse
-import sys
 from typing import Any
 
 from smap_core.cli.common import parse_vector
-from smap_core.errors import SmapError
+
+OUTSIDE_STATUS = 3
+"""Exit status of ``smap query`` for a configuration outside the search box (also ``smap segment``'s)."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("query", help="distance of a configuration to a map, nearest box, det J*")
+    p = sub.add_parser(
+        "query", help="certified clearance and distance of a configuration to a map, nearest box, det J*",
+        description="Certified clearance (distance to the boxes and to the search box's faces over the searched "
+                    "joints), the paper's distance to the boxes (exact and eq. 18-19), the nearest box and det J*. "
+                    "Exit status: 0 in the search box, 3 outside it (nothing is certified there), 2 bad input.")
     p.add_argument("map", help="map file (.h5)")
     p.add_argument("--q", required=True, help="configuration, comma-separated, one value per map coordinate")
-    p.add_argument("--robot", help="robot preset or spec for det J* (default: the map's robot)")
+    p.add_argument("--robot", help="robot preset or spec for det J* (default: the map's robot, "
+                                   "else the spec embedded in the map)")
     p.set_defaults(func=run)
 
 
 def map_robot(smap: Any, name: str | None) -> tuple[Any, str]:
-    """The robot for det J*: ``name`` or the map's own; (None, why) when unavailable.
+    """The robot for det J*: ``name`` or the map's own (by name, else its embedded spec).
 
-    A robot whose digest differs from the map's is a ``SmapError``.
+    Returns ``(robot, note)`` or ``(None, why)``; a ``name`` that does not load or whose
+    digest differs from the map's is a ``SmapError`` (``smap_core.maps.robot_spec.map_robot``).
     """
-    from smap_core.robot.robot import load_robot
+    from smap_core.maps.robot_spec import map_robot as _map_robot
 
-    target = name or smap.robot
-    if not target or target == "synthetic":
-        return None, "the map names no robot"
-    try:
-        robot = load_robot(target)
-    except SmapError as exc:
-        if name:
-            raise
-        return None, str(exc).splitlines()[0]
-    except Exception as exc:  # a map made elsewhere may name a spec path that is not here
-        if name:
-            raise SmapError(f"cannot load robot {target!r}: {exc}".splitlines()[0]) from exc
-        return None, f"cannot load robot {target!r}"
-    if smap.robot_digest and robot.digest != smap.robot_digest:
-        raise SmapError(f"robot {target!r} (digest {robot.digest[:12]}...) is not the map's robot "
-                        f"(digest {smap.robot_digest[:12]}...)")
-    return robot, ""
+    return _map_robot(smap, name)
+
+
+def clearance_line(smap: Any, c: Any, q: Any) -> str:
+    """The ``clearance`` line of the query output for one configuration's ``Clearance``."""
+    axis, side = int(c.face_axis), int(c.face_side)
+    if bool(c.outside):
+        value = q[axis]
+        where = f"{smap.joints[axis]} = {value:.6g} is {'above' if side > 0 else 'below'} its search range " \
+                f"[{smap.search_lower[axis]:.6g}, {smap.search_upper[axis]:.6g}]"
+        return f"clearance    0 rad: outside the search box: nothing is certified ({where})"
+    bound = "the map" if str(c.bound) == "map" else f"the search box's {smap.describe_face(axis, side)}"
+    return f"clearance    {float(c.value):.6g} rad certified (bounded by {bound})"
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,26 +57,33 @@ def run(args: argparse.Namespace) -> int:
 
     smap = load_map(args.map)
     q = parse_vector(args.q, "--q", smap.n)
+    # everything that can fail comes before the first line of output
+    robot, why = map_robot(smap, args.robot)
+    c = smap.certified_clearance(q)
     d_exact, h = smap.distance_and_gradient(q, "exact")
     d_sphere = float(smap.distance(q, "sphere"))
     i = int(smap.nearest(q))
-    print(f"map          {args.map}: {len(smap)} boxes over {', '.join(smap.joints)}")
-    print(f"q            [{', '.join(f'{v:.6g}' for v in q)}]")
+    det = float(robot.det_generalized_jacobian(q)) if robot is not None else float("nan")
+    lines = [f"map          {args.map}: {len(smap)} boxes over {', '.join(smap.joints)}",
+             f"q            [{', '.join(f'{v:.6g}' for v in q)}]"]
+    lines.append(clearance_line(smap, c, q))
     if i < 0:
-        print("map is empty: no singular box")
-        return 0
-    inside = float(d_exact) <= 0
-    print(f"inside       {'yes' if inside else 'no'}")
-    print(f"distance     exact {float(d_exact):.6g} rad   sphere (eq. 18-19) {d_sphere:.6g} rad")
-    print(f"gradient h   [{', '.join(f'{v:.4g}' for v in h)}]")
-    status = ("undecided at epsilon", "heuristic", "proven singular")[int(smap.status[i])]
-    print(f"nearest box  #{i} ({status})")
-    for j, name in enumerate(smap.joints):
-        print(f"  {name:<16} [{smap.lower[i, j]:.6f}, {smap.upper[i, j]:.6f}]")
-    robot, why = map_robot(smap, args.robot)
-    if robot is None:
-        print(f"det J*       unavailable: {why}", file=sys.stdout)
+        lines.append("map is empty: no singular box")
     else:
-        det = float(robot.det_generalized_jacobian(q))
-        print(f"det J*       {det:.6e}   (manipulability {abs(det):.6e})")
-    return 0
+        inside = float(d_exact) <= 0
+        lines.append(f"inside       {'yes' if inside else 'no'}")
+        lines.append(f"distance     exact {float(d_exact):.6g} rad   sphere (eq. 18-19) {d_sphere:.6g} rad   "
+                     "(to the boxes only; the paper's)")
+        lines.append(f"gradient h   [{', '.join(f'{v:.4g}' for v in h)}]")
+        status = ("undecided at epsilon", "heuristic", "proven singular")[int(smap.status[i])]
+        lines.append(f"nearest box  #{i} ({status})")
+        for j, name in enumerate(smap.joints):
+            lines.append(f"  {name:<16} [{smap.lower[i, j]:.6f}, {smap.upper[i, j]:.6f}]")
+        if robot is None:
+            lines.append(f"det J*       unavailable: {why}")
+        else:
+            lines.append(f"det J*       {det:.6e}   (manipulability {abs(det):.6e})")
+            if why:
+                lines.append(f"robot        {why}")
+    print("\n".join(lines))
+    return OUTSIDE_STATUS if bool(c.outside) else 0

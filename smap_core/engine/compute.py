@@ -460,6 +460,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
     the second copies the boxes into preallocated arrays, so no more than one segment's
     boxes are held besides the final map.
     """
+    from smap_core.maps.robot_spec import capture_robot_spec
     from smap_core.maps.smap import SMap
 
     n = len(problem.lower)
@@ -521,6 +522,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
         searched=frame["searched"],
         robot=str(problem.robot),
         robot_digest=rob.digest,
+        robot_spec=capture_robot_spec(rob),  # the spec's content, so the map outlives its files
         criterion=problem.criterion,
         epsilon=problem.epsilon,
         initial_splits=problem.initial_splits,

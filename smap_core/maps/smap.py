@@ -25,6 +25,7 @@ from typing import Any, Literal
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.maps.clearance import Clearance, SegmentCheck, clearance_kernel, leave_kernel
 from smap_core.maps.query import BoxIndex, morton_order, warn_without_numba
 
 FORMAT = "smap"
@@ -76,6 +77,7 @@ class SMap:
         created: str | None = None,
         software_version: str | None = None,
         sort: bool = True,
+        robot_spec: dict[str, str] | None = None,
     ) -> None:
         search_lower = np.array(search_lower, dtype=np.float64).reshape(-1)
         search_upper = np.array(search_upper, dtype=np.float64).reshape(-1)
@@ -140,6 +142,8 @@ class SMap:
         """(n,) bool: False for held or unsearched coordinates."""
         self.robot = str(robot)
         self.robot_digest = str(robot_digest)
+        self.robot_spec = dict(robot_spec) if robot_spec else None
+        """The robot spec the map was computed for, embedded (``smap_core.maps.robot_spec``), or None."""
         self.criterion = str(criterion)
         self.epsilon = float(epsilon)
         self.initial_splits = int(initial_splits)
@@ -294,6 +298,66 @@ class SMap:
         """
         return self.segment_hit(q_from, q_to, method) >= 0
 
+    # ------------------------------------------------------------------ certified answers
+    def certified_clearance(self, q: Any, method: DistanceMethod = "exact") -> Clearance:
+        """The certified clearance of ``q`` (*batch, n): a ``Clearance`` (value, gradient, flags).
+
+        ``value = max(0, min(d, f) - margin)``, ``d`` the map distance (``method``) and
+        ``f`` the distance to the search box's faces over the *searched* joints: the
+        radius of a ball around ``q`` proven free of singular configurations.  Outside
+        the search box ``value`` is 0 and ``outside`` True: nothing is certified there.
+        Unlike ``distance`` (the paper's eq. 18-19 and the exact box distance), it never
+        reaches beyond the region the map was computed for; see smap_core/maps/clearance.py.
+        """
+        if method not in ("exact", "sphere"):
+            raise SmapError(f"method must be 'exact' or 'sphere', got {method!r}")
+        qs, batch = self._project(q)
+        d, _, hs = self.index.distance(qs, method)
+        sub = self.searched
+        value, gs, f, axis, side, outside = clearance_kernel(qs, d, hs, self.search_lower[sub], self.search_upper[sub])
+        grad = np.zeros(batch + (self.n,))
+        grad[..., sub] = gs.reshape(batch + (gs.shape[-1],))
+        coords = np.flatnonzero(sub)
+        axis_map = np.where(axis >= 0, coords[np.maximum(axis, 0)] if len(coords) else -1, -1)
+        return Clearance(value=value.reshape(batch), gradient=grad, distance=d.reshape(batch),
+                         face_distance=f.reshape(batch), face_axis=axis_map.reshape(batch).astype(np.int64),
+                         face_side=side.reshape(batch), outside=outside.reshape(batch), method=method)
+
+    def clearance(self, q: Any, method: DistanceMethod = "exact") -> np.ndarray:
+        """Certified clearance (*batch,) [rad], >= 0; 0 outside the search box (``certified_clearance``)."""
+        return self.certified_clearance(q, method).value
+
+    def clearance_and_gradient(self, q: Any, method: DistanceMethod = "exact") -> tuple[np.ndarray, np.ndarray]:
+        """Certified clearance (*batch,) and the unit gradient of its active bound (*batch, n)."""
+        c = self.certified_clearance(q, method)
+        return c.value, c.gradient
+
+    def segment_check(self, q_from: Any, q_to: Any, method: SegmentMethod = "exact") -> SegmentCheck:
+        """The certified verdict on the segments q_from -> q_to (*batch, n): a ``SegmentCheck``.
+
+        ``hit`` is ``segment_hit``; ``leaves`` says that the segment leaves the search box
+        (``t_leave``, ``leave_axis``, ``leave_side`` say where), which no map certifies.
+        ``free`` holds only for a segment that meets no box and stays in the search box.
+        """
+        hit = np.asarray(self.segment_hit(q_from, q_to, method))
+        a, _ = self._project(np.broadcast_to(np.asarray(q_from, dtype=np.float64), hit.shape + (self.n,)), "q_from")
+        b, _ = self._project(np.broadcast_to(np.asarray(q_to, dtype=np.float64), hit.shape + (self.n,)), "q_to")
+        sub = self.searched
+        leaves, t, axis, side = leave_kernel(a, b, self.search_lower[sub], self.search_upper[sub])
+        coords = np.flatnonzero(sub)
+        axis_map = np.where(axis >= 0, coords[np.maximum(axis, 0)] if len(coords) else -1, -1)
+        shape = hit.shape
+        return SegmentCheck(hit=hit, leaves=leaves.reshape(shape), t_leave=t.reshape(shape),
+                            leave_axis=axis_map.reshape(shape).astype(np.int64), leave_side=side.reshape(shape),
+                            method=method)
+
+    def describe_face(self, axis: int, side: int) -> str:
+        """``"panda_joint2 upper face (-0.5236)"``: a face of the search box, by joint name."""
+        if axis < 0:
+            return "no face"
+        bound = self.search_upper[axis] if side > 0 else self.search_lower[axis]
+        return f"{self.joints[axis]} {'upper' if side > 0 else 'lower'} face ({bound:.6g})"
+
     # ------------------------------------------------------------------ subsets
     def subset(self, mask: np.ndarray) -> SMap:
         """A map with the boxes selected by ``mask`` (bool (M,) or indices), same provenance."""
@@ -303,7 +367,7 @@ class SMap:
                    robot=self.robot, robot_digest=self.robot_digest, criterion=self.criterion,
                    epsilon=self.epsilon, initial_splits=self.initial_splits, stats=self.stats,
                    cloud=self.cloud, created=self.created, software_version=self.software_version,
-                   sort=not self._sorted)
+                   sort=not self._sorted, robot_spec=self.robot_spec)
         out._sorted = True
         return out
 
@@ -418,9 +482,37 @@ def _write(f: Any, smap: SMap) -> None:
             st.attrs[key] = value
         else:
             st.create_dataset(key, data=np.asarray(value))
+    if smap.robot_spec:
+        _write_robot_spec(f, smap.robot_spec)
     if smap.cloud is not None:
         f.create_dataset("cloud", data=smap.cloud, chunks=(max(1, min(ROWS_PER_CHUNK, len(smap.cloud))), 1),
                          compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=True)
+
+
+def _write_robot_spec(f: Any, spec: dict[str, str]) -> None:
+    """The optional group ``robot_spec``: texts as string datasets, references as attributes."""
+    import h5py
+
+    g = f.create_group("robot_spec")
+    for key, value in spec.items():
+        if key in ("toml", "urdf"):
+            g.create_dataset(key, data=str(value), dtype=h5py.string_dtype())
+        else:
+            g.attrs[key] = str(value)
+
+
+def _read_robot_spec(f: Any) -> dict[str, str] | None:
+    """The embedded robot spec of an open map file, or None (older files have none)."""
+    try:
+        if "robot_spec" not in f:
+            return None
+        g = f["robot_spec"]
+        spec = {k: _text(v) for k, v in g.attrs.items()}
+        for key in g:
+            spec[key] = _text(g[key][()])
+    except (KeyError, OSError, TypeError, ValueError, AttributeError):  # unreadable: the map without it
+        return None
+    return spec
 
 
 def _text(value: Any) -> str:
@@ -480,6 +572,7 @@ def _read(path: str | os.PathLike, region: tuple[Any, Any] | None) -> SMap:
         except KeyError as exc:
             raise SmapError(f"{str(path)!r} lacks {exc.args[0] if exc.args else 'a dataset'} of map format v1") from exc
         out._sorted = _text(f.attrs.get("box_order", "")) == "morton"
+        out.robot_spec = _read_robot_spec(f)
     if region is not None:
         out.region = (rlo, rhi)
     return out
