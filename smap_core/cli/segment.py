@@ -1,9 +1,9 @@
 """``smap segment MAP.h5 --from A --to B``: is the straight motion A -> B certified free?
 
-Exit status: 0 free (meets no box and stays in the search box), 1 meets the map (a box,
-by the exact test, or by eq. 20-22 with ``--method paper``), 3 leaves the search box
-(nothing is certified outside it; the line says at which t and through which joint's
-face), 2 bad input.  A segment that both meets the map and leaves the box gets 1.
+Exit status: 0 when the segment stays in the map's search box -- the output says whether
+it is free or INTERSECTS the map (status 0 for both, as smap segment always did); 3 when it
+leaves the search box, where nothing is certified (the line says at which t and through
+which joint's face), whether or not it also meets a box; 2 for bad input.
 """
 
 from __future__ import annotations
@@ -12,23 +12,22 @@ import argparse
 
 from smap_core.cli.common import parse_vector
 
-FREE, MEETS_MAP, LEAVES_BOX = 0, 1, 3
-"""Exit statuses of ``smap segment`` (2 is bad input, as for every subcommand)."""
+IN_BOX, LEAVES_BOX = 0, 3
+"""Exit statuses of ``smap segment``: tested in the search box (free or not: see the output), leaves it.
+2 is bad input, as for every subcommand."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "segment", help="test a straight joint-space segment against a map (exit 0 free, 1 meets the map, "
-                        "3 leaves the search box)",
+        "segment", help="test a straight joint-space segment against a map (exit 3: it leaves the search box)",
         description="Test the straight segment A -> B against the map's boxes and its search box. Exit status: "
-                    "0 free, 1 meets the map, 3 leaves the search box (nothing is certified outside it), "
-                    "2 bad input.")
+                    "0 the segment stays in the search box (the output says free or INTERSECTS), 3 it leaves "
+                    "the search box (nothing is certified outside it), 2 bad input.")
     p.add_argument("map", help="map file (.h5)")
     p.add_argument("--from", dest="q_from", required=True, help="start configuration, comma-separated")
     p.add_argument("--to", dest="q_to", required=True, help="end configuration, comma-separated")
     p.add_argument("--method", choices=("exact", "paper", "both"), default="both",
-                   help="exact slab test, the paper's eq. 20-22, or both (default); the exit status follows "
-                        "the exact test unless --method paper")
+                   help="exact slab test, the paper's eq. 20-22, or both (default)")
     p.set_defaults(func=run)
 
 
@@ -66,7 +65,4 @@ def run(args: argparse.Namespace) -> int:
         ends.append(f"{label} {'0 (outside the search box: nothing is certified)' if c.outside[k] else f'{c.value[k]:.6g} rad'}")
     lines.append(f"clearance    certified, {', '.join(ends)}")
     print("\n".join(lines))
-    decisive = checks["exact"] if "exact" in checks else check
-    if int(decisive.hit) >= 0:
-        return MEETS_MAP
-    return LEAVES_BOX if leaves else FREE
+    return LEAVES_BOX if leaves else IN_BOX

@@ -104,6 +104,11 @@ class SegmentCheck:
         return np.where(self.hit >= 0, "meets the map", out)
 
 
+def clearance_margin(c: np.ndarray | float) -> np.ndarray | float:
+    """The rounding margin subtracted from ``min(d, f)``: ``TOL + 16 eps |c|``."""
+    return TOL + _REL * np.abs(c)
+
+
 def face_distance(q: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Signed distance of ``q`` (B, k) to the boundary of the box [lo, hi] (k,), with its face.
 
@@ -134,7 +139,7 @@ def clearance_kernel(q: np.ndarray, d: np.ndarray, h: np.ndarray, lo: np.ndarray
     outside = f < 0
     face_bound = f < d  # ties pick the map
     c = np.minimum(d, f)
-    c = c - (TOL + _REL * np.abs(np.where(np.isfinite(c), c, 0.0)))
+    c = c - clearance_margin(np.where(np.isfinite(c), c, 0.0))
     value = np.where(outside | ~np.isfinite(c), 0.0, np.maximum(c, 0.0))
     value = np.where(np.isinf(c) & (c > 0), np.inf, value)  # no box and no searched face: unbounded
     grad = np.array(h, dtype=np.float64, copy=True)

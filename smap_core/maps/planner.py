@@ -14,10 +14,16 @@ numbers.  A ``mask`` of booleans (n,) is also accepted.
 
 Guarantee
 ---------
-Every accepted step of ``plan`` ends at a point with d_s >= Delta (the chosen distance,
-``method``), inside the map's search box and the joint limits, and its segment passes the
-*exact* segment test (``SMap.segment_intersects``): the step's straight line in the
-searched subspace meets no box of the map, hence crosses no singular configuration.
+The constraint of eq. 23 is taken on the *certified clearance* ``c_s`` (``SMap.clearance``:
+the distance d_s to the boxes -- exact, or the paper's spheres with ``method="sphere"`` --
+capped by the distance to the search box's faces over the searched joints), not on d_s
+alone: near a face of the search box d_s says nothing about what lies beyond it.  Every
+accepted step of ``plan`` ends at a point with c_s >= Delta, so the ball of radius Delta
+around it lies in the search box and holds no singular configuration; the point is in
+the joint limits, and the step's segment stays in the search box (both ends do) and
+passes the *exact* segment test (``SMap.segment_intersects``): it meets no box of the
+map, hence crosses no singular configuration.  ``PlanResult.clearances`` reports c_s
+along the iterates, ``distances`` the paper's d_s.
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ from typing import Any, Literal
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.maps.clearance import clearance_margin
 from smap_core.maps.smap import SMap
 
 CostFn = Callable[[np.ndarray], tuple[float, np.ndarray]]
@@ -56,6 +63,8 @@ class PlanResult:
     message: str
     method: str = "exact"
     extra: dict[str, Any] = field(default_factory=dict)
+    clearances: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(k+1,) certified clearance c_s along the iterates (``SMap.clearance``; empty without a map)."""
 
     @property
     def reason(self) -> str:
@@ -189,16 +198,20 @@ def plan(
     method: Literal["exact", "sphere"] = "exact",
     gtol: float = 1e-8,
 ) -> PlanResult:
-    """Minimise gamma(q) subject to d_s(q) >= Delta (eq. 23) by the paper's procedure.
+    """Minimise gamma(q) subject to c_s(q) >= Delta (eq. 23 on the certified clearance) by the paper's procedure.
 
-    Each iteration (Section IV-C): when d_s(q_k) < beta* + Delta (eq. 24) and the descent
-    direction approaches the map, the gradient projected on the plane normal to h(q_k) is
-    tried after the full gradient at each beta (so the descent reaches d_s = Delta and then
+    c_s is the certified clearance (``SMap.clearance``): d_s (``method``) capped by the
+    distance to the search box's faces over the searched joints, h its gradient (the
+    inward face normal where a face is nearer than the map).  Each iteration (Section
+    IV-C): when c_s(q_k) < beta* + Delta (eq. 24) and the descent
+    direction approaches the map or a face, the gradient projected on the plane normal to h(q_k) is
+    tried after the full gradient at each beta (so the descent reaches c_s = Delta and then
     slides along the map); the step q* = q_k - beta g_hat (eq. 25) is pushed out by
     delta h(q*) with
-    delta = max(0, Delta - d_s(q*)) (eq. 26-27); beta is halved from beta_max until
-    q_{k+1} satisfies d_s >= Delta, stays in the search box and joint limits, lowers the
-    cost, and the segment q_k -> q_{k+1} passes the exact segment test.  Stops when the
+    delta = max(0, Delta - min(d_s, f)(q*)) (eq. 26-27, f the signed face distance); beta
+    is halved from beta_max until q_{k+1} satisfies c_s >= Delta, stays in the search box
+    and joint limits, lowers the cost, and the segment q_k -> q_{k+1} passes the exact
+    segment test.  Stops when the
     projected gradient is below ``gtol`` or beta < beta_min.  Only joints in ``mask`` move;
     held coordinates never do.  ``robot`` (or None) gives det J* along the iterates.
     Bad input (shapes, NaN, Delta < 0, beta_min > beta_max, a start inside the map, a map
@@ -219,11 +232,12 @@ def plan(
     if np.any(q < lo) or np.any(q > hi):
         raise SmapError("q0 lies outside the map's search box or the joint limits")
     iterates, distances, costs, steps = [q], [d0], [f(q)[0]], []
+    target = delta + 2.0 * clearance_margin(delta)  # eq. 27 aims past the clearance's rounding margin
     status, message = "max_iter", f"stopped after max_iter = {max_iter} iterations"
     for _ in range(max_iter):
         value, grad = f(q)
         g = np.where(move, grad, 0.0)
-        d, h = smap.distance_and_gradient(q, method)
+        d, h = smap.clearance_and_gradient(q, method)
         h = _unit(np.where(move, h, 0.0))
         directions = [g]
         if d < beta_star + delta and g @ h > 0:  # eq. 24: near the map, slide along it
@@ -240,8 +254,9 @@ def plan(
                 if nv < gtol:
                     continue
                 q_star = q - beta * v / nv  # eq. 25
-                ds, hs = smap.distance_and_gradient(q_star, method)
-                push = max(0.0, delta - float(ds))  # eq. 27
+                cs = smap.certified_clearance(q_star, method)
+                hs = cs.gradient
+                push = max(0.0, target - min(float(cs.distance), float(cs.face_distance)))  # eq. 27
                 q_new = q_star + push * _unit(np.where(move, hs, 0.0))  # eq. 26
                 if _feasible(smap, q, q_new, lo, hi, delta, method) and f(q_new)[0] < value:
                     accepted = True
@@ -264,7 +279,7 @@ def plan(
                       costs=np.array(costs), steps=np.array(steps), nit=len(steps),
                       success=status != "max_iter", status=status, message=message, method=method,
                       extra={"delta": delta, "beta_star": beta_star, "beta_min": beta_min, "beta_max": beta_max,
-                             "mask": move})
+                             "mask": move}, clearances=smap.clearance(it, method))
 
 
 def plan_manipulability(
@@ -329,9 +344,10 @@ def plan_manipulability(
         steps.append(beta)
     it = np.array(iterates)
     dist = smap.distance(it) if smap is not None else np.full(len(it), np.nan)
+    clear = smap.clearance(it) if smap is not None else np.full(len(it), np.nan)
     return PlanResult(x=q, iterates=it, distances=np.asarray(dist), dets=_dets(robot, it), costs=np.array(costs),
                       steps=np.array(steps), nit=len(steps), success=status != "max_iter", status=status,
-                      message=message, method="manipulability", extra={"threshold": threshold})
+                      message=message, method="manipulability", extra={"threshold": threshold}, clearances=clear)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -351,9 +367,14 @@ def _bounds(smap: SMap, robot: Any) -> tuple[np.ndarray, np.ndarray]:
 
 def _feasible(smap: SMap, q: np.ndarray, q_new: np.ndarray, lo: np.ndarray, hi: np.ndarray, delta: float,
               method: str) -> bool:
+    """In bounds, certified clearance >= Delta, outside every box, and a segment that meets no box.
+
+    Both ends lie in the (convex) search box, so the whole segment does.
+    """
     if np.any(q_new < lo) or np.any(q_new > hi):
         return False
-    if float(smap.distance(q_new, method)) < delta or float(smap.distance(q_new)) <= 0.0:
+    c = smap.certified_clearance(q_new, method)
+    if bool(c.outside) or float(c.value) < delta or float(smap.distance(q_new)) <= 0.0:
         return False
     return not bool(smap.segment_intersects(q, q_new))
 
@@ -417,7 +438,8 @@ def guaranteed_path(
             path[:, unsearched] = a[unsearched] + t[:, None] * (b - a)[unsearched]
         return PlanResult(x=path[-1], iterates=path, distances=smap.distance(path), dets=_dets(robot, path),
                           costs=np.zeros(len(path)), steps=np.linalg.norm(np.diff(path, axis=0), axis=1),
-                          nit=len(path) - 2, success=ok, status=status, message=message, extra={"delta": delta})
+                          nit=len(path) - 2, success=ok, status=status, message=message, extra={"delta": delta},
+                          clearances=smap.clearance(path))
 
     def passes(path: np.ndarray) -> bool:
         return not bool(np.any(smap.segment_intersects(path[:-1], path[1:])))
