@@ -38,12 +38,17 @@ def prepare(map_path: str, robot_name: str | None):
     name = robot_name or smap.robot
     if not name:
         raise SmapError(f"{map_path!r} does not name its robot; pass --robot")
-    try:
-        robot = load_robot(name)
-    except SmapError:
-        raise
-    except (OSError, ValueError) as exc:
-        raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
+    if robot_name is None and getattr(smap, "robot_spec", None):  # the map's robot, else its embedded spec
+        from smap_core.maps.robot_spec import map_robot
+
+        robot = map_robot(smap)[0]
+    else:
+        try:
+            robot = load_robot(name)
+        except SmapError:
+            raise
+        except (OSError, ValueError) as exc:
+            raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
     check_compatible(smap, robot)
     from pathlib import Path
 

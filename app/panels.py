@@ -118,7 +118,9 @@ class PlannerPanel:
                      else "the baseline does not cross det J* = 0")
             self.result_md.content = (
                 f"**planner**: {res.nit} steps, {res.status} ({res.message}); cost {res.costs[0]:.4f} -> "
-                f"{res.costs[-1]:.4f}, min d_s {np.min(res.distances):.4f} rad; {t_plan * 1e3:.0f} ms.\n\n"
+                f"{res.costs[-1]:.4f}, min d_s {np.min(res.distances):.4f} rad, min certified clearance "
+                f"{np.min(res.clearances[1:]) if len(res.clearances) > 1 else float('nan'):.4f} rad after the start; "
+                f"{t_plan * 1e3:.0f} ms.\n\n"
                 f"**baseline** (|det J*| >= {base.extra.get('threshold', float('nan')):.3g}): {base.nit} steps, "
                 f"cost -> {base.costs[-1]:.4f}; {cross}.")
             k = max(len(res.iterates), len(base.iterates))

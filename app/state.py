@@ -6,7 +6,9 @@
   map if the centre lies in it (the planner needs a start outside the map).
 * ``integrate_base``: the free-floating spacecraft's pose after the joints move along a
   straight path, by integrating the base twist of eq. 6 (zero momentum).
-* ``readout``: the live numbers of the readout panel.
+* ``readout``: the live numbers of the readout panel: the certified clearance (distance to
+  the boxes capped by the search box's faces; "outside the search box: nothing is
+  certified" outside it) beside the paper's distances, det J*, manipulability.
 * ``LatestWorker``: a per-client thread that runs only the most recent request, so a
   dragged slider never piles up work.
 """
@@ -149,18 +151,31 @@ class Readout:
     nearest: int
     seconds: float
     """Time to compute this readout, s."""
+    clearance: float = float("nan")
+    """Certified clearance, rad (``SMap.clearance``): 0 outside the search box."""
+    outside: bool = False
+    """The configuration lies outside the map's search box: nothing is certified."""
+    bound: str = ""
+    """What bounds the clearance: "the map" or a face of the search box (by joint name)."""
 
     def markdown(self, *, indexing: bool = False) -> str:
         """The readout table; ``indexing``: the map's distance index is still being built."""
         inside = "**inside the map**" if self.inside else "outside the map"
         d_exact = "indexing..." if indexing else f"`{self.distance_exact:+.4f}` rad"
         d_sphere = "indexing..." if indexing else f"`{self.distance_sphere:+.4f}` rad"
+        if self.outside:
+            clear = "`0` rad: **outside the search box: nothing is certified**"
+        elif np.isnan(self.clearance):
+            clear = "no map"
+        else:
+            clear = f"`{self.clearance:.4f}` rad ({self.bound})" if self.bound else f"`{self.clearance:.4f}` rad"
         if indexing:
-            inside = "indexing..."
+            inside = clear = "indexing..."
         return (
             f"| quantity | value |\n| --- | --- |\n"
+            f"| certified clearance | {clear} |\n"
             f"| distance (exact) | {d_exact} |\n"
-            f"| distance (sphere) | {d_sphere} |\n"
+            f"| distance (sphere, eq. 18-19) | {d_sphere} |\n"
             f"| det J* | `{self.det:+.4e}` |\n"
             f"| manipulability | `{self.manipulability:.4e}` |\n"
             f"| configuration | {inside} |\n"
@@ -169,18 +184,26 @@ class Readout:
 
 
 def readout(smap: Any, robot: Any, q: np.ndarray) -> Readout:
-    """Distances (exact and sphere), det J*, manipulability, inside-ness and nearest box at ``q``."""
+    """Certified clearance, distances (exact and sphere), det J*, manipulability, inside-ness and nearest box at ``q``."""
     t0 = time.perf_counter()
     q = np.asarray(q, dtype=np.float64)
     det = float(robot.det_generalized_jacobian(q))
+    clearance, outside, bound = float("nan"), False, ""
+    if smap is not None:
+        c = smap.certified_clearance(q)
+        clearance, outside = float(c.value), bool(c.outside)
+        if not outside:
+            bound = "bounded by the map" if str(c.bound) == "map" else \
+                f"bounded by the search box's {smap.describe_face(int(c.face_axis), int(c.face_side))}"
     if smap is not None and len(smap):
-        d_exact = float(smap.distance(q, "exact"))
+        d_exact = float(c.distance)
         nearest = int(smap.nearest(q))
         d_sphere = float(smap.distance(q, "sphere"))
     else:
         d_exact = d_sphere = float("inf")
         nearest = -1
-    return Readout(d_exact, d_sphere, det, abs(det), d_exact <= 0.0, nearest, time.perf_counter() - t0)
+    return Readout(d_exact, d_sphere, det, abs(det), d_exact <= 0.0, nearest, time.perf_counter() - t0,
+                   clearance, outside, bound)
 
 
 # --------------------------------------------------------------------------- slice state

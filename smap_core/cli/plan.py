@@ -18,12 +18,13 @@ from smap_core.errors import SmapError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("plan", help="minimise a cost keeping a distance Delta to the map (paper eq. 23-27)")
+    p = sub.add_parser("plan", help="minimise a cost keeping a certified clearance Delta (paper eq. 23-27)")
     p.add_argument("map", help="map file (.h5)")
     p.add_argument("--q0", required=True, help="start configuration, comma-separated")
     p.add_argument("--cost", default="joint:3",
                    help="joint:I (minimise the I-th coordinate, counted from 1) or goal:Q1,Q2,... (default joint:3)")
-    p.add_argument("--delta", type=float, default=0.03, help="minimum distance Delta to the map [rad] (0.03)")
+    p.add_argument("--delta", type=float, default=0.03,
+                   help="minimum certified clearance Delta [rad]: to the map and to the search box's faces (0.03)")
     p.add_argument("--beta-star", type=float, default=0.15, help="beta* of eq. 24 [rad] (0.15)")
     p.add_argument("--beta-min", type=float, default=0.001, help="smallest step [rad] (0.001)")
     p.add_argument("--beta-max", type=float, default=0.25, help="largest step [rad] (0.25)")
@@ -49,11 +50,19 @@ def _mask(text: str | None, n: int) -> list[int] | None:
 
 def _print_run(name: str, smap, res) -> None:
     print(f"{name}: {res.message} after {res.nit} iterations")
-    print(f"  {'k':>3}  {'cost':>11}  {'d_s [rad]':>11}  {'det J*':>12}  {'beta':>8}  q")
+    print(f"  {'k':>3}  {'cost':>11}  {'d_s [rad]':>11}  {'c_s [rad]':>11}  {'det J*':>12}  {'beta':>8}  q")
+    clear = _clearances(res)
     for k, q in enumerate(res.iterates):
         beta = f"{res.steps[k - 1]:.4g}" if k else "-"
-        print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {res.dets[k]:>12.5g}  {beta:>8}  "
-              f"[{', '.join(f'{v:.4f}' for v in q)}]")
+        print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {clear[k]:>11.5g}  {res.dets[k]:>12.5g}  "
+              f"{beta:>8}  [{', '.join(f'{v:.4f}' for v in q)}]")
+    print("  (d_s: the paper's distance to the boxes; c_s: certified clearance, d_s capped by the search box's faces)")
+
+
+def _clearances(res) -> np.ndarray:
+    """The run's certified clearances (nan where the run has none)."""
+    c = np.asarray(res.clearances, dtype=np.float64)
+    return c if c.shape == (len(res.iterates),) else np.full(len(res.iterates), np.nan)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -96,15 +105,19 @@ def _write(path: str, smap, runs: dict) -> None:
         doc = {name: {"joints": list(smap.joints), "iterates": r.iterates.tolist(), "costs": r.costs.tolist(),
                       "distances": [None if not np.isfinite(v) else float(v) for v in r.distances],
                       "dets": [None if not np.isfinite(v) else float(v) for v in r.dets],
+                      "clearances": [None if not np.isfinite(v) else float(v) for v in _clearances(r)],
                       "steps": r.steps.tolist(), "nit": r.nit, "success": r.success, "status": r.status,
                       "message": r.message} for name, r in runs.items()}
         with open(path, "w") as f:
             json.dump(doc, f, indent=1)
         return
     with open(path, "w") as f:
-        f.write(",".join(["run", "k", "cost", "distance", "det", "beta", *smap.joints]) + "\n")
+        # the clearance comes last, so the columns of older files keep their places
+        f.write(",".join(["run", "k", "cost", "distance", "det", "beta", *smap.joints, "clearance"]) + "\n")
         for name, r in runs.items():
+            clear = _clearances(r)
             for k, q in enumerate(r.iterates):
                 beta = repr(float(r.steps[k - 1])) if k else ""
                 f.write(",".join([name, str(k), repr(float(r.costs[k])), repr(float(r.distances[k])),
-                                  repr(float(r.dets[k])), beta, *(repr(float(v)) for v in q)]) + "\n")
+                                  repr(float(r.dets[k])), beta, *(repr(float(v)) for v in q),
+                                  repr(float(clear[k]))]) + "\n")

@@ -146,4 +146,4 @@ def map_robot(smap: Any, name: str | None = None) -> tuple[Any, str]:
     if not embedded:
         return None, why
     robot = robot_from_spec(embedded, smap.robot_digest)
-    return robot, f"the robot spec embedded in the map ({why})"
+    return robot, f"loaded from the spec embedded in the map ({why})"
