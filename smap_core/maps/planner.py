@@ -400,9 +400,9 @@ def guaranteed_path(
     1. The straight segment, when it passes the exact segment test.
     2. ``n_via`` via points started on the straight line, pushed out of the map and
        optimised with SLSQP for the sum of squared segment lengths subject to
-       d(v_i) >= Delta (exact distance, analytic gradient) in the search box; blocked
+       c(v_i) >= Delta (certified clearance, analytic gradient) in the search box; blocked
        segments get a midpoint via point, up to ``max_rounds`` rounds.
-    3. Otherwise a roadmap: ``samples`` random points with d >= Delta (doubled twice if
+    3. Otherwise a roadmap: ``samples`` random points with c >= Delta (doubled twice if
        needed), joined to their nearest neighbours by segments that pass the exact test;
        the shortest path (Dijkstra), shortcut greedily, then optimised as in 2 when the
        optimised polyline still passes.
@@ -475,7 +475,7 @@ def guaranteed_path(
 
 def _optimise_vias(smap: SMap, path: np.ndarray, lo: np.ndarray, hi: np.ndarray, delta: float, maxiter: int,
                    *, push: bool) -> np.ndarray:
-    """SLSQP on the inner points of ``path``: min sum |p_{i+1} - p_i|^2 s.t. d(p_i) >= Delta."""
+    """SLSQP on the inner points of ``path``: min sum |p_{i+1} - p_i|^2 s.t. c(p_i) >= Delta (certified clearance)."""
     from scipy.optimize import minimize
 
     a, b = path[0], path[-1]
@@ -483,7 +483,8 @@ def _optimise_vias(smap: SMap, path: np.ndarray, lo: np.ndarray, hi: np.ndarray,
     free = smap.searched
     if push:  # start feasible-ish: push via points out along h
         for _ in range(20):
-            d, h = smap.distance_and_gradient(inner)
+            cl = smap.certified_clearance(inner)
+            d, h = np.minimum(cl.distance, cl.face_distance), cl.gradient
             short = d < delta * 1.5
             if not short.any():
                 break
@@ -502,10 +503,10 @@ def _optimise_vias(smap: SMap, path: np.ndarray, lo: np.ndarray, hi: np.ndarray,
         return float(np.sum(seg**2)), (2 * (seg[:-1] - seg[1:]))[:, free].reshape(-1)
 
     def con(x: np.ndarray) -> np.ndarray:
-        return smap.distance(unpack(x)[1:-1]) - delta
+        return smap.clearance(unpack(x)[1:-1]) - delta
 
     def con_jac(x: np.ndarray) -> np.ndarray:
-        _, h = smap.distance_and_gradient(unpack(x)[1:-1])
+        _, h = smap.clearance_and_gradient(unpack(x)[1:-1])
         jac = np.zeros((m, m * k))
         for i in range(m):
             jac[i, i * k:(i + 1) * k] = h[i, free]
@@ -522,7 +523,7 @@ def _optimise_vias(smap: SMap, path: np.ndarray, lo: np.ndarray, hi: np.ndarray,
 
 def _roadmap(smap: SMap, a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, delta: float,
              count: int, rng: np.random.Generator, k: int = 12) -> np.ndarray | None:
-    """Shortest roadmap polyline a -> b over random points with d >= Delta, or None."""
+    """Shortest roadmap polyline a -> b over random points with c >= Delta, or None."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import dijkstra
     from scipy.spatial import cKDTree
@@ -530,7 +531,7 @@ def _roadmap(smap: SMap, a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.nd
     free = smap.searched
     pts = np.tile(a, (count, 1))
     pts[:, free] = rng.uniform(lo[free], hi[free], (count, int(free.sum())))
-    pts = pts[smap.distance(pts) >= delta]
+    pts = pts[smap.clearance(pts) >= delta]
     nodes = np.concatenate([a[None], b[None], pts])
     kk = min(k + 1, len(nodes))
     dist, nb = cKDTree(nodes[:, free]).query(nodes[:, free], k=kk)

@@ -233,3 +233,15 @@ def test_planner_on_the_user_map_stays_delta_inside(spatial6: SMap) -> None:
     c = spatial6.certified_clearance(res.iterates[1:])
     assert np.all(c.value >= 0.005) and not c.outside.any()
     assert spatial6.segment_check(res.iterates[:-1], res.iterates[1:]).free.all()
+
+
+def test_guaranteed_path_is_certified_free(sheet3: SMap) -> None:
+    from smap_core.maps.planner import guaranteed_path
+
+    half = sheet3.subset(sheet3.centre[:, 1] < 0.5)  # a wall that ends: the way around runs near a face
+    a, b = np.array([0.8, 0.2, 0.5]), np.array([0.2, 0.2, 0.5])
+    res = guaranteed_path(half, a, b, n_via=6, delta=0.03)
+    assert res.success, res.message
+    assert half.segment_check(res.iterates[:-1], res.iterates[1:]).free.all()
+    assert np.all(half.clearance(res.iterates[1:-1]) >= 0.03 - 1e-6)
+    np.testing.assert_allclose(res.clearances, half.clearance(res.iterates))
