@@ -170,7 +170,7 @@ def leave_kernel(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
     out_b = np.any((b < lo) | (b > hi), axis=1)
     leaves = out_a | out_b
     if out_a.any():  # already outside at t = 0: the most violated face
-        fa, ax, sd = face_distance(a[out_a], lo, hi)
+        _, ax, sd = face_distance(a[out_a], lo, hi)
         t[out_a], axis[out_a], side[out_a] = 0.0, ax, sd
     exit_ = out_b & ~out_a
     if exit_.any():

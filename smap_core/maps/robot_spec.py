@@ -64,7 +64,7 @@ def capture_robot_spec(robot: Any) -> dict[str, str] | None:
 def _retarget(text: str, reference: str, new: str) -> str:
     """The spec text with its ``urdf = <reference>`` value replaced by ``new`` (checked by re-parsing)."""
     for quoted in (json.dumps(reference), f"'{reference}'", f'"{reference}"'):
-        pattern = re.compile(r"(^[ \t]*urdf[ \t]*=[ \t]*)" + re.escape(quoted), re.M)
+        pattern = re.compile(r"(^[ \t]*urdf[ \t]*=[ \t]*)" + re.escape(quoted), re.MULTILINE)
         out, count = pattern.subn(lambda m: m.group(1) + json.dumps(new), text, count=1)
         if count:
             try:

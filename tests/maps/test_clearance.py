@@ -76,7 +76,7 @@ def test_segment_check_batches_and_agrees_with_the_box_test(sheet3: SMap) -> Non
     b = a + rng.normal(0, 0.3, a.shape)
     chk = sheet3.segment_check(a, b)
     np.testing.assert_array_equal(chk.hit, sheet3.segment_hit(a, b))
-    inside = lambda p: np.all((p >= 0) & (p <= 1), axis=1)  # noqa: E731
+    inside = lambda p: np.all((p >= 0) & (p <= 1), axis=1)
     np.testing.assert_array_equal(chk.leaves, ~(inside(a) & inside(b)))
     np.testing.assert_array_equal(chk.free, (chk.hit < 0) & inside(a) & inside(b))
     assert chk.leaves.any() and chk.free.any() and (chk.hit >= 0).any()
