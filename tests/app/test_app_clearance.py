@@ -36,3 +36,22 @@ def test_readout_outside_the_search_box(spatial6) -> None:
     assert r.outside and r.clearance == 0.0
     assert "outside the search box: nothing is certified" in r.markdown()
     assert r.distance_exact > 0  # the paper's distance says nothing of this
+
+
+def test_explorer_finds_the_robot_of_a_map_whose_spec_was_deleted(tmp_path) -> None:
+    import shutil
+
+    from app.__main__ import prepare
+    from smap_core.engine.compute import compute_map
+
+    spec = tmp_path / "spec" / "p3.toml"
+    spec.parent.mkdir()
+    shutil.copy(Path(__file__).resolve().parents[2] / "assets" / "robots" / "planar3.toml", spec)
+    smap = compute_map(robot=str(spec), lower=[-1.5, -1.5, -0.7], upper=[1.5, 1.5, 0.7], epsilon=0.4,
+                       initial_splits=3, workers=1)
+    smap.save(tmp_path / "m.h5")
+    shutil.rmtree(spec.parent)
+    entry, robot = prepare(str(tmp_path / "m.h5"), None)
+    assert robot.digest == smap.robot_digest and len(entry.smap) == len(smap)
+    r = readout(entry.smap, robot, np.array([0.3, -0.5, 0.1]))
+    assert np.isfinite(r.det) and np.isfinite(r.clearance)
