@@ -125,7 +125,7 @@ def build_problem(
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
     from smap_core.engine.certificates import DEFAULT_CRITERION
     from smap_core.robot.robot import load_robot
-    from smap_core.engine.scenario import load_scenario
+    from smap_core.engine.scenario import check_box, load_scenario
 
     if scenario is not None:
         sc = load_scenario(scenario)
@@ -143,6 +143,7 @@ def build_problem(
     upper = rob.upper if upper is None else rob.check_q(upper, "upper")
     if lower.shape != (n,) or upper.shape != (n,):
         raise SmapError(f"lower and upper must have {n} values, one per free joint")
+    check_box(rob, lower, upper, "search box")
     if epsilon is None or initial_splits is None:
         raise SmapError("epsilon and the number of initial splits are required without a scenario")
     search_last = bool(search_last)

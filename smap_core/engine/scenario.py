@@ -82,7 +82,11 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
             known = ", ".join(sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml")))
             raise SmapError(f"unknown scenario {text!r}: not one of {known} nor a scenario file")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise SmapError(f"malformed scenario {path}: not a UTF-8 text file (a TOML scenario is text)") from None
+    except OSError as exc:
+        raise SmapError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SmapError(f"malformed scenario {path}: {exc}") from None
     head, search = data.get("scenario"), data.get("search")
@@ -93,21 +97,57 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     robot_ref = str(head.get("robot", ""))
     if robot_ref.endswith(".toml") and not Path(robot_ref).is_absolute():
         robot_ref = str((path.parent / robot_ref).resolve())  # a spec beside the scenario
+    what = f"scenario {path.name}"
+    if not robot_ref:
+        raise SmapError(f"{what}: [scenario] needs robot = a preset name or a spec file")
     robot = load_robot(robot_ref)
-    lower, upper = box_from_table(robot, search, f"scenario {path.name}")
+    lower, upper = box_from_table(robot, search, what)
+    epsilon = parse_angle(head.get("epsilon"), f"{what}: epsilon")
+    if not epsilon > 0:
+        raise SmapError(f"{what}: epsilon must be positive (rad), got {epsilon:g}")
+    splits = head.get("initial_splits", 0)
+    if isinstance(splits, bool) or not isinstance(splits, int) or not 0 <= splits <= 24:
+        raise SmapError(f"{what}: initial_splits must be an integer in [0, 24], got {splits!r}")
     return Scenario(
         name=str(head.get("name", path.stem)),
         robot=robot_ref,
         lower=lower,
         upper=upper,
-        epsilon=parse_angle(head.get("epsilon"), "scenario epsilon"),
-        initial_splits=int(head.get("initial_splits", 0)),
-        search_last=bool(head.get("search_last", False)),
+        epsilon=epsilon,
+        initial_splits=splits,
+        search_last=_flag(head, "search_last", what),
     )
 
 
+def _flag(table: dict, key: str, what: str) -> bool:
+    value = table.get(key, False)
+    if not isinstance(value, bool):
+        raise SmapError(f"{what}: {key} must be true or false, got {value!r}")
+    return value
+
+
+def check_box(robot, lower: np.ndarray, upper: np.ndarray, what: str) -> None:
+    """``SmapError`` naming the joint when [lower, upper] is inverted or leaves the URDF joint
+    limits (unless the robot spec sets ``arm.beyond_joint_limits``)."""
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    for i, name in enumerate(robot.joint_names):
+        if lower[i] > upper[i]:
+            raise SmapError(f"{what} inverted at {name}: lower {lower[i]:g} > upper {upper[i]:g}")
+    if robot.model.beyond_joint_limits:
+        return
+    tol = 1e-12 * np.maximum(1.0, np.abs(robot.lower) + np.abs(robot.upper))
+    for i, name in enumerate(robot.joint_names):
+        if lower[i] < robot.lower[i] - tol[i] or upper[i] > robot.upper[i] + tol[i]:
+            raise SmapError(f"{what}: {name} range [{lower[i]:g}, {upper[i]:g}] leaves the joint limits "
+                            f"[{robot.lower[i]:g}, {robot.upper[i]:g}] of {robot.urdf_path.name}")
+
+
 def box_from_table(robot, table: dict, what: str) -> tuple[np.ndarray, np.ndarray]:
-    """``{joint: [lo, hi] | value}`` -> (lower, upper) in the robot's joint order; unknown joints refused."""
+    """``{joint: [lo, hi] | value}`` -> (lower, upper) in the robot's joint order.
+
+    Unknown joints, inverted ranges and ranges outside the URDF joint limits (see
+    ``check_box``) are refused with a ``SmapError`` naming the joint.
+    """
     unknown = set(table) - set(robot.joint_names)
     if unknown:
         raise SmapError(f"{what}: unknown joint {sorted(unknown)[0]!r} (free joints: {', '.join(robot.joint_names)})")
@@ -122,4 +162,5 @@ def box_from_table(robot, table: dict, what: str) -> tuple[np.ndarray, np.ndarra
             lower[i], upper[i] = (parse_angle(v, f"{what}: {name}") for v in value)
         else:
             lower[i] = upper[i] = parse_angle(value, f"{what}: {name}")
+    check_box(robot, lower, upper, what)
     return lower, upper

@@ -68,7 +68,7 @@ class SearchProblem:
             raise SmapError("search bounds must be finite numbers (no NaN)")
         if np.any(lo > hi):
             i = int(np.flatnonzero(lo > hi)[0])
-            raise SmapError(f"search bounds inverted at coordinate {i}: lower {lo[i]} > upper {hi[i]}")
+            raise SmapError(f"search bounds inverted at coordinate {i + 1} (counted from 1): lower {lo[i]} > upper {hi[i]}")
 
     @property
     def n_initial(self) -> int:

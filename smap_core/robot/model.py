@@ -18,7 +18,9 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import json
+import math
 import tomllib
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -69,6 +71,8 @@ class ChainModel:
     base_size: np.ndarray
     digest: str
     spec: dict = field(repr=False)
+    beyond_joint_limits: bool = False
+    """``arm.beyond_joint_limits``: search regions may leave the URDF joint limits (not in the digest)."""
 
     @property
     def n(self) -> int:
@@ -151,17 +155,46 @@ def _spec_path(name_or_path: str | Path) -> tuple[Path, str]:
     return path, text
 
 
+class InertiaWarning(UserWarning):
+    """A URDF link's principal moments break the triangle inequality (physically impossible, but usable)."""
+
+
 def _get(table: dict, key: str, kind, where: str, default=None):
     if key not in table:
         if default is not None:
             return default
         raise SmapError(f"robot spec: missing key {where}.{key}")
     value = table[key]
-    if kind is float and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
+    if kind is float:
+        return _number(value, f"{where}.{key}")
     if not isinstance(value, kind):
         raise SmapError(f"robot spec: {where}.{key} must be a {kind.__name__}, got {value!r}")
     return value
+
+
+def _number(value, where: str) -> float:
+    """A finite TOML number (``nan``, ``inf``, strings and booleans refused)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SmapError(f"robot spec: {where} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise SmapError(f"robot spec: {where} must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _principal_moments(inertia: np.ndarray) -> np.ndarray:
+    """Eigenvalues of a symmetric 3x3 inertia, ascending."""
+    return np.linalg.eigvalsh(0.5 * (inertia + inertia.T))
+
+
+def _check_inertia(inertia: np.ndarray, what: str) -> None:
+    """``SmapError`` unless positive definite with principal moments obeying the triangle inequality."""
+    w = _principal_moments(inertia)
+    moments = ", ".join(f"{v:.6g}" for v in w)
+    if not w[0] > 0:
+        raise SmapError(f"robot spec: {what} must be positive definite (principal moments {moments} kg m^2)")
+    if w[0] + w[1] < w[2] * (1 - 1e-9):
+        raise SmapError(f"robot spec: {what} breaks the triangle inequality: principal moments {moments} kg m^2 "
+                        "(the largest may not exceed the sum of the other two)")
 
 
 def _vector(table: dict, key: str, size: int, where: str, default=None) -> np.ndarray:
@@ -194,7 +227,11 @@ def _joint_transform(joint: UrdfJoint, value: float) -> np.ndarray:
 def load_spec(name_or_path: str | Path) -> tuple[dict, Path, str]:
     path, source = _spec_path(name_or_path)
     try:
-        spec = tomllib.loads(path.read_text())
+        spec = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise SmapError(f"malformed robot spec {path}: not a UTF-8 text file (a TOML spec is text)") from None
+    except OSError as exc:
+        raise SmapError(f"cannot read robot spec {path}: {exc.strerror or exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise SmapError(f"malformed robot spec {path}: {exc}") from None
     return spec, path, source
@@ -207,19 +244,30 @@ def build_model(name_or_path: str | Path) -> ChainModel:
         if not isinstance(spec.get(section), dict):
             raise SmapError(f"robot spec {spec_path}: missing section [{section}]")
     base, arm = spec["base"], spec["arm"]
-    name = spec.get("robot", {}).get("name", spec_path.stem)
+    head = spec.get("robot", {})
+    if not isinstance(head, dict):
+        raise SmapError(f"robot spec {spec_path}: [robot] must be a table")
+    name = str(head.get("name", spec_path.stem))
 
     scale = _get(base, "scale", float, "base", 1.0)
+    if not scale > 0:
+        raise SmapError(f"robot spec: base.scale must be positive, got {scale:g}")
     base_mass = _get(base, "mass", float, "base") * scale
+    if not base_mass > 0:
+        raise SmapError(f"robot spec: base.mass must be positive (kg), got {base_mass / scale:g}")
     base_inertia = _inertia_tensor(_vector(base, "inertia", 6, "base")) * scale
-    if base_mass <= 0 or np.any(np.linalg.eigvalsh(base_inertia) <= 0):
-        raise SmapError("robot spec: base.mass must be positive and base.inertia positive definite")
+    _check_inertia(base_inertia, "base.inertia")
     T_S_root = transform(_vector(base, "mount_xyz", 3, "base"), _vector(base, "mount_rpy", 3, "base", [0.0, 0.0, 0.0]))
     motion = _get(base, "motion", str, "base", "spatial")
     if motion not in ("spatial", "planar-xz"):
         raise SmapError(f"robot spec: base.motion must be 'spatial' or 'planar-xz', got {motion!r}")
     base_size = _vector(base, "size", 3, "base", [1.0, 1.0, 1.0])
+    if np.any(base_size <= 0):
+        raise SmapError(f"robot spec: base.size must be three positive lengths (m), got {base_size.tolist()}")
 
+    beyond_joint_limits = arm.get("beyond_joint_limits", False)
+    if not isinstance(beyond_joint_limits, bool):
+        raise SmapError(f"robot spec: arm.beyond_joint_limits must be true or false, got {beyond_joint_limits!r}")
     urdf_path = resolve_urdf(_get(arm, "urdf", str, "arm"), spec_path.parent)
     urdf = read_urdf(urdf_path)
     root_link = _get(arm, "root_link", str, "arm")
@@ -228,12 +276,20 @@ def build_model(name_or_path: str | Path) -> ChainModel:
         if link not in urdf.links:
             raise SmapError(f"robot spec: unknown link {link!r} (not in {urdf_path.name})")
     free = list(_get(arm, "free_joints", list, "arm"))
-    locked = {str(k): float(v) for k, v in _get(arm, "locked", dict, "arm", {}).items()}
+    if not free:
+        raise SmapError("robot spec: arm.free_joints must name at least one joint")
+    locked = {str(k): _number(v, f"arm.locked.{k}") for k, v in _get(arm, "locked", dict, "arm", {}).items()}
     for joint in free + list(locked):
-        if joint not in urdf.joints:
+        if not isinstance(joint, str) or joint not in urdf.joints:
             raise SmapError(f"robot spec: unknown joint {joint!r} (not in {urdf_path.name})")
     if len(set(free)) != len(free) or set(free) & set(locked):
-        raise SmapError("robot spec: a joint is listed twice among free and locked joints")
+        twice = next(j for j in free if free.count(j) > 1 or j in locked)
+        raise SmapError(f"robot spec: joint {twice!r} is listed twice among free and locked joints")
+    for joint, value in locked.items():
+        j = urdf.joints[joint]
+        if j.type in ("revolute", "prismatic") and not j.lower <= value <= j.upper:
+            raise SmapError(f"robot spec: arm.locked.{joint} = {value:g} is outside the joint's limits "
+                            f"[{j.lower:g}, {j.upper:g}] in {urdf_path.name}")
 
     path = urdf.path_between(root_link, end_effector)
     path_names = [j.name for j in path]
@@ -242,6 +298,10 @@ def build_model(name_or_path: str | Path) -> ChainModel:
             raise SmapError(f"robot spec: free joint {joint!r} is not on the chain {root_link} -> {end_effector}")
         if urdf.joints[joint].type not in ("revolute", "continuous"):
             raise SmapError(f"robot spec: free joint {joint!r} must be revolute, it is {urdf.joints[joint].type}")
+        j = urdf.joints[joint]
+        if not (np.isfinite(j.lower) and np.isfinite(j.upper) and j.lower < j.upper):
+            raise SmapError(f"robot spec: free joint {joint!r} needs finite limits lower < upper in {urdf_path.name}, "
+                            f"got [{j.lower:g}, {j.upper:g}]")
     if [j for j in path_names if j in free] != free:
         raise SmapError("robot spec: arm.free_joints must be listed in chain order from the root link")
     below_root = _subtree_links(urdf, root_link)
@@ -273,14 +333,20 @@ def build_model(name_or_path: str | Path) -> ChainModel:
         inertial = urdf.links[link]
         if inertial is None or inertial.mass == 0:
             continue
+        _check_link_inertia(inertial.inertia, link, urdf_path.name)
         T = T_owner_link[link] @ inertial.T_link_com
         parts[owner[link]].append((inertial.mass, T[:3, 3], T[:3, :3] @ inertial.inertia @ T[:3, :3].T))
     for item in _get(arm, "point_masses", list, "arm", []):
+        if not isinstance(item, dict):
+            raise SmapError(f"robot spec: arm.point_masses must be tables [[arm.point_masses]] with link, mass, xyz; got {item!r}")
         link = _get(item, "link", str, "arm.point_masses")
         if link not in owner:
             raise SmapError(f"robot spec: point mass on unknown link {link!r}")
-        mass = _get(item, "mass", float, "arm.point_masses")
-        xyz = _vector(item, "xyz", 3, "arm.point_masses", [0.0, 0.0, 0.0])
+        where = f"arm.point_masses (link {link!r})"
+        mass = _get(item, "mass", float, where)
+        if mass < 0:
+            raise SmapError(f"robot spec: {where}.mass must be >= 0 (kg), got {mass:g}")
+        xyz = _vector(item, "xyz", 3, where, [0.0, 0.0, 0.0])
         parts[owner[link]].append((mass, T_owner_link[link][:3, :3] @ xyz + T_owner_link[link][:3, 3], np.zeros((3, 3))))
     coms, inertias = np.zeros((n + 1, 3)), np.zeros((n + 1, 3, 3))
     for k, body in enumerate(parts):
@@ -346,7 +412,23 @@ def build_model(name_or_path: str | Path) -> ChainModel:
         base_size=base_size,
         digest=digest,
         spec=spec,
+        beyond_joint_limits=beyond_joint_limits,
     )
+
+
+def _check_link_inertia(inertia: np.ndarray, link: str, urdf_name: str) -> None:
+    """A URDF link with mass: ``SmapError`` for a non-positive-semidefinite inertia; a warning
+    (``InertiaWarning``) when its principal moments break the triangle inequality, which many
+    published URDFs do by a little and which the dynamics tolerates."""
+    w = _principal_moments(inertia)
+    scale = max(float(np.max(np.abs(w))), 1e-300)
+    moments = ", ".join(f"{v:.6g}" for v in w)
+    if w[0] < -1e-9 * scale:
+        raise SmapError(f"robot spec: link {link!r} in {urdf_name} has an inertia that is not positive "
+                        f"semi-definite (principal moments {moments} kg m^2)")
+    if w[0] + w[1] < w[2] * (1 - 1e-9) - 1e-12 * scale:
+        warnings.warn(f"link {link!r} in {urdf_name}: principal moments {moments} kg m^2 break the triangle "
+                      "inequality (used as given)", InertiaWarning, stacklevel=4)
 
 
 def _subtree_links(urdf: UrdfRobot, root: str) -> set[str]:

@@ -101,6 +101,25 @@ def _origin(element: ET.Element | None, what: str) -> np.ndarray:
     return transform(_floats(element.get("xyz"), 3, f"{what} xyz"), _floats(element.get("rpy"), 3, f"{what} rpy"))
 
 
+def _limits(limit: ET.Element | None, joint: str, path: Path) -> tuple[float, float]:
+    """``(lower, upper)`` of a joint's ``<limit>`` (infinite where absent); NaN or lower > upper refused."""
+    if limit is None:
+        return -np.inf, np.inf
+    values = []
+    for key, default in (("lower", "-inf"), ("upper", "inf")):
+        text = limit.get(key, default)
+        try:
+            value = float(text)
+        except ValueError:
+            raise SmapError(f"malformed URDF {path}: joint {joint!r} has a non-numeric {key} limit {text!r}") from None
+        if np.isnan(value):
+            raise SmapError(f"malformed URDF {path}: joint {joint!r} has a NaN {key} limit")
+        values.append(value)
+    if values[0] > values[1]:
+        raise SmapError(f"malformed URDF {path}: joint {joint!r} has lower limit {values[0]:g} > upper limit {values[1]:g}")
+    return values[0], values[1]
+
+
 def read_urdf(path: str | Path) -> UrdfRobot:
     """Parse a URDF file; a missing or malformed file raises ``SmapError``."""
     path = Path(path)
@@ -145,9 +164,7 @@ def read_urdf(path: str | Path) -> UrdfRobot:
             if norm == 0:
                 raise SmapError(f"malformed URDF {path}: joint {name!r} has a zero axis")
             axis = axis / norm
-        limit = joint.find("limit")
-        lower = float(limit.get("lower", "-inf")) if limit is not None else -np.inf
-        upper = float(limit.get("upper", "inf")) if limit is not None else np.inf
+        lower, upper = _limits(joint.find("limit"), name, path)
         if kind == "continuous":
             lower, upper = -np.pi, np.pi
         joints[name] = UrdfJoint(
