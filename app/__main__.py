@@ -1,25 +1,41 @@
 """``smap-explorer`` / ``python -m app``: serve the explorer in the browser.
 
-Bad input (a missing or foreign map file, a map computed for another robot) prints one
-line ``smap-explorer: error: ...`` on stderr and exits with status 2 before the server
-starts.
+Bad input (a missing, foreign or damaged map file, a map computed for another robot, a
+port outside 1..65535 or in use) prints one line ``smap-explorer: error: ...`` on stderr
+and exits with status 2 before the server starts.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 import time
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own errors: one line, status 2
+        self.exit(2, f"smap-explorer: error: {message}\n")
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"port must be an integer, got {text!r}") from None
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"port must be in 1..65535 (or 0 for a free one), got {port}")
+    return port
 
 
 def build_parser() -> argparse.ArgumentParser:
     from app.maps import default_map_path
 
-    p = argparse.ArgumentParser(prog="smap-explorer", description="Browse certified singularity maps in the browser.")
+    p = _Parser(prog="smap-explorer", description="Browse certified singularity maps in the browser.")
     p.add_argument("--map", default=str(default_map_path()), help="map file (default: %(default)s)")
     p.add_argument("--robot", default=None, help="robot preset or spec TOML (default: the map's robot)")
     p.add_argument("--host", default="0.0.0.0", help="interface to listen on (default: %(default)s)")
-    p.add_argument("--port", type=int, default=8080, help="port (default: %(default)s; 0 picks a free one)")
+    p.add_argument("--port", type=_port, default=8080, help="port (default: %(default)s; 0 picks a free one)")
     p.add_argument("--visual-meshes", action="store_true",
                    help="draw the arm's visual meshes (about 135k triangles) instead of its collision meshes")
     return p
@@ -51,22 +67,29 @@ def prepare(map_path: str, robot_name: str | None):
     return MapEntry.from_smap(smap, path.name, path, t0=t0), robot
 
 
+def _fail(message: str) -> int:
+    print(f"smap-explorer: error: {message.splitlines()[0] if message else 'failed'}", file=sys.stderr)
+    return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from smap_core.errors import SmapError
 
-    try:
-        entry, robot = prepare(args.map, args.robot)
-    except SmapError as exc:
-        print(f"smap-explorer: error: {str(exc).splitlines()[0]}", file=sys.stderr)
-        return 2
-    from app.server import Explorer
+    from app.server import Explorer, check_port
+
+    def listen_error(exc: OSError) -> int:
+        reason = "the port is in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+        return _fail(f"cannot listen on {args.host}:{args.port}: {reason}")
 
     try:
+        check_port(args.host, args.port)  # before the map is read: a busy port fails at once
+        entry, robot = prepare(args.map, args.robot)
         explorer = Explorer(entry, robot, host=args.host, port=args.port, visual=args.visual_meshes)
+    except SmapError as exc:
+        return _fail(str(exc))
     except OSError as exc:
-        print(f"smap-explorer: error: cannot listen on {args.host}:{args.port}: {exc.strerror or exc}", file=sys.stderr)
-        return 2
+        return listen_error(exc)
     print(f"smap-explorer: {entry.name} ({len(entry.smap):,} boxes, robot {robot.source}) at {explorer.url}", flush=True)
     try:
         while True:

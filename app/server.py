@@ -2,12 +2,34 @@
 
 from __future__ import annotations
 
+import errno
+import socket
 import threading
 import traceback
 from pathlib import Path
 from typing import Any
 
 from app.maps import MapEntry
+
+
+def check_port(host: str, port: int) -> None:
+    """Refuse a port the server could not listen on, before viser tries (it would move to
+    the next free port, or fail in its server thread and never return).
+
+    ``SmapError`` for a port outside 0..65535 (0: the system picks a free one); ``OSError``
+    when ``host`` cannot be resolved or ``(host, port)`` is in use.
+    """
+    from smap_core.errors import SmapError
+
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+        raise SmapError(f"port must be an integer in 1..65535 (or 0 for a free one), got {port!r}")
+    if port == 0:
+        return
+    family, kind, proto, _, address = socket.getaddrinfo(host or None, port, type=socket.SOCK_STREAM,
+                                                         flags=socket.AI_PASSIVE)[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will
+        probe.bind(address)
 
 
 class Explorer:
@@ -31,7 +53,11 @@ class Explorer:
         self.sessions: dict[int, Any] = {}
         self.errors: list[str] = []
         self._lock = threading.Lock()
+        check_port(host, port)
         self.server = viser.ViserServer(host=host, port=port, label="smap explorer", verbose=verbose)
+        if port and self.port != port:  # taken between the check and the start: viser moved on
+            self.server.stop()
+            raise OSError(errno.EADDRINUSE, f"port {port} is in use")
         self.server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
         self.server.initial_camera.position = (0.1, -2.7, 1.8)  # robot on the left, map view on the right
         self.server.initial_camera.look_at = (1.25, 0.0, 0.45)

@@ -1,7 +1,8 @@
 """The ``smap`` command line: one module per subcommand, each with ``register(subparsers)``.
 
 Errors are one line on stderr (``smap: error: ...``) with exit status 2; Ctrl-C exits
-with status 130 and says so.  Each subcommand module defines ``register(subparsers)``,
+with status 130 and says so. Warnings are one line each (``smap: warning: ...``), each
+message printed once.  Each subcommand module defines ``register(subparsers)``,
 which adds its parser and sets ``func`` to a handler ``(args) -> int``.
 """
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 
 from smap_core.errors import SmapError
 
@@ -33,9 +35,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """One line per warning, without the source line that Python's default format adds."""
+    text = str(message).splitlines()[0] if str(message) else category.__name__
+    try:
+        print(f"smap: warning: {text}", file=sys.stderr if file is None else file)
+    except (OSError, ValueError):  # stderr closed
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    with warnings.catch_warnings():
+        # The same message from several call sites is printed once; appended, so that -W
+        # options and the libraries' own filters still take precedence.
+        warnings.filterwarnings("once", append=True)
+        warnings.showwarning = _show_warning
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)
     except KeyboardInterrupt:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
 
@@ -24,7 +25,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--criterion", choices=sorted(CRITERIA), default=DEFAULT_CRITERION, help=f"regularity criterion (default {DEFAULT_CRITERION})")
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--no-prepass", action="store_true", help="skip the float sign-change pre-pass (no 'proven singular' statuses)")
-    p.add_argument("--out", "-o", help="output map file (default: SCENARIO.h5)")
+    p.add_argument("--out", "-o", help="output map file (default: SCENARIO.h5); never overwrites a file that is not a map")
+    p.add_argument("--force", action="store_true", help="replace an existing map file at --out")
     g = p.add_argument_group("heuristic pruning (paper III-D; adds boxes of status 1, the free space stays proven free)")
     g.add_argument("--prune", action="store_true", help="declare small boxes containing a near-singular cloud point singular without bisecting them")
     g.add_argument("--prune-starts", type=int, default=100_000, help="random configurations drawn for the point cloud (default 100000)")
@@ -41,19 +43,62 @@ def register(sub: argparse._SubParsersAction) -> None:
     g = p.add_argument_group("distributed (Dask; docs/distributed.md)")
     g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the tasks on the Dask cluster of this scheduler")
     g.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N worker processes")
-    g.add_argument("--task-size", type=int, help="initial boxes per task (default 2^N/64, at most 64)")
+    g.add_argument("--task-size", type=int, help="initial boxes per task (default 2^N/16, at least 1 and at most 64)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
+
+
+def _check_folder(folder: Path, what: str) -> None:
+    """``SmapError`` unless a file can be created in ``folder`` (tried, then removed)."""
+    import tempfile
+
+    if not folder.is_dir():
+        raise SmapError(f"{what} folder does not exist: {folder}")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=".smap-probe-", dir=folder)
+    except OSError as exc:
+        raise SmapError(f"cannot write in the {what} folder {folder}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(probe)
+
+
+def _is_map_file(path: Path) -> bool:
+    """Whether ``path`` is an HDF5 file whose ``format`` attribute says smap (unreadable: False)."""
+    import h5py
+
+    from smap_core.maps.smap import FORMAT
+
+    try:
+        if not h5py.is_hdf5(path):
+            return False
+        with h5py.File(path, "r") as f:
+            fmt = f.attrs.get("format", "")
+    except (OSError, RuntimeError, KeyError, ValueError):
+        return False
+    return (fmt.decode() if isinstance(fmt, bytes) else str(fmt)) == FORMAT
+
+
+def check_output(out: Path, *, force: bool) -> None:
+    """Refuse, before any computing, an output the map could not or should not be written to.
+
+    A file that is not a smap map is never overwritten; an existing map only with ``force``;
+    the output folder must exist and be writable.
+    """
+    if out.is_dir():
+        raise SmapError(f"output path is a folder: {out}")
+    if out.exists() or out.is_symlink():
+        if not _is_map_file(out):
+            raise SmapError(f"{out} exists and is not a smap map: it is never overwritten (choose another --out)")
+        if not force:
+            raise SmapError(f"{out} exists: pass --force to replace it")
+    _check_folder(out.parent, "output")
 
 
 def run(args: argparse.Namespace) -> int:
     from smap_core.engine.compute import compute_map, default_output
 
     out = Path(args.out) if args.out else default_output(args.scenario)
-    if not out.parent.is_dir():
-        raise SmapError(f"output folder does not exist: {out.parent}")
-    if out.is_dir():
-        raise SmapError(f"output path is a folder: {out}")
+    check_output(out, force=args.force)
     if args.epsilon is not None and not args.epsilon > 0:
         raise SmapError(f"--epsilon must be positive, got {args.epsilon}")
     if args.checkpoint_every <= 0:
@@ -64,6 +109,8 @@ def run(args: argparse.Namespace) -> int:
     ckpt = None if args.no_checkpoint else (Path(args.checkpoint) if args.checkpoint else default_path(out))
     if args.resume and ckpt is None:
         raise SmapError("--resume needs a checkpoint (drop --no-checkpoint)")
+    if ckpt is not None and not ckpt.is_dir():
+        _check_folder(ckpt.parent, "checkpoint")
     prune = False
     if args.prune:
         prune = PruneOptions(starts=args.prune_starts, keep=args.prune_keep, levels=args.prune_levels, volume=args.prune_volume, seed=args.prune_seed)

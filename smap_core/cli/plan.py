@@ -47,6 +47,25 @@ def _mask(text: str | None, n: int) -> list[int] | None:
     return [int(v) for v in values]
 
 
+def _check_options(args: argparse.Namespace) -> None:
+    """Each numeric option by its own name: finite and in range (before the map is read)."""
+    import math
+
+    for name, value, low, strict in (("--delta", args.delta, 0.0, False), ("--beta-star", args.beta_star, 0.0, True),
+                                     ("--beta-min", args.beta_min, 0.0, True), ("--beta-max", args.beta_max, 0.0, True),
+                                     ("--threshold", args.threshold, 0.0, True)):
+        if value is None:
+            continue
+        if not math.isfinite(value):
+            raise SmapError(f"{name} must be a finite number, got {value}")
+        if value < low or (strict and value == low):
+            raise SmapError(f"{name} must be {'>' if strict else '>='} {low:g}, got {value:g}")
+    if args.beta_min > args.beta_max:
+        raise SmapError(f"--beta-min ({args.beta_min:g}) must not exceed --beta-max ({args.beta_max:g})")
+    if args.max_iter < 1:
+        raise SmapError(f"--max-iter must be at least 1, got {args.max_iter}")
+
+
 def _print_run(name: str, smap, res) -> None:
     print(f"{name}: {res.message} after {res.nit} iterations")
     print(f"  {'k':>3}  {'cost':>11}  {'d_s [rad]':>11}  {'det J*':>12}  {'beta':>8}  q")
@@ -61,6 +80,7 @@ def run(args: argparse.Namespace) -> int:
     from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
     from smap_core.maps.smap import load_map
 
+    _check_options(args)
     if args.out and not args.out.endswith((".csv", ".json")):
         raise SmapError(f"--out must end in .csv or .json, got {args.out!r}")
     if args.out and not os.path.isdir(os.path.dirname(args.out) or "."):

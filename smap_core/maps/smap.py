@@ -427,49 +427,84 @@ def _text(value: Any) -> str:
     return value.decode() if isinstance(value, bytes) else str(value)
 
 
+def _damaged(path: Path, what: str, exc: BaseException) -> SmapError:
+    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
+    detail = text.splitlines()[0] if text else type(exc).__name__
+    return SmapError(f"{str(path)!r} is damaged: cannot read {what} ({detail})")
+
+
+def _data(f: Any, name: str, path: Path, sel: Any = ()) -> np.ndarray:
+    """Dataset ``name`` (or rows ``sel`` of it) of an open map file; a missing or unreadable
+    dataset (a failing gzip filter, a broken chunk index) is a one-line ``SmapError``."""
+    try:
+        present = name in f
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        raise _damaged(path, f"dataset {name!r}", exc) from exc
+    if not present:
+        raise SmapError(f"{str(path)!r} lacks the dataset {name!r} of map format v1")
+    try:
+        return f[name][sel]
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        raise _damaged(path, f"dataset {name!r}", exc) from exc
+
+
 def _read(path: str | os.PathLike, region: tuple[Any, Any] | None) -> SMap:
     import h5py
 
     path = Path(path)
     if not path.exists():
         raise SmapError(f"map file {str(path)!r} does not exist")
+    if path.is_dir():
+        raise SmapError(f"{str(path)!r} is a folder, not a map file")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:
+        if h5py.is_hdf5(path):
+            raise _damaged(path, "the HDF5 file structure", exc) from exc
         raise SmapError(f"{str(path)!r} is not an HDF5 file") from exc
     with f:
-        fmt = _text(f.attrs.get("format", ""))
+        try:
+            attrs = {k: f.attrs[k] for k in f.attrs}
+        except (OSError, RuntimeError, KeyError, ValueError) as exc:
+            raise _damaged(path, "the file attributes", exc) from exc
+        fmt = _text(attrs.get("format", ""))
         if fmt != FORMAT:
             raise SmapError(f"{str(path)!r} is not a smap map file (format attribute {fmt!r}, expected 'smap')")
-        version = f.attrs.get("format_version", None)
+        version = attrs.get("format_version", None)
         if version is None or int(version) != FORMAT_VERSION:
             raise SmapError(f"{str(path)!r} has map format version {version}, this smap reads version {FORMAT_VERSION}")
-        try:
-            search_lower = f["search_lower"][()]
-            search_upper = f["search_upper"][()]
-            searched = f["searched"][()].astype(bool)
-            n = search_lower.shape[0]
-            dl, du, ds = f["boxes_lower"], f["boxes_upper"], f["boxes_status"]
-            if region is None:
-                lower, upper, status = dl[()], du[()], ds[()]
-            else:
-                rlo = np.asarray(region[0], dtype=np.float64)
-                rhi = np.asarray(region[1], dtype=np.float64)
-                if rlo.shape != (n,) or rhi.shape != (n,):
-                    raise SmapError(f"region bounds must have shape ({n},), got {rlo.shape} and {rhi.shape}")
-                if np.any(rlo > rhi) or not np.all(np.isfinite(rlo)) or not np.all(np.isfinite(rhi)):
-                    raise SmapError("region must have finite bounds with lower <= upper")
-                lower, upper, status = _read_rows(f, rlo, rhi)
-                meet = np.all((lower <= rhi) & (upper >= rlo), axis=1)
-                lower, upper, status = lower[meet], upper[meet], status[meet]
-            stats: dict[str, Any] = {}
-            if "stats" in f:
+        if "joints" not in attrs:
+            raise SmapError(f"{str(path)!r} lacks the attribute 'joints' of map format v1")
+        search_lower = _data(f, "search_lower", path)
+        search_upper = _data(f, "search_upper", path)
+        searched = _data(f, "searched", path).astype(bool)
+        n = search_lower.shape[0]
+        if region is None:
+            lower, upper, status = (_data(f, k, path) for k in ("boxes_lower", "boxes_upper", "boxes_status"))
+            if "index" in f:  # small; read so that a damaged index is found now, not by a later region read
+                _data(f, "index/chunk_lower", path), _data(f, "index/chunk_upper", path)
+        else:
+            rlo = np.asarray(region[0], dtype=np.float64)
+            rhi = np.asarray(region[1], dtype=np.float64)
+            if rlo.shape != (n,) or rhi.shape != (n,):
+                raise SmapError(f"region bounds must have shape ({n},), got {rlo.shape} and {rhi.shape}")
+            if np.any(rlo > rhi) or not np.all(np.isfinite(rlo)) or not np.all(np.isfinite(rhi)):
+                raise SmapError("region must have finite bounds with lower <= upper")
+            lower, upper, status = _read_rows(f, rlo, rhi)
+            meet = np.all((lower <= rhi) & (upper >= rlo), axis=1)
+            lower, upper, status = lower[meet], upper[meet], status[meet]
+        stats: dict[str, Any] = {}
+        if "stats" in f:
+            try:
                 st = f["stats"]
                 stats.update({k: (v.decode() if isinstance(v, bytes) else v) for k, v in st.attrs.items()})
-                for k in st:
-                    stats[k] = st[k][()]
-            cloud = f["cloud"][()] if "cloud" in f else None
-            attrs = f.attrs
+                names = list(st)
+            except (OSError, RuntimeError, KeyError, ValueError) as exc:
+                raise _damaged(path, "the group 'stats'", exc) from exc
+            for k in names:
+                stats[k] = _data(f, f"stats/{k}", path)
+        cloud = _data(f, "cloud", path) if "cloud" in f else None
+        try:
             out = SMap(lower, upper, status, joints=[_text(j) for j in attrs["joints"]],
                        search_lower=search_lower, search_upper=search_upper, searched=searched,
                        robot=_text(attrs.get("robot", "")), robot_digest=_text(attrs.get("robot_digest", "")),
@@ -477,9 +512,9 @@ def _read(path: str | os.PathLike, region: tuple[Any, Any] | None) -> SMap:
                        initial_splits=int(attrs.get("initial_splits", 0)), stats=stats, cloud=cloud,
                        created=_text(attrs.get("created", "")) or None,
                        software_version=_text(attrs.get("software_version", "")) or None, sort=False)
-        except KeyError as exc:
-            raise SmapError(f"{str(path)!r} lacks {exc.args[0] if exc.args else 'a dataset'} of map format v1") from exc
-        out._sorted = _text(f.attrs.get("box_order", "")) == "morton"
+        except SmapError as exc:
+            raise SmapError(f"{str(path)!r} is not a valid map: {exc}") from exc
+        out._sorted = _text(attrs.get("box_order", "")) == "morton"
     if region is not None:
         out.region = (rlo, rhi)
     return out
@@ -487,22 +522,27 @@ def _read(path: str | os.PathLike, region: tuple[Any, Any] | None) -> SMap:
 
 def _read_rows(f: Any, rlo: np.ndarray, rhi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows of the chunks whose bounding box meets [rlo, rhi] (all rows without an index)."""
-    dl, du, ds = f["boxes_lower"], f["boxes_upper"], f["boxes_status"]
-    m, n = dl.shape
+    path = Path(f.filename)
+    names = ("boxes_lower", "boxes_upper", "boxes_status")
     if "index" not in f:
-        return dl[()], du[()], ds[()]
-    g = f["index"]
-    rows = int(g.attrs["rows_per_chunk"])
-    clo, chi = g["chunk_lower"][()], g["chunk_upper"][()]
+        return tuple(_data(f, k, path) for k in names)
+    for k in names:
+        _data(f, k, path, np.s_[:0])  # present and of a readable layout
+    m, n = f["boxes_lower"].shape
+    try:
+        rows = int(f["index"].attrs["rows_per_chunk"])
+    except (OSError, RuntimeError, KeyError, ValueError) as exc:
+        raise _damaged(path, "the attribute 'index/rows_per_chunk'", exc) from exc
+    clo, chi = _data(f, "index/chunk_lower", path), _data(f, "index/chunk_upper", path)
     hit = np.flatnonzero(np.all((clo <= rhi) & (chi >= rlo), axis=1))
     parts_l, parts_u, parts_s = [], [], []
     # merge runs of consecutive chunks into one read each
     runs = np.split(hit, np.flatnonzero(np.diff(hit) != 1) + 1) if len(hit) else []
     for run in runs:
         a, b = int(run[0]) * rows, min(m, (int(run[-1]) + 1) * rows)
-        parts_l.append(dl[a:b])
-        parts_u.append(du[a:b])
-        parts_s.append(ds[a:b])
+        parts_l.append(_data(f, "boxes_lower", path, np.s_[a:b]))
+        parts_u.append(_data(f, "boxes_upper", path, np.s_[a:b]))
+        parts_s.append(_data(f, "boxes_status", path, np.s_[a:b]))
     if not parts_l:
         return np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=np.uint8)
     return np.concatenate(parts_l), np.concatenate(parts_u), np.concatenate(parts_s)
