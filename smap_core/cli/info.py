@@ -33,9 +33,10 @@ def run(args: argparse.Namespace) -> int:
     print(f"base        {m.motion}, spacecraft + fixed links {m.masses[0]:.3f} kg, total {robot.total_mass:.3f} kg")
     print(f"locked      {', '.join(f'{k}={v:g}' for k, v in m.locked.items()) or '-'}")
     print(f"end effect. {m.end_effector}, J* is {robot.task_dim}x{robot.n}")
-    print("joints      name             lower [rad]  upper [rad]  body mass [kg]")
+    w = max(16, *(len(name) for name in robot.joint_names))
+    print(f"joints      {'name':<{w}} lower [rad]  upper [rad]  body mass [kg]")
     for i, name in enumerate(robot.joint_names):
-        print(f"  {i + 1}  {name:<16} {robot.lower[i]:>11.4f}  {robot.upper[i]:>11.4f}  {m.masses[i + 1]:>14.3f}")
+        print(f"  {i + 1}  {name:<{w}} {robot.lower[i]:>11.4f}  {robot.upper[i]:>11.4f}  {m.masses[i + 1]:>14.3f}")
     det = float(robot.det_generalized_jacobian(q))
     print(f"q           [{', '.join(f'{v:.4f}' for v in q)}]")
     print(f"det J*      {det:.6e}   (manipulability {abs(det):.6e})")
