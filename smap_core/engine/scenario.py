@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.robot.model import ASSETS
+from smap_core.robot.model import ASSETS, warn_unknown_keys
 
 SCENARIOS_DIR = ASSETS / "scenarios"
 
@@ -98,6 +98,8 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     if robot_ref.endswith(".toml") and not Path(robot_ref).is_absolute():
         robot_ref = str((path.parent / robot_ref).resolve())  # a spec beside the scenario
     what = f"scenario {path.name}"
+    warn_unknown_keys(data, {"scenario", "search", "planner"}, "", what)
+    warn_unknown_keys(head, {"name", "description", "robot", "epsilon", "initial_splits", "search_last"}, "scenario", what)
     if not robot_ref:
         raise SmapError(f"{what}: [scenario] needs robot = a preset name or a spec file")
     robot = load_robot(robot_ref)

@@ -159,6 +159,28 @@ class InertiaWarning(UserWarning):
     """A URDF link's principal moments break the triangle inequality (physically impossible, but usable)."""
 
 
+class UnknownKeyWarning(UserWarning):
+    """A spec or scenario key that smap does not read (a typo?); it is ignored."""
+
+
+SPEC_KEYS = {
+    "": {"robot", "base", "arm"},
+    "robot": {"name", "description"},
+    "base": {"mass", "inertia", "scale", "mount_xyz", "mount_rpy", "motion", "size"},
+    "arm": {"urdf", "root_link", "end_effector", "free_joints", "locked", "point_masses", "beyond_joint_limits"},
+    "arm.point_masses": {"link", "mass", "xyz"},
+}
+"""The keys of a robot spec, per table (docs/robot-spec.md)."""
+
+
+def warn_unknown_keys(table: dict, known: set[str], where: str, what: str) -> None:
+    """One ``UnknownKeyWarning`` per key of ``table`` not in ``known``."""
+    for key in sorted(set(table) - known):
+        name = f"{where}.{key}" if where else key
+        warnings.warn(f"{what}: unknown key {name} (ignored; known: {', '.join(sorted(known))})",
+                      UnknownKeyWarning, stacklevel=3)
+
+
 def _get(table: dict, key: str, kind, where: str, default=None):
     if key not in table:
         if default is not None:
@@ -247,6 +269,9 @@ def build_model(name_or_path: str | Path) -> ChainModel:
     head = spec.get("robot", {})
     if not isinstance(head, dict):
         raise SmapError(f"robot spec {spec_path}: [robot] must be a table")
+    what = f"robot spec {spec_path.name}"
+    for where, table in (("", spec), ("robot", head), ("base", base), ("arm", arm)):
+        warn_unknown_keys(table, SPEC_KEYS[where], where, what)
     name = str(head.get("name", spec_path.stem))
 
     scale = _get(base, "scale", float, "base", 1.0)
@@ -339,6 +364,7 @@ def build_model(name_or_path: str | Path) -> ChainModel:
     for item in _get(arm, "point_masses", list, "arm", []):
         if not isinstance(item, dict):
             raise SmapError(f"robot spec: arm.point_masses must be tables [[arm.point_masses]] with link, mass, xyz; got {item!r}")
+        warn_unknown_keys(item, SPEC_KEYS["arm.point_masses"], "arm.point_masses", what)
         link = _get(item, "link", str, "arm.point_masses")
         if link not in owner:
             raise SmapError(f"robot spec: point mass on unknown link {link!r}")

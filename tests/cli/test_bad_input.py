@@ -207,3 +207,12 @@ def test_warning_is_one_line_printed_once(tmp_path):
     assert len(lines) == 1, res.stderr
     assert lines[0].startswith("smap: warning: q: held coordinate(s) c differ"), lines[0]
     assert "distance     exact" in res.stdout
+
+
+def test_spec_typo_is_one_warning_line(tmp_path):
+    path = tmp_path / "r.toml"
+    path.write_text((PRESETS_DIR / "spatial6.toml").read_text().replace("mount_rpy =", "mount_rp ="))
+    res = smap("info", str(path))
+    assert res.returncode == 0, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("smap: warning: robot spec r.toml: unknown key base.mount_rp"), res.stderr

@@ -166,3 +166,21 @@ def test_a_robot_may_declare_its_limits_advisory():
     sc = load_scenario("planar3")
     assert sc.upper[1] == pytest.approx(math.pi / 2) and sc.upper[1] > robot.upper[1]
     assert not smap_core.load_robot("spatial6").model.beyond_joint_limits
+
+
+def test_unknown_keys_warn_once_each(tmp_path):
+    """A typo is legal TOML but odd: one warning naming the key, and the key is ignored."""
+    from smap_core.robot.model import UnknownKeyWarning
+
+    path = _spec(tmp_path, "scale = 1.0", "scael = 2.0")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        robot = smap_core.load_robot(path)
+    msgs = [str(w.message) for w in caught if issubclass(w.category, UnknownKeyWarning)]
+    assert len(msgs) == 1 and "unknown key base.scael" in msgs[0], msgs
+    assert robot.digest == smap_core.load_robot("spatial6").digest  # scale stayed 1
+    sc = _scenario(tmp_path, "epsilon = 0.03", "epsilon = 0.03\nepsilom = 0.1")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        load_scenario(sc)
+    assert [str(w.message) for w in caught if "scenario.epsilom" in str(w.message)]
