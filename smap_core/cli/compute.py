@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     check_output(out, force=args.force)
     if args.epsilon is not None and not args.epsilon > 0:
         raise SmapError(f"--epsilon must be positive, got {args.epsilon}")
-    if args.checkpoint_every <= 0:
+    if not args.checkpoint_every > 0:  # NaN too
         raise SmapError(f"--checkpoint-every must be positive seconds, got {args.checkpoint_every}")
     from smap_core.engine.checkpoint import default_path
     from smap_core.engine.compute import PruneOptions

@@ -216,3 +216,8 @@ def test_spec_typo_is_one_warning_line(tmp_path):
     assert res.returncode == 0, res.stderr
     lines = [ln for ln in res.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1 and lines[0].startswith("smap: warning: robot spec r.toml: unknown key base.mount_rp"), res.stderr
+
+
+def test_checkpoint_every_nan_is_refused(tmp_path):
+    one_line_error(smap(*SMALL, "--checkpoint-every", "nan", "-o", str(tmp_path / "x.h5")), "--checkpoint-every")
+    assert not any(tmp_path.iterdir())
