@@ -152,8 +152,10 @@ def _check_common(smap: SMap | None, robot: Any, q0: Any, delta: float, beta_min
         raise SmapError("q0 contains NaN or infinite values")
     if not np.isfinite(delta) or delta < 0:
         raise SmapError(f"delta must be >= 0, got {delta}")
-    if not (np.isfinite(beta_min) and np.isfinite(beta_max)) or beta_min <= 0:
-        raise SmapError(f"beta_min must be > 0, got {beta_min}")
+    if not np.isfinite(beta_min) or beta_min <= 0:
+        raise SmapError(f"beta_min must be a finite number > 0, got {beta_min}")
+    if not np.isfinite(beta_max) or beta_max <= 0:
+        raise SmapError(f"beta_max must be a finite number > 0, got {beta_max}")
     if beta_min > beta_max:
         raise SmapError(f"beta_min ({beta_min}) must not exceed beta_max ({beta_max})")
     return q0

@@ -211,3 +211,12 @@ def test_cli_plan(tmp_path, capsys, planar3) -> None:
     assert main(["plan", str(path), f"--q0={inside}"]) == 2  # '=' for values starting with '-' 
     assert "inside the map" in capsys.readouterr().err
     assert main(["plan", str(path), "--q0", "1.37,-0.35,0.0", "--robot", "spatial6"]) == 2
+
+
+@pytest.mark.parametrize("kw, name", [({"beta_max": float("nan")}, "beta_max"), ({"beta_min": float("nan")}, "beta_min"),
+                                      ({"beta_max": float("inf")}, "beta_max"), ({"beta_min": 0.0}, "beta_min")])
+def test_plan_names_the_bad_beta(kw: dict, name: str) -> None:
+    """A non-finite or non-positive beta is refused by its own name (the API, not only the CLI)."""
+    smap = synthetic_map(5)
+    with pytest.raises(SmapError, match=rf"^{name} must be a finite number > 0"):
+        plan(smap, None, smap.centre[0] if len(smap.centre) else np.zeros(smap.n), **kw)
