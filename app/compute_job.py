@@ -6,7 +6,8 @@ The explorer's web server never runs the engine itself: ``ComputeJob`` starts on
 ``Progress`` records back through a queue.  The finished map is saved by the child to a
 temporary file, which the parent loads.  ``cancel`` sends SIGTERM: the child turns it into
 ``SystemExit``, so ``compute_map`` terminates its pool on the way out; a child that does
-not exit within a second is killed.
+not exit within a second is killed. If the explorer's process dies without a word
+(``SIGKILL``), the child and its pool see it and exit (``smap_core.engine.lifetime``).
 """
 
 from __future__ import annotations
@@ -45,8 +46,12 @@ class JobProgress:
                 f"{self.elapsed:.0f} s elapsed, ETA {eta}")
 
 
-def _child(kwargs: dict[str, Any], out_path: str, q: Any) -> None:
-    """The computation, in the child process."""
+def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None = None, pdeathsig: bool = False) -> None:
+    """The computation, in the child process; it exits when the explorer's process dies."""
+    if parent_pid is not None:
+        from smap_core.engine.lifetime import bind_to_parent
+
+        bind_to_parent(parent_pid, pdeathsig=pdeathsig)
 
     def on_term(signum, frame):  # SIGTERM -> SystemExit: compute_map stops its pool
         raise SystemExit(1)
@@ -100,7 +105,10 @@ class ComputeJob:
         self.path = Path(out)
         self._queue = ctx.Queue()
         # not a daemon: daemonic processes may not start the engine's worker pool
-        self._proc = ctx.Process(target=_child, args=(kwargs, out, self._queue), daemon=False, name="smap-compute")
+        # the kernel's parent-death signal follows the starting *thread*: armed only when that
+        # is the main thread (a UI callback thread may end before the job does)
+        pdeathsig = threading.current_thread() is threading.main_thread()
+        self._proc = ctx.Process(target=_child, args=(kwargs, out, self._queue, os.getpid(), pdeathsig), daemon=False, name="smap-compute")
         self._cancelled = threading.Event()
         self._on = (on_progress, on_done, on_error, on_cancel)
         self._proc.start()

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.engine.lifetime import bind_to_parent, parent_token
 from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task
 
 _WORKER_EVALUATOR: _Evaluator | None = None
@@ -50,8 +51,10 @@ criterion call costs ~20 ms however small its batch); 64 initial boxes per task 
 fast as 256."""
 
 
-def _init_worker(problem: SearchProblem) -> None:
+def _init_worker(problem: SearchProblem, parent_pid: int | None = None) -> None:
     global _WORKER_EVALUATOR
+    if parent_pid is not None:  # die with the parent, however it dies (smap_core.engine.lifetime)
+        bind_to_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER_EVALUATOR = make_evaluator(problem)
 
@@ -383,7 +386,7 @@ def pool_results(problem: SearchProblem, tasks: Iterable[int], *, workers: int) 
         return
     restarts = 0
     while remaining:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=get_context("spawn"), initializer=_init_worker, initargs=(problem,))
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=get_context("spawn"), initializer=_init_worker, initargs=(problem, parent_token()))
         finished: set[int] = set()
         broken = False
         try:

@@ -18,6 +18,7 @@ import pickle
 from collections.abc import Iterable, Iterator
 
 from smap_core.errors import SmapError
+from smap_core.engine.lifetime import bind_to_parent, parent_token
 from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, make_evaluator, search_task
 
 CONNECT_TIMEOUT_S = 10.0
@@ -28,6 +29,8 @@ WINDOW_PER_WORKER = 4
 """Tasks in flight per worker thread: enough to keep workers busy, results stream back."""
 
 _EVALUATORS: dict[str, _Evaluator] = {}
+_OWNER_ENV = "SMAP_LOCAL_CLUSTER_OWNER"
+"""Pid of the process that started a ``LocalCluster``, in its workers' environment."""
 
 
 def _dask_task(key: str, problem: SearchProblem, task: int) -> TaskResult:
@@ -35,9 +38,23 @@ def _dask_task(key: str, problem: SearchProblem, task: int) -> TaskResult:
     ev = _EVALUATORS.get(key)
     if ev is None:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
+        _bind_local_worker()
         _EVALUATORS.clear()
         ev = _EVALUATORS[key] = make_evaluator(problem)
     return search_task(problem, task, ev)
+
+
+def _bind_local_worker() -> None:
+    """A ``LocalCluster`` worker dies with the process that started the cluster.
+
+    Dask's own guard (a pipe watched by a thread) needs the GIL, which a long kernel may
+    hold; ``bind_to_parent`` adds the kernel's parent-death signal (the nanny spawns
+    workers from the cluster's event-loop thread, which lives as long as the cluster).
+    Only where the worker's parent is that process: a remote worker is left alone.
+    """
+    owner = os.environ.get(_OWNER_ENV, "")
+    if owner.isdigit() and int(owner) == os.getppid():
+        bind_to_parent(int(owner))
 
 
 def connect(scheduler: str | None = None, local_workers: int | None = None, timeout: float = CONNECT_TIMEOUT_S):
@@ -48,7 +65,7 @@ def connect(scheduler: str | None = None, local_workers: int | None = None, time
         raise SmapError("the Dask backend needs the 'distributed' package (pip install 'dask[distributed]')") from None
     if local_workers is not None:
         cluster = LocalCluster(n_workers=int(local_workers), threads_per_worker=1, processes=True, dashboard_address=None,
-                               env={"OMP_NUM_THREADS": "1"}, silence_logs=40)
+                               env={"OMP_NUM_THREADS": "1", _OWNER_ENV: str(parent_token())}, silence_logs=40)
         return Client(cluster), cluster
     _probe(scheduler, timeout)
     try:
