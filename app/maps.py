@@ -16,12 +16,13 @@ from pathlib import Path
 from typing import Any
 
 from app.slicing import SliceIndex
+from smap_core.resources import shipped
 
 BACKGROUND_INDEX = 1_000_000
 """Maps with more boxes than this build their distance index on a background thread."""
 
-DATA_DIR = Path(__file__).resolve().parent.parent / "data"
-"""The shipped maps (data/ beside the app package)."""
+DATA_DIR = shipped("data")
+"""The shipped maps: ``data/`` of the source tree or of the installed package (smap_core.resources)."""
 
 
 def default_map_path() -> Path:

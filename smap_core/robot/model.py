@@ -26,9 +26,11 @@ from typing import Literal
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.resources import shipped
 from smap_core.robot.urdf import UrdfJoint, UrdfRobot, read_urdf, transform
 
-ASSETS = Path(__file__).resolve().parents[2] / "assets"
+ASSETS = shipped("assets")
+"""Robot specs and scenarios: ``assets/`` of the source tree or of the installed package."""
 PRESETS_DIR = ASSETS / "robots"
 
 Motion = Literal["spatial", "planar-xz"]

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# Build smap's wheel, install it (with its dependencies) into a fresh virtual environment
+# and use it from an empty temporary folder, far from the source tree: robot presets,
+# the bundled maps, a scenario and the explorer's default map must all come from the
+# installed package. Exits non-zero on the first failure.
+# Measured on 2 cores: about 85 s with pip's cache warm (the dependencies are large:
+# pin, viser, dask, numba), about 2.5 min with a cold cache.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON="${PYTHON:-python3}"
+SRC="$PWD"
+WORK="$(mktemp -d "${TMPDIR:-/tmp}/smap-wheel-XXXXXX")"
+trap 't=$SECONDS; rm -rf "$WORK"; echo "wheel smoke test: cleaned up in $((SECONDS - t)) s"' EXIT
+unset PYTHONPATH
+start=$SECONDS
+
+echo "wheel smoke test: building the wheel"
+"$PYTHON" -m pip wheel -q --no-deps "$SRC" -w "$WORK/dist"
+WHEEL="$(ls "$WORK"/dist/smap-*.whl)"
+"$PYTHON" -m venv "$WORK/venv"
+echo "wheel smoke test: installing $(basename "$WHEEL") and its dependencies into a fresh venv"
+if ! "$WORK/venv/bin/python" -m pip install -q --no-compile --disable-pip-version-check "$WHEEL" >"$WORK/pip.log" 2>&1; then
+    grep -v "is ignored: it is neither a file nor a directory" "$WORK/pip.log" >&2
+    echo "wheel smoke test: pip install failed" >&2
+    exit 1
+fi
+BIN="$WORK/venv/bin"
+mkdir "$WORK/elsewhere"
+cd "$WORK/elsewhere"
+
+echo "wheel smoke test: running from $PWD"
+"$BIN/python" - "$SRC" <<'EOF'
+import sys
+from pathlib import Path
+
+import smap_core
+import smap_core.resources as res
+src = Path(sys.argv[1]).resolve()
+pkg = Path(smap_core.__file__).resolve().parent
+assert src not in pkg.parents, f"smap_core was imported from the source tree: {pkg}"
+for name in ("assets", "data"):
+    assert res.shipped(name).is_relative_to(pkg), f"{name} not found in the installed package: {res.shipped(name)}"
+import app
+from app.maps import default_map_path
+path = default_map_path()
+assert path.is_file() and path.is_relative_to(pkg), f"the explorer's default map is not in the installed package: {path}"
+print(f"installed package {pkg}; the explorer's default map {path.name}")
+EOF
+DATA="$("$BIN/python" -c 'from smap_core.resources import shipped; print(shipped("data"))')"
+echo "wheel smoke test: installed after $((SECONDS - start)) s"
+"$BIN/smap" info spatial6 >/dev/null
+"$BIN/smap" info "$DATA/spatial6.h5" >/dev/null
+"$BIN/smap" info "$DATA/planar3.h5" >/dev/null
+"$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny.h5
+"$BIN/smap" info tiny.h5 >/dev/null
+echo "wheel smoke test: passed in $((SECONDS - start)) s"
