@@ -42,6 +42,9 @@ _FAULT_ENV = "SMAP_FAULT_CRASH_TASK"
 exit abruptly once (it creates FLAGFILE first; an existing FLAGFILE disarms it)."""
 MAX_POOL_RESTARTS = 5
 """Consecutive pool breakdowns without a finished task before the run gives up."""
+CERTIFIED_FOR = ("the robot model's float64 parameters (robot_digest) and the float64 constants the engine derives from them (mass sums, 1/m); "
+                 "docs/conventions.md, 'What is certified'")
+"""A map's ``certified_for`` provenance: what exactly its proof is about."""
 MAX_TASK_SIZE = 64
 TASKS_TARGET = 16
 """Default task size: ``2^N / 16`` initial boxes, at most 64 (planar3: 16 tasks of 16,
@@ -512,6 +515,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
         "scenario": scenario or "",
         "task_size": int(problem.task_size),
         "boxes_heuristic": int(np.count_nonzero(status == 1)),
+        "certified_for": CERTIFIED_FOR,
     }
     stats.update(extra or {})
     return SMap(
