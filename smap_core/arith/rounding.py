@@ -39,17 +39,36 @@ least one spacing therefore gives a rigorous bound.  This module provides:
     exp in binary64 (glibc manual, "Errors in Math Functions"); numpy's SIMD kernels
     (SVML on AVX-512, when numpy uses them) document at most 4 ulp.  We widen by
     ``LIB_REL = 2^-48`` relative (at least 16 ulp, four times the worst documented
-    error) plus ``LIB_ABS`` absolute (``2^-64`` for sin and cos, which covers an
-    argument reduction carried out with as little as 64 bits of pi for the arguments
-    ``|x| <= SIN_COS_MAX_ARG = 2^20`` on which smap trusts the library; larger arguments
-    get the trivial range ``[-1, 1]`` in ``smap_core.arith.interval``).  The proof is the
-    same as for ``down``: the widening exceeds the documented error by more than the
-    spacing of the result.  ``tests/arith/test_rounding.py`` checks these margins against
-    python-flint ``arb`` balls on the installed numpy (including arguments at and
-    next to multiples of pi/2, where the results are tiny), and likewise for the sin and
-    cos that the compiled kernels call (``smap_core.arith.interval_kernels``: numba lowers
-    ``math.sin`` / ``math.cos`` to the C library's functions, without SVML here; on this
-    build they return the same bits as ``np.sin`` / ``np.cos``).
+    error) plus ``LIB_ABS`` absolute (``2^-64`` for sin and cos).  smap trusts library
+    sin/cos only for ``|x| <= SIN_COS_MAX_ARG = 2^20``; larger arguments get the trivial
+    range ``[-1, 1]`` in ``smap_core.arith.interval``.
+
+    Why these margins hold for sin and cos.  The documented bound is *relative to the
+    result*, for every argument: it presumes a correctly reduced argument ``x - k pi/2``
+    (glibc reduces with pi/2 carried to far more than double precision, and by
+    Payne-Hanek for huge ``x``).  The hard arguments are the doubles next to multiples
+    of pi/2, where the result is tiny and a sloppy reduction would be wrong in its
+    leading digits.  An exhaustive search over all 667,544 multiples ``k pi/2`` in
+    ``(0, 2^20]`` (arb, 200 bits) finds the smallest nonzero ``|sin x|``, ``|cos x|`` of
+    a double there to be ``6.19e-19 ~ 2^-60.49``, at ``x = 0x1.6c6cbc45dc8dep+5``
+    (``k = 29``; its doublings up to ``k = 3712`` follow, then ``k = 204551``).  Measured
+    on the installed numpy at the nearest double to every such multiple and at both its
+    neighbours (2,002,632 arguments): at most 0.56 ulp of error, i.e. the library's
+    reductions are correct, and the relative widening alone covers them with a 28-fold
+    reserve.  The absolute ``2^-64`` is a second, independent reserve: it is below a
+    tenth of the smallest nonzero result, and it would cover on its own a reduction
+    whose absolute error is under ``2^-64`` -- for ``|k| <= 2^19.35`` that means pi/2
+    carried to about 84 bits, *not* 64 (with a 64-bit pi the error near ``2^20`` would
+    reach ``2^-45``).  So the margin rests on the library's measured accuracy at the
+    worst cases, not on a reduction of fixed precision.  The proof is then the same as
+    for ``down``: the widening exceeds the error by more than the spacing of the
+    result.  ``tests/arith/test_rounding.py`` checks these margins against python-flint
+    ``arb`` balls on the installed numpy: random arguments up to ``2^20``, the worst
+    cases above, ``+-2^20`` and its neighbours, the largest multiple of pi/2 below it
+    (the exhaustive search and sweep run as a ``slow`` test), and likewise for the sin
+    and cos that the compiled kernels call (``smap_core.arith.interval_kernels``: numba
+    lowers ``math.sin`` / ``math.cos`` to the C library's functions, without SVML here;
+    on this build they return the same bits as ``np.sin`` / ``np.cos``).
 
 ``sum_down(x, axis)``, ``sum_up(x, axis)``
     error-bounded summation.  For *any* order of summation of ``n`` terms
@@ -140,7 +159,8 @@ MAX = float(np.finfo(np.float64).max)
 LIB_REL = 2.0**-48
 """Relative widening for library sin/cos/exp results (>= 16 ulp; see module docstring)."""
 LIB_ABS_TRIG = 2.0**-64
-"""Absolute widening for library sin/cos results (argument-reduction safety margin)."""
+"""Absolute widening for library sin/cos results: a reserve below a tenth of the smallest
+nonzero ``|sin x|``, ``|cos x|`` of a double ``|x| <= 2^20`` (2^-60.49; module docstring)."""
 LIB_ABS_EXP = 2.0**-1070
 """Absolute widening for library exp results (covers subnormal results)."""
 SIN_COS_MAX_ARG = 2.0**20

@@ -297,3 +297,92 @@ def test_compiled_down_up_raw_contain_no_fma() -> None:
         f(a, np.empty(8))
         asm = "\n".join(f.inspect_asm().values())
         assert asm and not re.search(r"\bv?fn?m(add|sub)\w*", asm)
+
+
+# --- sin/cos at the worst cases of argument reduction (the margin's own argument) ----------
+
+# Doubles nearest to multiples k pi/2, |x| <= 2^20, with the smallest |x - k pi/2| (hence the
+# tiniest sin or cos): found by the exhaustive search of test_worst_cases_are_the_worst (slow).
+WORST_REDUCTION = [float.fromhex(h) for h in (
+    "0x1.6c6cbc45dc8dep+5",   # k = 29: |cos x| = 6.19e-19 ~ 2^-60.49, the smallest
+    "0x1.6c6cbc45dc8dep+6", "0x1.6c6cbc45dc8dep+7", "0x1.6c6cbc45dc8dep+8",
+    "0x1.6c6cbc45dc8dep+9", "0x1.6c6cbc45dc8dep+10", "0x1.6c6cbc45dc8dep+11",
+    "0x1.39c6fd67805a7p+18",  # k = 204551
+    "0x1.39c6fd67805a7p+19",  # k = 409102
+    "0x1.fffff538b89f7p+19",  # k = 667544, the largest multiple of pi/2 below 2^20
+)]
+SMALLEST_TRIG_LOG2 = -60.49
+
+
+def _trig_edge_arguments() -> np.ndarray:
+    x = np.array(WORST_REDUCTION + [rnd.SIN_COS_MAX_ARG, np.pi / 2, np.pi, 2 * np.pi])
+    x = np.concatenate([x, np.nextafter(x, np.inf), np.nextafter(x, -np.inf)])
+    return np.concatenate([x, -x])
+
+
+def _ulp_errors(x: np.ndarray, y: np.ndarray, fname: str) -> list[float]:
+    out = []
+    for xi, yi in zip(x.tolist(), y.tolist()):
+        exact = getattr(flint.arb(xi), fname)()
+        out.append(float(abs(flint.arb(yi) - exact).mid()) / math.ulp(abs(float(exact.mid()))))
+    return out
+
+
+@pytest.mark.parametrize("fname", ["sin", "cos"])
+@pytest.mark.parametrize("impl", ["numpy", "compiled"])
+def test_sin_cos_at_the_worst_cases_of_argument_reduction(fname: str, impl: str) -> None:
+    """At the doubles nearest to multiples of pi/2 (tiny results) and at +-2^20: the library
+    reduces correctly (error <= 1 ulp of the *result*), the widened values contain the
+    exact ones, and they do so with the relative widening alone."""
+    from smap_core.arith import interval_kernels as ik
+
+    x = _trig_edge_arguments()
+    y = getattr(np, fname)(x) if impl == "numpy" else ik.library_values(fname, x)
+    errs = _ulp_errors(x, y, fname)
+    assert max(errs) <= 1.0, f"{impl} {fname}: {max(errs):.3g} ulp at {x[int(np.argmax(errs))]!r}"
+    exact = [getattr(flint.arb(v), fname)() for v in x.tolist()]
+    assert _check_bounds_arb(rnd.lib_down(y, rnd.LIB_ABS_TRIG), rnd.lib_up(y, rnd.LIB_ABS_TRIG), exact) == len(x)
+    assert _check_bounds_arb(rnd.lib_down(y, 0.0), rnd.lib_up(y, 0.0), exact) == len(x)
+    # the smallest result really is ~2^-60.49, and the absolute reserve is under a tenth of it
+    tiny = min(abs(float(e.mid())) for e in exact)
+    if fname == "cos":  # k = 29 is odd: the tiny value is a cosine
+        assert abs(math.log2(tiny) - SMALLEST_TRIG_LOG2) < 0.01
+    assert rnd.LIB_ABS_TRIG < tiny / 10
+
+
+def test_lib_margins_at_their_edges() -> None:
+    """The widening: >= 16 ulp at every binade edge (|y| = 1, 2^-k, just below a power of two),
+    the absolute 2^-64 on top; zero widened to exactly [-2^-64, 2^-64]."""
+    ys = np.array([1.0, np.nextafter(1.0, 0.0), 0.5, 2.0**-30, 2.0**-60, 6.19e-19, 1e-300, 5e-324])
+    ys = np.concatenate([ys, -ys])
+    lo, hi = rnd.lib_down(ys), rnd.lib_up(ys)
+    for y, a, b in zip(ys.tolist(), lo.tolist(), hi.tolist()):
+        need = 16 * math.ulp(y) + rnd.LIB_ABS_TRIG
+        assert Fraction(y) - Fraction(a) >= Fraction(need) * Fraction(63, 64), (y, a)
+        assert Fraction(b) - Fraction(y) >= Fraction(need) * Fraction(63, 64), (y, b)
+    assert rnd.lib_down(0.0) == -rnd.LIB_ABS_TRIG and rnd.lib_up(0.0) == rnd.LIB_ABS_TRIG
+    # the reserve's scope: with pi/2 to 64 bits a reduction near 2^20 would err by far more
+    # than 2^-64; pi/2 needs about 84 bits (docstring of smap_core.arith.rounding)
+    k_max = int(rnd.SIN_COS_MAX_ARG / (math.pi / 2))
+    half_pi = flint.arb.pi() / 2
+    for bits, too_big in ((64, True), (84, False)):  # pi/2 truncated to `bits` bits after the point
+        truncated = flint.arb((half_pi * 2**bits).floor().unique_fmpz()) / 2**bits
+        err = abs(truncated - half_pi) * k_max
+        assert (err > flint.arb(2.0**-64)) is too_big, (bits, err)
+
+
+@pytest.mark.slow
+def test_worst_cases_are_the_worst() -> None:
+    """Exhaustive: every multiple k pi/2 in (0, 2^20]; the nearest double and its two
+    neighbours; the smallest distance is WORST_REDUCTION[0]'s, and numpy's sin/cos err by at
+    most 1 ulp at all 2,002,632 arguments (about 30 s)."""
+    half_pi = flint.arb.pi() / 2
+    k_max = int(rnd.SIN_COS_MAX_ARG / (math.pi / 2))
+    x = np.array([float(half_pi * k) for k in range(1, k_max + 1)])
+    dist = [float(abs(flint.arb(v) - half_pi * k).mid()) for k, v in enumerate(x.tolist(), start=1)]
+    order = np.argsort(dist)
+    assert x[order[0]] == WORST_REDUCTION[0] and set(x[order[:7]]) == set(WORST_REDUCTION[:7])
+    assert abs(math.log2(dist[order[0]]) - SMALLEST_TRIG_LOG2) < 0.01
+    x = np.concatenate([x, np.nextafter(x, np.inf), np.nextafter(x, -np.inf)])
+    for fname in ("sin", "cos"):
+        assert max(_ulp_errors(x, getattr(np, fname)(x), fname)) <= 1.0
