@@ -20,7 +20,11 @@ reparented and, idle, live forever. ``bind_to_parent`` runs in the child (a pool
 The parent's pid is taken in the parent and passed in, so a parent that died before the
 child got here is seen at once (the child's ``getppid()`` already differs).
 multiprocessing's resource tracker needs nothing: it exits when the last process
-holding its pipe (the parent and the workers) is gone.
+holding its pipe (the parent and the workers) is gone (the tests check it).
+
+A child is bound once it reaches ``bind_to_parent``, after its start-up (a spawned
+interpreter imports numpy, numba and smap first: a second or two, longer on a loaded
+machine). A child whose parent dies during that start-up exits as soon as it gets there.
 """
 
 from __future__ import annotations
@@ -37,7 +41,10 @@ POLL_S = 0.5
 """Seconds between two checks of the parent pid."""
 ORPHAN_EXIT_STATUS = 75
 """Exit status of a child that ends because its parent died."""
+WATCH_THREAD_NAME = "smap-lifetime"
+"""The watch thread's name, also at the OS level on Linux: a bound process shows it."""
 _PR_SET_PDEATHSIG = 1
+_PR_SET_NAME = 15
 
 _BOUND: list[int] = []
 
@@ -47,18 +54,24 @@ def parent_token() -> int:
     return os.getpid()
 
 
-def _set_pdeathsig() -> bool:
-    """Ask the kernel for SIGKILL at the parent (thread)'s death; False where unsupported."""
+def _prctl(option: int, arg) -> bool:
+    """Linux ``prctl(option, arg)``; False where unsupported."""
     if not sys.platform.startswith("linux"):
         return False
     try:
         libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+        return libc.prctl(option, arg, 0, 0, 0) == 0
     except (OSError, AttributeError):
         return False
 
 
+def _set_pdeathsig() -> bool:
+    """Ask the kernel for SIGKILL at the parent (thread)'s death; False where unsupported."""
+    return _prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL))
+
+
 def _watch(parent_pid: int, poll_s: float) -> None:
+    _prctl(_PR_SET_NAME, ctypes.c_char_p(WATCH_THREAD_NAME.encode()))  # visible in ps -L, /proc/PID/task/*/comm
     while True:
         if os.getppid() != parent_pid:
             os._exit(ORPHAN_EXIT_STATUS)
@@ -80,4 +93,4 @@ def bind_to_parent(parent_pid: int, *, pdeathsig: bool = True, poll_s: float = P
         _set_pdeathsig()
     if os.getppid() != parent_pid:  # the parent died before we got here
         os._exit(ORPHAN_EXIT_STATUS)
-    threading.Thread(target=_watch, args=(parent_pid, poll_s), name="smap-parent-watch", daemon=True).start()
+    threading.Thread(target=_watch, args=(parent_pid, poll_s), name=WATCH_THREAD_NAME, daemon=True).start()

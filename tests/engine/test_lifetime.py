@@ -44,6 +44,16 @@ def _workers(proc: psutil.Process) -> list[psutil.Process]:
     return out
 
 
+def _bound(proc: psutil.Process) -> bool:
+    """The process runs ``bind_to_parent``'s watch thread (named at the OS level)."""
+    from smap_core.engine.lifetime import WATCH_THREAD_NAME
+
+    try:
+        return any(Path(f"/proc/{proc.pid}/task/{t.id}/comm").read_text().strip() == WATCH_THREAD_NAME for t in proc.threads())
+    except (OSError, psutil.Error):
+        return False
+
+
 def _alive(procs: list[psutil.Process]) -> list[psutil.Process]:
     out = []
     for p in procs:
@@ -55,17 +65,18 @@ def _alive(procs: list[psutil.Process]) -> list[psutil.Process]:
     return out
 
 
-def _kill_and_check(popen: subprocess.Popen, sig: int, n_workers: int, *, start_timeout: float = 90.0) -> None:
-    """Wait for ``n_workers`` spawned descendants, send ``sig`` to ``popen``, all must die."""
+def _kill_and_check(popen: subprocess.Popen, sig: int, n_workers: int, *, start_timeout: float = 90.0, bound: bool = True) -> None:
+    """Wait for ``n_workers`` spawned descendants (``bound``: each past its start-up, bound to
+    its parent), send ``sig`` to ``popen``, all must die within ``GONE_WITHIN_S``."""
     top = psutil.Process(popen.pid)
     descendants: list[psutil.Process] = []
     try:
         deadline = time.monotonic() + start_timeout
-        while len(_workers(top)) < n_workers:
+        while len(_workers(top)) < n_workers or (bound and not all(_bound(w) for w in _workers(top))):
             assert popen.poll() is None, f"the run ended before its workers started: {popen.stderr.read().decode()[-2000:]}"
             assert time.monotonic() < deadline, "the workers did not start"
             time.sleep(0.1)
-        time.sleep(1.5)  # let the workers reach their initializer and start working
+        time.sleep(0.5 if bound else 1.5)  # let the workers start working
         descendants = top.children(recursive=True)
         assert len(descendants) >= n_workers
         os.kill(popen.pid, sig)
@@ -98,7 +109,8 @@ def test_pool_workers_die_with_the_cli(tmp_path: Path, sig: int) -> None:
 
 @pytest.mark.timeout(150)
 def test_dask_local_workers_die_with_the_cli(tmp_path: Path) -> None:
-    _kill_and_check(_cli(tmp_path, "planar3", "--dask-local", "2"), signal.SIGKILL, 2)
+    # Dask's own guard covers idle workers; ours binds a worker at its first task
+    _kill_and_check(_cli(tmp_path, "planar3", "--dask-local", "2"), signal.SIGKILL, 2, bound=False)
 
 
 _JOB_DRIVER = textwrap.dedent("""
@@ -128,7 +140,8 @@ _ORPHAN_DRIVER = textwrap.dedent("""
     from smap_core.engine.lifetime import bind_to_parent, parent_token
 
     def child(parent, pdeathsig):
-        bind_to_parent(parent, pdeathsig=pdeathsig, poll_s=0.1)
+        # with the kernel's signal, a watch that would not look again for 1000 s: the signal alone
+        bind_to_parent(parent, pdeathsig=pdeathsig, poll_s=1000.0 if pdeathsig else 0.1)
         time.sleep(600)
 
     if __name__ == "__main__":
@@ -141,7 +154,7 @@ _ORPHAN_DRIVER = textwrap.dedent("""
 @pytest.mark.timeout(60)
 @pytest.mark.parametrize("pdeathsig", [False, True], ids=["poll-only", "pdeathsig"])
 def test_bind_to_parent_each_mechanism_alone(tmp_path: Path, pdeathsig: bool) -> None:
-    """The getppid watch alone (other platforms, callback threads) and with the kernel's signal."""
+    """The getppid watch alone (other platforms, callback threads) and the kernel's signal alone."""
     script = tmp_path / "driver.py"
     script.write_text(_ORPHAN_DRIVER)
     popen = subprocess.Popen([sys.executable, str(script), "1" if pdeathsig else "0"], cwd=tmp_path, env=_env(),
