@@ -3,9 +3,9 @@
 # and use it from an empty temporary folder, far from the source tree: robot presets,
 # the bundled maps, a scenario and the explorer's default map must all come from the
 # installed package. Exits non-zero on the first failure.
-# Measured on 2 cores shared with other jobs: 4.4 min in all; the install 1.5-2 min with
-# pip's cache warm (the dependencies are large: pin, viser, dask, numba), deleting the
-# 1.6 GB venv about 1.5 min.
+# Measured on 2 cores shared with other jobs: 4.4 min at load 6, 9.4 min at load 16, of
+# which 1.1 min CPU; the rest is disk: the install from pip's warm cache (the dependencies
+# are large: pin, viser, dask, numba) and deleting the 1.6 GB venv.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
