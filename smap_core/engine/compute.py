@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.engine.lifetime import bind_to_parent, parent_token
 from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task
 
 _WORKER_EVALUATOR: _Evaluator | None = None
@@ -41,6 +42,9 @@ _FAULT_ENV = "SMAP_FAULT_CRASH_TASK"
 exit abruptly once (it creates FLAGFILE first; an existing FLAGFILE disarms it)."""
 MAX_POOL_RESTARTS = 5
 """Consecutive pool breakdowns without a finished task before the run gives up."""
+CERTIFIED_FOR = ("the robot model's float64 parameters (robot_digest) and the float64 constants the engine derives from them (mass sums, 1/m); "
+                 "docs/conventions.md, 'What is certified'")
+"""A map's ``certified_for`` provenance: what exactly its proof is about."""
 MAX_TASK_SIZE = 64
 TASKS_TARGET = 16
 """Default task size: ``2^N / 16`` initial boxes, at most 64 (planar3: 16 tasks of 16,
@@ -50,8 +54,10 @@ criterion call costs ~20 ms however small its batch); 64 initial boxes per task 
 fast as 256."""
 
 
-def _init_worker(problem: SearchProblem) -> None:
+def _init_worker(problem: SearchProblem, parent_pid: int | None = None) -> None:
     global _WORKER_EVALUATOR
+    if parent_pid is not None:  # die with the parent, however it dies (smap_core.engine.lifetime)
+        bind_to_parent(parent_pid)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER_EVALUATOR = make_evaluator(problem)
 
@@ -384,7 +390,7 @@ def pool_results(problem: SearchProblem, tasks: Iterable[int], *, workers: int) 
         return
     restarts = 0
     while remaining:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=get_context("spawn"), initializer=_init_worker, initargs=(problem,))
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=get_context("spawn"), initializer=_init_worker, initargs=(problem, parent_token()))
         finished: set[int] = set()
         broken = False
         try:
@@ -511,6 +517,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
         "scenario": scenario or "",
         "task_size": int(problem.task_size),
         "boxes_heuristic": int(np.count_nonzero(status == 1)),
+        "certified_for": CERTIFIED_FOR,
     }
     stats.update(extra or {})
     return SMap(
