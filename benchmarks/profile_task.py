@@ -22,12 +22,16 @@ def main() -> None:
     ap.add_argument("--criterion", default="pa2")
     ap.add_argument("--task", type=int, default=1)
     ap.add_argument("--batch-size", type=int, default=2048)
-    ap.add_argument("--profile", action="store_true", help="print the 30 most expensive calls (cumulative)")
+    ap.add_argument("--profile", action="store_true", help="print the most expensive calls (cumulative)")
+    ap.add_argument("--lines", type=int, default=30, help="how many calls --profile prints")
+    ap.add_argument("--no-warm", dest="warm", action="store_false", help="do not run the task once before timing it")
     args = ap.parse_args()
     problem, _ = build_problem(args.scenario, criterion=args.criterion, batch_size=args.batch_size)
     ev = search._Evaluator(problem)
     lo, hi = search.initial_boxes(problem, 0, 4)
     ev.classify(lo, hi)  # compile and warm up outside the timing
+    if args.warm:
+        search.search_task(problem, args.task, ev)  # every kernel the task needs, compiled (or loaded) first
     prof = cProfile.Profile() if args.profile else None
     t0 = time.process_time()
     if prof:
@@ -40,7 +44,7 @@ def main() -> None:
     print(f"{args.scenario} {args.criterion} task {args.task}/{problem.n_tasks}: {n:,} boxes evaluated, "
           f"{len(result.lower):,} stored, {cpu:.2f} s CPU, {cpu / max(n, 1) * 1e6:.2f} us per box")
     if prof:
-        pstats.Stats(prof).sort_stats("cumtime").print_stats(30)
+        pstats.Stats(prof).sort_stats("cumtime").print_stats(args.lines)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,8 @@ from typing import Literal
 
 import numpy as np
 
-from smap_core.robot import dynamics, interval_tape
+from smap_core.arith import tm_kernels
+from smap_core.robot import dynamics, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import var_axes as _var_axes
 from smap_core.robot.model import ChainModel
@@ -115,9 +116,47 @@ def _pivots_exclude_zero(X) -> np.ndarray:
     return ok
 
 
+def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``P = S^-1 U^T``, ``Q = V`` of ``A0 = U S V^T`` (float), and where they are usable."""
+    U, S, Vt = np.linalg.svd(A0)
+    good = np.all(np.isfinite(S), axis=-1) & (S[..., -1] > 0)
+    S = np.where(good[..., None], S, 1.0)
+    P = np.where(good[..., None, None], np.swapaxes(U, -1, -2) / S[..., :, None], 0.0)
+    Q = np.where(good[..., None, None], np.swapaxes(Vt, -1, -2), 0.0)
+    return np.ascontiguousarray(P), np.ascontiguousarray(Q), good
+
+
+def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``pa``'s pivots by the compiled kernels: ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
+
+    ``A`` from the recorded generic ``dynamics.a_matrix`` replayed on Taylor models
+    (``smap_core.robot.tm_tape``), the SVD factors at the centre in numpy, then the
+    preconditioning and the elimination in one compiled loop over the boxes
+    (``smap_core.arith.tm_kernels.precondition_eliminate``). After the first pivot whose
+    bound contains 0 the others are ``[-inf, inf]``.
+    """
+    axes = _var_axes(lo, hi)
+    space = TMSpace(len(axes), order)
+    coef, rlo, rhi = tm_tape.a_matrix(model, space, lo, hi, axes)
+    B, d = coef.shape[0], coef.shape[1]
+    P, Q, good = _svd_factors(coef[..., 0])
+    plo, phi = np.empty((B, d)), np.empty((B, d))
+    tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, space.quad_i, space.quad_j,
+                                      np.ascontiguousarray(space.power_index[:, min(order, 2)]),
+                                      tm_tape.kernel_constants(space, d), plo, phi)
+    return plo, phi, good
+
+
+COMPILED = __import__("os").environ.get("SMAP_COMPILED", "1") != "0"
+"""Whether ``pa1``/``pa2`` run the compiled kernels (``SMAP_COMPILED=0``: the numpy path)."""
+
+
 def pa(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
     """Ours: SVD-preconditioned Taylor model of A, Gaussian-elimination pivots exclude 0."""
     axes = _var_axes(lo, hi)
+    if COMPILED and order <= 2 and axes and len(lo):
+        plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order)
+        return good & np.all((plo > 0) | (phi < 0), axis=1)
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
     X, good = _svd_preconditioned(dynamics.a_matrix(model, Q))
     return good & _pivots_exclude_zero(X)

@@ -1,0 +1,577 @@
+"""Compiled (numba) Taylor-model kernels of order 1 and 2 on raw arrays, one box at a time.
+
+The ``pa``/``pj`` criteria spend their time in Taylor-model arithmetic on small objects
+(a few thousand scalar models per box). These kernels run that arithmetic box by box in
+one compiled loop instead of one numpy pass per operation and batch:
+
+* :func:`run_tape`: a straight-line program over scalar Taylor models (the opcodes of
+  ``smap_core.robot.interval_tape``: constants, ``+``, ``-``, ``*``, negation, sums and
+  products with float constants, squares), fed with the models of ``cos q_k``, ``sin q_k``;
+* :func:`precondition_eliminate`: ``X = P A Q`` with float matrices ``P``, ``Q`` and the
+  Gaussian elimination without pivoting of ``X`` in Taylor-model arithmetic; per box the
+  range bound of every pivot (``-inf, inf`` after the first pivot that may vanish: the
+  elimination stops there, the verdict is already "not proven").
+
+Representation (as ``smap_core.arith.taylor``): a scalar model is a row of ``P``
+coefficients in the normalized variables ``x in [-1, 1]^n`` (monomials in graded order:
+``1``, ``x_0 .. x_{n-1}``, then ``x_i x_j``, ``i <= j``, lexicographic) and a remainder
+interval ``[rlo, rhi]``; beside it the kernels keep upper bounds of its degree sums
+``D_d = sum_{deg t = d} |c_t|`` and of ``norm = sum_t |c_t|``.
+
+Guarantee (the Taylor-model inclusion, Makino & Berz 2003): if the inputs enclose their
+functions on the box, every result encloses its exact function there, floating-point
+rounding included. Coefficients are computed in round-to-nearest (``fastmath=False``:
+no reassociation, no FMA contraction, IEEE NaN and subnormal semantics); their rounding
+errors are bounded a priori and added to the remainder:
+
+* a sum ``c_t = fl(a_t + b_t)`` errs by at most ``u |c_t|`` (Higham eq. 2.5), in all at
+  most ``u norm(c)``;
+* a coefficient that sums ``m`` products errs by at most ``gamma_m sum |a_i||b_j| +
+  m eta/2`` (Higham eq. 3.13 with gradual underflow): in all at most
+  ``gamma_M norm(a) norm(b) + K eta`` for a product (``M`` the most pairs of one
+  coefficient, ``K`` all pairs) and ``gamma_d (|P| norm(A))_ij + P d eta`` for an entry of
+  a product with a float matrix of inner dimension ``d``;
+* the pairs of a product beyond the order are bounded by the degree sums
+  ``sum_{d + e > k} D^a_d D^b_e``, the cross terms by ``norm(a) |I_b| + |I_a| (norm(b) +
+  |I_b|)`` (``|x^t| <= 1``);
+* ``1 / x`` (the pivots) expands around the constant coefficient with an interval
+  enclosure of ``1 / c_0`` and the Lagrange remainder ``|d|^(k+1) / min|y|^(k+2)``
+  (as ``taylor_ops.reciprocal``);
+* range bounds (as ``TaylorModel.bound``): the univariate parts ``a_j x_j + b_j x_j^2``
+  exactly (vertex checked), the mixed monomials in ``[-|c|, |c|]``.
+
+Every bound is moved with the scalar forms of ``smap_core.arith.rounding`` (``up1``,
+``down1``: the bound of a correctly rounded operation's exact result), compiled here;
+this module holds no rounding formula of its own and no rounding constant: the factors
+``u``, ``gamma_m``, ``m eta`` and the summation factors are computed by the caller with
+``rounding`` and ``taylor_space`` and passed in ``consts`` (see :data:`CONST_NAMES`). An
+upper bound below ``consts[FLOOR]`` (``taylor_space.BOUND_FLOOR``) is raised to it (a
+larger bound, never subnormal). NaN (``0 * inf``) only ever reaches ``up1``/``down1``,
+which map it to the trivial bound.
+
+The results are not bit-identical to the numpy path (which evaluates some error sums in
+one piece and multiplies by float matrices in one product); both are enclosures, and
+``tests/arith/test_tm_kernels.py`` checks these kernels against mpmath at sample points.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from smap_core.arith import rounding as rnd
+
+__all__ = ["CONST_NAMES", "run_tape", "precondition_eliminate"]
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+_inline = numba.njit(fastmath=False, error_model="numpy", inline="always")
+_op = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+# Scalar helpers are inlined at numba-IR level; the Taylor-model operations are compiled
+# once each and called (inlining them at every call site multiplies the compile time).
+
+_down = _inline(rnd.down1)
+_up = _inline(rnd.up1)
+
+CONST_NAMES = ("u", "u_mulc", "gamma_mul", "pairs_eta", "terms_eta", "sum_lin", "sum_quad", "floor", "gamma_dot", "dot_eta")
+"""Entries of ``consts``: unit roundoff; ``>= u`` for products with a float; ``gamma_M``
+of a product; ``K eta``; ``P eta``; ``sum_factor(n)``; ``sum_factor(n (n + 1) / 2)``;
+the floor of upper bounds; ``gamma_d`` and ``P d eta`` of a float matrix product."""
+U, U_MULC, G_MUL, PAIRS_ETA, TERMS_ETA, F_LIN, F_QUAD, FLOOR, G_DOT, DOT_ETA = range(10)
+
+# Opcodes (as smap_core.robot.interval_tape).
+CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR = range(9)
+
+BLOCK = 16
+"""Boxes per pass: every operation runs over a block of boxes (the innermost loops, along
+contiguous memory: slot arrays are ``(slot, coefficient, box)``)."""
+
+# Every kernel below works on one block of ``m`` boxes: ``C (slots, P, K)`` coefficients,
+# ``RL``, ``RH (slots, K)`` remainder bounds, ``S (slots, 4, K)`` upper bounds of the degree
+# sums D_0, D_1, D_2 and of the norm.
+
+
+@_inline
+def _ub(x, floor):
+    """``up1(x)`` raised to the floor."""
+    r = _up(x)
+    return r if r > floor else floor
+
+
+@_inline
+def _mag(lo, hi):
+    a = abs(lo)
+    b = abs(hi)
+    return a if a >= b else b
+
+
+@_op
+def _summary(C, S, t, m, n, order, k):
+    """Upper bounds of ``D_0, D_1, D_2`` and ``norm`` of slot ``t`` into ``S[t]``."""
+    P = C.shape[1]
+    fl = k[FLOOR]
+    for r in range(m):
+        S[t, 0, r] = abs(C[t, 0, r])
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+    for v in range(1, n + 1):
+        for r in range(m):
+            S[t, 1, r] += abs(C[t, v, r])
+    for v in range(n + 1, P):
+        for r in range(m):
+            S[t, 2, r] += abs(C[t, v, r])
+    f1 = k[F_LIN]
+    f2 = k[F_QUAD]
+    for r in range(m):
+        d1 = _ub(S[t, 1, r] * f1, fl)
+        d2 = _ub(S[t, 2, r] * f2, fl) if order == 2 else 0.0
+        S[t, 1, r] = d1
+        S[t, 2, r] = d2
+        S[t, 3, r] = _ub(_up(S[t, 0, r] + d1) + d2, fl)
+
+
+@_op
+def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, k):
+    """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both)."""
+    for r in range(m):
+        C[t, 0, r] = C[i, 0, r] * C[j, 0, r]
+    for v in range(1, n + 1):
+        for r in range(m):
+            C[t, v, r] = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
+    if order == 2:
+        for q in range(qi.shape[0]):
+            w = n + 1 + q
+            ii = 1 + qi[q]
+            jj = 1 + qj[q]
+            if ii != jj:
+                for r in range(m):
+                    C[t, w, r] = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, jj, r] + C[i, jj, r] * C[j, ii, r]
+            else:
+                for r in range(m):
+                    C[t, w, r] = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, ii, r]
+    fl = k[FLOOR]
+    g = k[G_MUL]
+    pe = k[PAIRS_ETA]
+    for r in range(m):
+        ma = _mag(RL[i, r], RH[i, r])
+        mb = _mag(RL[j, r], RH[j, r])
+        na = S[i, 3, r]
+        nb = S[j, 3, r]
+        if order == 2:
+            trunc = _up(_up(S[i, 1, r] * S[j, 2, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 1, r])))
+        else:
+            trunc = _up(S[i, 1, r] * S[j, 1, r])
+        cross = _up(_up(na * mb) + _up(ma * _up(nb + mb)))
+        rnde = _up(_up(g * _up(na * nb)) + pe)
+        e = _ub(_up(trunc + cross) + rnde, fl)
+        RL[t, r] = -e
+        RH[t, r] = e
+    _summary(C, S, t, m, n, order, k)
+
+
+@_op
+def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
+    """Slot ``t`` = slot ``i`` + ``sign`` slot ``j``, ``sign`` = +-1 (``t`` may be ``i``)."""
+    P = C.shape[1]
+    if sign > 0:
+        for v in range(P):
+            for r in range(m):
+                C[t, v, r] = C[i, v, r] + C[j, v, r]
+    else:
+        for v in range(P):
+            for r in range(m):
+                C[t, v, r] = C[i, v, r] - C[j, v, r]
+    _summary(C, S, t, m, n, order, k)
+    fl = k[FLOOR]
+    u = k[U]
+    for r in range(m):
+        e = _ub(u * S[t, 3, r], fl)
+        if sign > 0:
+            lo = _down(_down(RL[i, r] + RL[j, r]) - e)
+            hi = _up(_up(RH[i, r] + RH[j, r]) + e)
+        else:
+            lo = _down(_down(RL[i, r] - RH[j, r]) - e)
+            hi = _up(_up(RH[i, r] - RL[j, r]) + e)
+        RL[t, r] = lo
+        RH[t, r] = hi
+
+
+@_op
+def _neg(C, RL, RH, S, t, i, m):
+    for v in range(C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = -C[i, v, r]
+    for r in range(m):
+        lo = -RH[i, r]
+        hi = -RL[i, r]
+        RL[t, r] = lo
+        RH[t, r] = hi
+        for d in range(4):
+            S[t, d, r] = S[i, d, r]
+
+
+@_op
+def _addc(C, RL, RH, S, t, i, c, m, k, sign):
+    """Slot ``t`` = slot ``i`` + ``c`` (``sign`` = 1) or ``c`` - slot ``i`` (``sign`` = -1);
+    only the constant coefficient is rounded."""
+    fl = k[FLOOR]
+    u = k[U]
+    for v in range(1, C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = sign * C[i, v, r]  # exact
+    for r in range(m):
+        c0 = C[i, 0, r] + c if sign > 0 else c - C[i, 0, r]
+        C[t, 0, r] = c0
+        e = _ub(u * abs(c0), fl)
+        if sign > 0:
+            lo = _down(RL[i, r] - e)
+            hi = _up(RH[i, r] + e)
+        else:
+            lo = _down(-RH[i, r] - e)
+            hi = _up(-RL[i, r] + e)
+        RL[t, r] = lo
+        RH[t, r] = hi
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = S[i, 1, r]
+        S[t, 2, r] = S[i, 2, r]
+        S[t, 3, r] = _ub(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r], fl)
+
+
+@_op
+def _mulc_lane(C, RL, RH, S, t, i, c, r, k):
+    """One box ``r`` of slot ``t`` = slot ``i`` * ``c``: coefficients and remainder
+    (``sum_t |fl(a_t c) - a_t c| <= u norm |c| + P eta``); the caller updates the summary."""
+    for v in range(C.shape[1]):
+        C[t, v, r] = C[i, v, r] * c
+    e = _ub(_up(_up(_up(S[i, 3, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
+    if c >= 0.0:
+        lo = _down(RL[i, r] * c)
+        hi = _up(RH[i, r] * c)
+    else:
+        lo = _down(RH[i, r] * c)
+        hi = _up(RL[i, r] * c)
+    RL[t, r] = _down(lo - e)
+    RH[t, r] = _up(hi + e)
+
+
+@_op
+def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
+    """Slot ``t`` = slot ``i`` * the float ``c``."""
+    for v in range(C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = C[i, v, r] * c
+    fl = k[FLOOR]
+    u1 = k[U_MULC]
+    te = k[TERMS_ETA]
+    ac = abs(c)
+    for r in range(m):
+        e = _ub(_up(_up(_up(S[i, 3, r] * ac) * u1) + te), fl)
+        if c >= 0.0:
+            lo = _down(RL[i, r] * c)
+            hi = _up(RH[i, r] * c)
+        else:
+            lo = _down(RH[i, r] * c)
+            hi = _up(RL[i, r] * c)
+        RL[t, r] = _down(lo - e)
+        RH[t, r] = _up(hi + e)
+    _summary(C, S, t, m, n, order, k)
+
+
+@_op
+def _const(C, RL, RH, S, t, c, m, n, order, k):
+    for r in range(m):
+        C[t, 0, r] = c
+        RL[t, r] = 0.0
+        RH[t, r] = 0.0
+    for v in range(1, C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = 0.0
+    _summary(C, S, t, m, n, order, k)
+
+
+@_op
+def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
+    """Range enclosure ``[lo, hi]`` of box ``r`` of slot ``t`` over ``[-1, 1]^n`` (as
+    ``TaylorModel.bound``: exact univariate parts, mixed monomials in ``[-|c|, |c|]``)."""
+    sneg = 0.0
+    spos = 0.0
+    for v in range(n):
+        a = C[t, 1 + v, r]
+        if order == 2:
+            b = C[t, sq[v], r]
+            ab = abs(b)
+            vertex = 0.0
+            if abs(a) <= 2.0 * ab and b != 0.0:  # the vertex -a/(2b) lies in [-1, 1]
+                vertex = _up(_up(_up(a * a) / ab) * 0.25)
+            neg = _up(-(a + b))
+            x = _up(-(b - a))
+            neg = neg if neg >= x else x
+            pos = _up(a + b)
+            x = _up(b - a)
+            pos = pos if pos >= x else x
+            if b > 0.0 and vertex > neg:
+                neg = vertex
+            if b < 0.0 and vertex > pos:
+                pos = vertex
+            neg = neg if neg > 0.0 else 0.0
+            pos = pos if pos > 0.0 else 0.0
+        else:
+            neg = abs(a)
+            pos = neg
+        sneg = _up(sneg + neg)
+        spos = _up(spos + pos)
+    odd = 0.0
+    if order == 2:
+        for q in range(qi.shape[0]):
+            if qi[q] != qj[q]:
+                odd = _up(odd + abs(C[t, n + 1 + q, r]))
+    c0 = C[t, 0, r]
+    lo = _down(_down(c0 - _up(sneg + odd)) + RL[t, r])
+    hi = _up(_up(c0 + _up(spos + odd)) + RH[t, r])
+    return lo, hi
+
+
+@_jit
+def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, k):  # pragma: no cover - compiled
+    """Replay a program on Taylor models, a block of boxes at a time.
+
+    ``op, a, b, c, dst``: the program (opcode, operand slots, float constant, result
+    slot); slots ``0 .. n_in - 1`` hold the inputs ``in_coef (B, n_in, P)``,
+    ``in_lo/in_hi (B, n_in)``; ``out`` lists the output slots, copied to ``out_coef
+    (B, n_out, P)``, ``out_lo/out_hi (B, n_out)``.
+    """
+    B, n_in, P = in_coef.shape
+    K = BLOCK
+    C = np.empty((n_slots, P, K))
+    RL = np.empty((n_slots, K))
+    RH = np.empty((n_slots, K))
+    S = np.empty((n_slots, 4, K))
+    for start in range(0, B, K):
+        m = min(K, B - start)
+        for s in range(n_in):
+            for r in range(m):
+                for v in range(P):
+                    C[s, v, r] = in_coef[start + r, s, v]
+                RL[s, r] = in_lo[start + r, s]
+                RH[s, r] = in_hi[start + r, s]
+            _summary(C, S, s, m, n, order, k)
+        for row in range(op.shape[0]):
+            o = op[row]
+            t = dst[row]
+            i = a[row]
+            j = b[row]
+            if o == MUL:
+                _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, k)
+            elif o == MULC:
+                _mulc(C, RL, RH, S, t, i, c[row], m, n, order, k)
+            elif o == ADD:
+                _add(C, RL, RH, S, t, i, j, m, n, order, k, 1.0)
+            elif o == SUB:
+                _add(C, RL, RH, S, t, i, j, m, n, order, k, -1.0)
+            elif o == ADDC:
+                _addc(C, RL, RH, S, t, i, c[row], m, k, 1.0)
+            elif o == CSUB:
+                _addc(C, RL, RH, S, t, i, c[row], m, k, -1.0)
+            elif o == NEG:
+                _neg(C, RL, RH, S, t, i, m)
+            elif o == SQR:
+                _mul(C, RL, RH, S, t, i, i, m, n, order, qi, qj, k)
+            else:  # CONST
+                _const(C, RL, RH, S, t, c[row], m, n, order, k)
+        for jj in range(out.shape[0]):
+            s = out[jj]
+            for r in range(m):
+                for v in range(P):
+                    out_coef[start + r, jj, v] = C[s, v, r]
+                out_lo[start + r, jj] = RL[s, r]
+                out_hi[start + r, jj] = RH[s, r]
+
+
+@_op
+def _float_matmul_entry(C, RL, RH, S, t, rows, F, frow, fcol, left, d, m, n, order, k, err, rem, fv):
+    """Slot ``t`` = sum_l F[box, frow, l] slot rows[l] (``left``), else sum_l slot rows[l] F[box, l, fcol];
+    remainder symmetric: ``gamma_d sum_l |f_l| norm_l + P d eta + sum_l |f_l| |I_l|``.
+    ``F (K, d, d)`` per box of the block; ``err``, ``rem``, ``fv (K,)`` scratch."""
+    P = C.shape[1]
+    for v in range(P):
+        for r in range(m):
+            C[t, v, r] = 0.0
+    for r in range(m):
+        err[r] = 0.0
+        rem[r] = 0.0
+    for l in range(d):
+        s = rows[l]
+        for r in range(m):
+            fv[r] = F[r, frow, l] if left else F[r, l, fcol]
+        for v in range(P):
+            for r in range(m):
+                C[t, v, r] += fv[r] * C[s, v, r]
+        for r in range(m):
+            af = abs(fv[r])
+            err[r] = _up(err[r] + _up(af * S[s, 3, r]))
+            rem[r] = _up(rem[r] + _up(af * _mag(RL[s, r], RH[s, r])))
+    g = k[G_DOT]
+    de = k[DOT_ETA]
+    fl = k[FLOOR]
+    for r in range(m):
+        e = _ub(_up(_up(g * err[r]) + de) + rem[r], fl)
+        RL[t, r] = -e
+        RH[t, r] = e
+    _summary(C, S, t, m, n, order, k)
+
+
+@_op
+def _mul_interval_lane(C, RL, RH, S, t, i, ilo, ihi, r, k):
+    """Box ``r``: slot ``t`` = slot ``i`` * ``[ilo, ihi]`` (finite), ``i m + (p_i + I_i) [dlo, dhi]``
+    with ``m`` the midpoint (as ``TaylorModel * Interval``); the caller updates the summary."""
+    mid = 0.5 * ilo + 0.5 * ihi  # as Interval.mid
+    mid = mid if mid >= ilo else ilo
+    mid = mid if mid <= ihi else ihi
+    dm = _mag(_down(ilo - mid), _up(ihi - mid))
+    extra = _up(_up(S[i, 3, r] + _mag(RL[i, r], RH[i, r])) * dm)
+    _mulc_lane(C, RL, RH, S, t, i, mid, r, k)
+    RL[t, r] = _down(RL[t, r] - extra)
+    RH[t, r] = _up(RH[t, r] + extra)
+
+
+@_op
+def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_hi, R, alive):
+    """Slot ``t`` = 1 / slot ``i`` (as ``taylor_ops.reciprocal``), boxes with ``alive[r]``;
+    scratch slots ``w .. w+3``, scratch ``inv_lo``, ``inv_hi``, ``R (K,)``. A box where the
+    hull of the range and the constant coefficient contains 0 gets ``alive[r] = False``."""
+    d = w
+    nw = w + 1
+    g = w + 2
+    p = w + 3
+    P = C.shape[1]
+    for v in range(P):
+        for r in range(m):
+            C[d, v, r] = C[i, v, r]
+    for r in range(m):
+        C[d, 0, r] = 0.0  # d = x - c0 exactly (the remainder stays)
+        RL[d, r] = RL[i, r]
+        RH[d, r] = RH[i, r]
+    _summary(C, S, d, m, n, order, k)
+    for r in range(m):
+        blo, bhi = _bound1(C, RL, RH, i, r, n, order, qi, qj, sq)
+        c0 = C[i, 0, r]
+        ylo = blo if blo <= c0 else c0
+        yhi = bhi if bhi >= c0 else c0
+        if not (ylo > 0.0 or yhi < 0.0):
+            alive[r] = False
+        if not alive[r]:
+            c0 = 1.0
+            ylo = 1.0
+            yhi = 1.0
+        ilo = _down(1.0 / c0)
+        ihi = _up(1.0 / c0)
+        inv_lo[r] = ilo
+        inv_hi[r] = ihi
+        dlo, dhi = _bound1(C, RL, RH, d, r, n, order, qi, qj, sq)
+        dmag = _mag(dlo, dhi)
+        mig = ylo if ylo > 0.0 else -yhi
+        num = dmag
+        den = mig
+        for _ in range(order):
+            num = _up(num * dmag)
+            den = _down(den * mig)
+        den = _down(den * mig)
+        den = den if den > 0.0 else 0.0
+        R[r] = _up(num / den)  # den = 0 (underflow) gives inf
+        _mul_interval_lane(C, RL, RH, S, g, d, ilo, ihi, r, k)
+    _summary(C, S, g, m, n, order, k)
+    _neg(C, RL, RH, S, nw, g, m)  # nw = -d / c0
+    _addc(C, RL, RH, S, g, nw, 1.0, m, k, 1.0)  # g = 1 + nw
+    if order == 2:
+        _mul(C, RL, RH, S, p, nw, nw, m, n, order, qi, qj, k)
+        _add(C, RL, RH, S, g, g, p, m, n, order, k, 1.0)
+    for r in range(m):
+        _mul_interval_lane(C, RL, RH, S, t, g, inv_lo[r], inv_hi[r], r, k)
+        RL[t, r] = _down(RL[t, r] - R[r])
+        RH[t, r] = _up(RH[t, r] + R[r])
+    _summary(C, S, t, m, n, order, k)
+
+
+@_jit
+def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, piv_lo, piv_hi):  # pragma: no cover - compiled
+    """``X = Pm A Qm`` and Gaussian elimination without pivoting on ``X``, per box.
+
+    ``A_coef (B, d, d, P)``, ``A_lo/A_hi (B, d, d)``: Taylor models of ``A``; ``Pm``,
+    ``Qm (B, d, d)`` float. Writes the range bound of pivot ``r`` to ``piv_lo/piv_hi
+    (B, d)`` (as the numpy path: ``pivot = X[0, 0]``, ``factor = X[1:, 0] / pivot``,
+    ``X = X[1:, 1:] - factor X[0, 1:]``); after the first pivot whose bound contains 0
+    the remaining ones are ``[-inf, inf]`` (a block stops once all its boxes failed).
+    """
+    B, d, _, P = A_coef.shape
+    K = BLOCK
+    base_a = 0  # A, then X = Y Qm in the same slots
+    base_y = d * d
+    tmp = 2 * d * d
+    n_slots = tmp + 8
+    C = np.empty((n_slots, P, K))
+    RL = np.empty((n_slots, K))
+    RH = np.empty((n_slots, K))
+    S = np.empty((n_slots, 4, K))
+    rows = np.empty(d, dtype=np.int64)
+    err = np.empty(K)
+    rem = np.empty(K)
+    fv = np.empty(K)
+    inv_lo = np.empty(K)
+    inv_hi = np.empty(K)
+    R = np.empty(K)
+    alive = np.empty(K, dtype=np.bool_)
+    Pb = np.empty((K, d, d))
+    Qb = np.empty((K, d, d))
+    recip = tmp
+    fac = tmp + 1
+    prod = tmp + 2
+    work = tmp + 3
+    for start in range(0, B, K):
+        m = min(K, B - start)
+        for r in range(m):
+            alive[r] = True
+            for p in range(d):
+                piv_lo[start + r, p] = -np.inf
+                piv_hi[start + r, p] = np.inf
+                for q in range(d):
+                    Pb[r, p, q] = Pm[start + r, p, q]
+                    Qb[r, p, q] = Qm[start + r, p, q]
+        for i in range(d):
+            for j in range(d):
+                s = base_a + i * d + j
+                for r in range(m):
+                    for v in range(P):
+                        C[s, v, r] = A_coef[start + r, i, j, v]
+                    RL[s, r] = A_lo[start + r, i, j]
+                    RH[s, r] = A_hi[start + r, i, j]
+                _summary(C, S, s, m, n, order, k)
+        for i in range(d):  # Y = Pm @ A
+            for j in range(d):
+                for l in range(d):
+                    rows[l] = base_a + l * d + j
+                _float_matmul_entry(C, RL, RH, S, base_y + i * d + j, rows, Pb, i, 0, True, d, m, n, order, k, err, rem, fv)
+        for i in range(d):  # X = Y @ Qm, into A's slots
+            for l in range(d):
+                rows[l] = base_y + i * d + l
+            for j in range(d):
+                _float_matmul_entry(C, RL, RH, S, base_a + i * d + j, rows, Qb, 0, j, False, d, m, n, order, k, err, rem, fv)
+        for p in range(d):
+            pv = base_a + p * d + p
+            n_alive = 0
+            for r in range(m):
+                if alive[r]:
+                    lo, hi = _bound1(C, RL, RH, pv, r, n, order, qi, qj, sq)
+                    piv_lo[start + r, p] = lo
+                    piv_hi[start + r, p] = hi
+                    if not (lo > 0.0 or hi < 0.0):
+                        alive[r] = False
+                    else:
+                        n_alive += 1
+            if n_alive == 0 or p == d - 1:
+                break
+            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, sq, k, inv_lo, inv_hi, R, alive)
+            for i in range(p + 1, d):
+                _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, k)
+                for j in range(p + 1, d):
+                    _mul(C, RL, RH, S, prod, fac, base_a + p * d + j, m, n, order, qi, qj, k)
+                    x = base_a + i * d + j
+                    _add(C, RL, RH, S, x, x, prod, m, n, order, k, -1.0)

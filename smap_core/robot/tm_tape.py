@@ -1,0 +1,228 @@
+"""The generic robot code, recorded once and replayed on Taylor models by a compiled loop.
+
+``dynamics.a_matrix`` on ``TaylorModel`` arrays runs a few hundred vectorized numpy
+operations per batch of boxes, each with its own passes over the coefficients and its
+own Python overhead. As ``smap_core.robot.interval_tape`` does for intervals, the same
+generic function is traced once per model (``interval_tape.record``: every scalar
+``+ - *`` and negation of the generic code, on symbolic scalars) into a straight-line
+program, and ``smap_core.arith.tm_kernels.run_tape`` replays it box by box on scalar
+Taylor models of order 1 or 2, with the rounding rules of that module. The program is
+the generic code's own sequence of operations, not a second copy of the robot.
+
+Before the replay the program is simplified by exact real identities only (``x * 0 = 0``,
+``x * 1 = x``, ``x + 0 = x``, ``0 - x = -x``, products with a constant slot become
+products with a float): each rewritten operation encloses the same real function, so the
+enclosure property is untouched (a Taylor model encloses a finite real function even
+where its remainder is infinite). Then the slots are reused once their last reader has
+run (the program holds a few hundred live values, not thousands).
+
+Inputs: the Taylor models of ``cos q_k`` and ``sin q_k`` (``taylor_ops.sincos`` of
+``taylor.variables``, vectorized numpy), as the slots ``0 .. 2n - 1`` of the trace.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from smap_core.arith import rounding as rnd
+from smap_core.arith import tm_kernels as tk
+from smap_core.arith.taylor import TMSpace, variables
+from smap_core.arith.taylor import _U1
+from smap_core.arith.taylor_ops import sincos
+from smap_core.arith.taylor_space import BOUND_FLOOR, sum_factor
+from smap_core.robot import interval_tape
+
+Array = np.ndarray
+CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR = range(9)
+
+
+class TMProgram:
+    """A recorded program, simplified and with reused slots, ready for ``tm_kernels.run_tape``."""
+
+    def __init__(self, prog: interval_tape.Program):
+        n_in = 2 * prog.n
+        rows = _simplify(prog, n_in)
+        outs = [int(s) for s in rows[1]]
+        ops = rows[0]
+        # Dead-code elimination from the outputs.
+        need = set(outs)
+        kept = []
+        for r in range(len(ops) - 1, -1, -1):
+            o, a, b, c, t = ops[r]
+            if t in need:
+                kept.append(ops[r])
+                need.update(x for x in (a, b) if x >= 0)
+        kept.reverse()
+        # Slot reuse: a slot is free after its last reader (outputs live to the end).
+        last: dict[int, int] = {}
+        for r, (o, a, b, c, t) in enumerate(kept):
+            for x in (a, b):
+                if x >= 0:
+                    last[x] = r
+        for s in outs:
+            last[s] = len(kept)
+        where = {s: s for s in range(n_in)}  # recorded slot -> physical slot
+        free: list[int] = [s for s in range(n_in) if s not in last]
+        top = n_in
+        out_rows = []
+        for r, (o, a, b, c, t) in enumerate(kept):
+            pa = where[a] if a >= 0 else -1
+            pb = where[b] if b >= 0 else -1
+            if free:
+                dst = free.pop()
+            else:
+                dst, top = top, top + 1
+            where[t] = dst
+            out_rows.append((o, pa, pb, c, dst))
+            for x in {a, b}:
+                if x >= 0 and last.get(x) == r:
+                    free.append(where[x])
+            if last.get(t, -1) < r:  # never read (not reached after DCE, kept for safety)
+                free.append(dst)
+        self.n = prog.n
+        self.n_slots = top
+        self.op = np.array([r[0] for r in out_rows], dtype=np.int64)
+        self.a = np.array([r[1] for r in out_rows], dtype=np.int64)
+        self.b = np.array([r[2] for r in out_rows], dtype=np.int64)
+        self.c = np.array([r[3] for r in out_rows], dtype=np.float64)
+        self.dst = np.array([r[4] for r in out_rows], dtype=np.int64)
+        self.out = np.array([where[s] for s in outs], dtype=np.int64)
+        self.shapes = prog.shapes
+
+    def __len__(self) -> int:
+        return len(self.op)
+
+    def evaluate(self, space: TMSpace, cos_sin: tuple[Array, Array, Array]) -> dict[str, tuple[Array, Array, Array]]:
+        """Run on input models ``(coef (B, 2n, P), lo (B, 2n), hi (B, 2n))``: per output name
+        ``(coef (B, *shape, P), lo (B, *shape), hi (B, *shape))``."""
+        coef, lo, hi = cos_sin
+        B, _, P = coef.shape
+        m = len(self.out)
+        oc, ol, oh = np.empty((B, m, P)), np.empty((B, m)), np.empty((B, m))
+        sp = space
+        tk.run_tape(self.op, self.a, self.b, self.c, self.dst, self.n_slots, coef, lo, hi, self.out, oc, ol, oh,
+                    sp.nvars, sp.order, sp.quad_i, sp.quad_j, kernel_constants(sp, 1))
+        result, start = {}, 0
+        for name, shape in self.shapes.items():
+            size = int(np.prod(shape))
+            part = slice(start, start + size)
+            result[name] = (oc[:, part].reshape((B, *shape, P)), ol[:, part].reshape((B, *shape)), oh[:, part].reshape((B, *shape)))
+            start += size
+        return result
+
+
+def _simplify(prog: interval_tape.Program, n_in: int) -> tuple[list[tuple[int, int, int, float, int]], Array]:
+    """Rows ``(op, a, b, c, dst)`` in recorded slots, rewritten by exact identities."""
+    alias: dict[int, int] = {}
+    const: dict[int, float] = {}
+    rows = []
+
+    def is_const(s: int, v: float | None = None) -> bool:
+        return s in const and (v is None or const[s] == v)
+
+    for k in range(len(prog.op)):
+        o, a, b, c = int(prog.op[k]), int(prog.a[k]), int(prog.b[k]), float(prog.c[k])
+        t = n_in + k
+        a = alias.get(a, a) if a >= 0 else a
+        b = alias.get(b, b) if b >= 0 else b
+        if o == CONST:
+            const[t] = c
+        elif o == MULC:
+            if c == 0.0:
+                o, a, c = CONST, -1, 0.0
+                const[t] = 0.0
+            elif c == 1.0:
+                alias[t] = a
+                continue
+            elif c == -1.0:
+                o = NEG
+        elif o == ADDC and c == 0.0:
+            alias[t] = a
+            continue
+        elif o == ADD:
+            if is_const(a, 0.0):
+                alias[t] = b
+                continue
+            if is_const(b, 0.0):
+                alias[t] = a
+                continue
+        elif o == SUB:
+            if is_const(b, 0.0):
+                alias[t] = a
+                continue
+            if is_const(a, 0.0):
+                o, a, b = NEG, b, -1
+        elif o == MUL:
+            if is_const(a, 0.0) or is_const(b, 0.0):
+                o, a, b, c = CONST, -1, -1, 0.0
+                const[t] = 0.0
+            elif is_const(a):
+                o, a, b, c = MULC, b, -1, const[a]
+            elif is_const(b):
+                o, b, c = MULC, -1, const[b]
+            if o == MULC and c == 1.0:
+                alias[t] = a
+                continue
+        elif o == NEG and is_const(a):
+            o, a, c = CONST, -1, -const[a]  # exact
+            const[t] = c
+        rows.append((o, a, b, c, t))
+    outs = np.array([alias.get(int(s), int(s)) for s in prog.out], dtype=np.int64)
+    return rows, outs
+
+
+def kernel_constants(space: TMSpace, d: int) -> Array:
+    """The factors ``tm_kernels`` needs (``tm_kernels.CONST_NAMES``), from ``rounding`` and
+    ``taylor_space``; ``d`` is the inner dimension of float matrix products."""
+    n, P = space.nvars, space.size
+    k = np.empty(len(tk.CONST_NAMES))
+    k[tk.U] = rnd.U
+    k[tk.U_MULC] = _U1
+    k[tk.G_MUL] = rnd.gamma(space.mul_terms)
+    k[tk.PAIRS_ETA] = float(rnd.up(len(space.mul_i) * rnd.ETA))
+    k[tk.TERMS_ETA] = float(rnd.up(P * rnd.ETA))
+    k[tk.F_LIN] = sum_factor(max(n, 1))
+    k[tk.F_QUAD] = sum_factor(max(n * (n + 1) // 2, 1))
+    k[tk.FLOOR] = BOUND_FLOOR
+    k[tk.G_DOT] = rnd.gamma(d)
+    k[tk.DOT_ETA] = float(rnd.up(P * d * rnd.ETA))
+    return k
+
+
+_PROGRAMS: dict[tuple[int, str], tuple[Any, TMProgram]] = {}
+"""``(id(model), name) -> (model, program)``; the model is kept so its id stays its own."""
+
+
+def program(model: Any, name: str, fn: Callable[[Any], Any]) -> TMProgram:
+    """The simplified recording of ``fn(q)`` (a dict of arrays) for ``model``, cached by ``name``."""
+    key = (id(model), name)
+    entry = _PROGRAMS.get(key)
+    if entry is None:
+        entry = _PROGRAMS[key] = (model, TMProgram(interval_tape.record(fn, model.n)))
+    return entry[1]
+
+
+def a_matrix_program(model: Any) -> TMProgram:
+    """The program of ``dynamics.a_matrix(model, q)`` (output ``"A"``)."""
+    from smap_core.robot import dynamics
+
+    return program(model, "a_matrix", lambda q: {"A": dynamics.a_matrix(model, q)})
+
+
+def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
+    """Taylor models of ``cos q_k`` then ``sin q_k`` on the boxes: ``(coef (B, 2n, P), lo, hi)``."""
+    Q = variables(space, lo, hi, var_axes=axes)
+    S, C = sincos(Q)
+    coef = np.ascontiguousarray(np.moveaxis(np.concatenate([C.coeffs, S.coeffs], axis=-1), 0, -1))
+    rlo = np.ascontiguousarray(np.concatenate([C.rem.lo, S.rem.lo], axis=-1))
+    rhi = np.ascontiguousarray(np.concatenate([C.rem.hi, S.rem.hi], axis=-1))
+    return coef, rlo, rhi
+
+
+def a_matrix(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
+    """Taylor models of ``A = [[M_b, M_bm], [J_b, J_m]]`` on boxes ``lo, hi (B, n)`` whose
+    coordinates ``axes`` are the variables: ``(coef (B, d, d, P), lo (B, d, d), hi (B, d, d))``."""
+    return a_matrix_program(model).evaluate(space, input_models(space, lo, hi, axes))["A"]
