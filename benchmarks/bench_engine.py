@@ -2,20 +2,35 @@
 
 Run:  python benchmarks/bench_engine.py [--scenarios planar3,spatial6] [--criteria ia,tm,cf,pa2,pj2]
                                        [--workers 2] [--fine-tasks 8] [--timeout 900]
+      python benchmarks/bench_engine.py --baseline 419a185 --scenarios planar3,spatial6 --criteria pa2,pj2 --repeat 2
 
-Each (scenario, criterion) is one ``compute_map`` call on the process pool. A run that
-exceeds ``--timeout`` seconds is stopped and reported as such. ``--fine-tasks K`` also runs
-K evenly spaced tasks of spatial6-fine (of its fixed task list) with the best criterion
-and extrapolates to all tasks. Prints a markdown table with the paper's figures beside.
+Each (scenario, criterion) is one ``compute_map`` call on the process pool, in a fresh
+interpreter. A run that exceeds ``--timeout`` seconds is stopped (with its pool workers)
+and reported as such. ``--fine-tasks K`` also runs K evenly spaced tasks of spatial6-fine
+(of its fixed task list) with the best criterion and extrapolates to all tasks. Prints a
+markdown table with the paper's figures beside.
+
+``--baseline COMMIT`` measures the engine of that commit beside this tree's, in the same
+run: the commit is extracted with ``git archive`` into ``~/.cache/smap-bench/<commit>``
+(kept, so its numba cache survives between runs; ``--baseline-path DIR`` uses an existing
+checkout instead) and run with ``PYTHONPATH`` pointing at it. Baseline and current runs
+alternate (``--repeat`` rounds) so that both share the machine's load; before the timed
+runs each tree computes a small map once, which compiles or loads its kernels. The table
+gives, per engine: the best wall time, boxes evaluated per second per core (``boxes /
+(wall time x workers)``), the map volume, and the ratio baseline / current. ``uptime``'s
+load average is printed before and after.
 """
 
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
+import json
 import os
-import signal
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -24,40 +39,59 @@ PAPER = {
     ("planar3", "tm"): "225 s (6 cores)",
     ("spatial6-fine", "ia"): "170 h (8 cores), ~200k boxes",
 }
+ROOT = Path(__file__).resolve().parent.parent
 
-
-def _volume_fraction(smap) -> float:
-    s = smap.searched
-    box = np.prod(np.where(s, smap.upper - smap.lower, 1.0), axis=1).sum()
-    return float(box / np.prod(np.where(s, smap.search_upper - smap.search_lower, 1.0)))
-
-
-def _run(queue, scenario, criterion, workers):
+_RUNNER = r"""
+import json, sys, time
+import numpy as np
+try:
     from smap_core.engine.compute import compute_map
+except ImportError:  # the flat layout of older commits
+    from smap_core.compute import compute_map
+scenario, criterion, workers, warm = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
+if warm:  # a small map first: compiles or loads every kernel the run needs
+    compute_map(scenario, criterion=criterion, workers=1, initial_splits=2, epsilon=0.5)
+t0 = time.perf_counter()
+smap = compute_map(scenario, criterion=criterion, workers=workers)
+seconds = time.perf_counter() - t0
+s = smap.searched
+box = np.prod(np.where(s, smap.upper - smap.lower, 1.0), axis=1).sum()
+volume = float(box / np.prod(np.where(s, smap.search_upper - smap.search_lower, 1.0)))
+print("RESULT " + json.dumps(dict(seconds=seconds, evaluated=int(smap.stats["boxes_evaluated"]), stored=len(smap),
+      proven=int((smap.status == 2).sum()), volume=volume, certified=float(smap.stats["certified_fraction"]))))
+"""
 
-    os.setpgrp()  # a group of its own with its pool workers: a timeout stops them all
-    t0 = time.perf_counter()
-    smap = compute_map(scenario, criterion=criterion, workers=workers)
-    queue.put(dict(seconds=time.perf_counter() - t0, evaluated=smap.stats["boxes_evaluated"], stored=len(smap),
-                   proven=int((smap.status == 2).sum()), volume=_volume_fraction(smap), certified=smap.stats["certified_fraction"]))
 
-
-def run_one(scenario: str, criterion: str, workers: int, timeout: float) -> dict | None:
-    ctx = mp.get_context("spawn")
-    queue = ctx.Queue()
-    proc = ctx.Process(target=_run, args=(queue, scenario, criterion, workers))
-    proc.start()
+def run_one(scenario: str, criterion: str, workers: int, timeout: float, tree: Path = ROOT, warm: bool = False) -> dict | None:
+    """One ``compute_map`` in a fresh interpreter on the code in ``tree``; None on timeout or failure."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cmd = [sys.executable, "-c", _RUNNER, scenario, criterion, str(workers), "1" if warm else "0"]
+    # A session of its own: a timeout stops the runner and its pool workers together.
+    proc = subprocess.Popen(cmd, env=env, cwd=str(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        return queue.get(timeout=timeout)
-    except Exception:
+        out, err = proc.communicate(timeout=timeout + (600 if warm else 0))
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, 15)
+        proc.communicate()
         return None
-    finally:
-        if proc.is_alive():
-            try:
-                os.killpg(proc.pid, signal.SIGTERM)  # the runner and its pool workers
-            except ProcessLookupError:
-                pass
-        proc.join()
+    for line in out.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    print(f"run failed ({tree}, {scenario}, {criterion}): {err.strip().splitlines()[-1:] }", file=sys.stderr)
+    return None
+
+
+def baseline_tree(commit: str) -> Path:
+    """A checkout of ``commit`` (``git archive``) under ``~/.cache/smap-bench``, made once."""
+    sha = subprocess.run(["git", "rev-parse", "--verify", commit + "^{commit}"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
+    dest = Path.home() / ".cache" / "smap-bench" / sha[:12]
+    if not (dest / "smap_core").is_dir():
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=dest.parent))
+        archive = subprocess.run(["git", "archive", sha], cwd=ROOT, capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive, check=True)
+        tmp.rename(dest)
+    return dest
 
 
 def fine_fraction(criterion: str, k: int) -> dict:
@@ -79,6 +113,56 @@ def fine_fraction(criterion: str, k: int) -> dict:
     return dict(tasks=len(tasks), of=problem.n_tasks, cpu=cpu, core_hours=cpu * scale / 3600, evaluated=evaluated * scale, stored=stored * scale, rate=evaluated / cpu)
 
 
+def _uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "(uptime unavailable)"
+
+
+def compare(args: argparse.Namespace) -> None:
+    """Baseline and current engines, alternating, per scenario and criterion."""
+    base = Path(args.baseline_path) if args.baseline_path else baseline_tree(args.baseline)
+    label = args.baseline or str(base)
+    trees = {"baseline": base, "current": ROOT}
+    print(f"machine: {os.cpu_count()} cores; workers {args.workers}; {args.repeat} alternating round(s); baseline {label} at {base}")
+    print(f"load before: {_uptime()}\n")
+    rows = []
+    for scenario in args.scenarios.split(","):
+        for criterion in args.criteria.split(","):
+            runs: dict[str, list[dict]] = {"baseline": [], "current": []}
+            for rnd in range(args.repeat):
+                order = ("baseline", "current") if rnd % 2 == 0 else ("current", "baseline")
+                for who in order:
+                    r = run_one(scenario, criterion, args.workers, args.timeout, trees[who], warm=rnd == 0)
+                    if r is not None:
+                        runs[who].append(r)
+                    secs = f"{r['seconds']:.1f} s" if r else "stopped"
+                    print(f"  {scenario} {criterion} {who} round {rnd + 1}: {secs}", flush=True)
+            rows.append((scenario, criterion, runs))
+    print(f"\nload after: {_uptime()}\n")
+    print(f"| scenario | criterion | wall s {label} | wall s current | ratio | boxes/s/core {label} | boxes/s/core current "
+          f"| map volume {label} | map volume current | boxes stored {label} / current |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for scenario, criterion, runs in rows:
+        best = {}
+        for who in ("baseline", "current"):
+            best[who] = min(runs[who], key=lambda r: r["seconds"]) if runs[who] else None
+        b, c = best["baseline"], best["current"]
+        fmt_s = lambda r: f"{r['seconds']:.1f}" if r else "stopped"  # noqa: E731
+        rate = lambda r: f"{r['evaluated'] / (r['seconds'] * args.workers):,.0f}" if r else ""  # noqa: E731
+        vol = lambda r: f"{100 * r['volume']:.3f} %" if r else ""  # noqa: E731
+        ratio = f"{b['seconds'] / c['seconds']:.2f}x" if b and c else ""
+        stored = f"{b['stored']:,} / {c['stored']:,}" if b and c else ""
+        cells = [scenario, criterion, fmt_s(b), fmt_s(c), ratio, rate(b), rate(c), vol(b), vol(c), stored]
+        print("| " + " | ".join(cells) + " |")
+    print("\nall runs (seconds):")
+    for scenario, criterion, runs in rows:
+        for who in ("baseline", "current"):
+            times = ", ".join(f"{r['seconds']:.1f}" for r in runs[who]) or "none"
+            print(f"  {scenario} {criterion} {who}: {times}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", default="planar3,spatial6")
@@ -87,7 +171,13 @@ def main() -> None:
     parser.add_argument("--timeout", type=float, default=900.0)
     parser.add_argument("--fine-tasks", type=int, default=0)
     parser.add_argument("--fine-criterion", default="pa2")
+    parser.add_argument("--baseline", default=None, help="a git commit whose engine is measured beside this tree's")
+    parser.add_argument("--baseline-path", default=None, help="an existing checkout to use as the baseline")
+    parser.add_argument("--repeat", type=int, default=1, help="alternating rounds of baseline and current (best time kept)")
     args = parser.parse_args()
+    if args.baseline or args.baseline_path:
+        compare(args)
+        return
     print(f"machine: {os.cpu_count()} cores; workers {args.workers}; timeout {args.timeout:.0f} s per run\n")
     print("| scenario | criterion | seconds | boxes evaluated | boxes stored | proven singular | map volume | certified volume | paper |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")

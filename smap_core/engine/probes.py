@@ -16,14 +16,18 @@ from collections.abc import Callable
 
 import numpy as np
 
+from smap_core.arith import interval_det
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import corner_points, var_axes
-from smap_core.robot import dynamics
+from smap_core.robot import interval_tape
 from smap_core.robot.model import ChainModel
 
 
 def det_sign(A: Interval) -> np.ndarray:
     """Rigorous sign of det of every member of a batch of interval matrices ``(K, d, d)``.
+
+    The vectorized reference of ``smap_core.arith.interval_det.det_sign`` (compiled, the
+    same operations bit for bit), which ``point_det_sign`` runs.
 
     Interval Gaussian elimination with partial pivoting on the midpoints: ``det`` lies
     in ``parity * prod(pivots)``; returns +1 or -1 where every pivot interval excludes 0,
@@ -64,7 +68,8 @@ def point_det_sign(model: ChainModel, q: np.ndarray) -> np.ndarray:
     """
     if len(q) == 0:
         return np.zeros(0, dtype=np.int8)
-    return det_sign(dynamics.a_matrix(model, Interval.point(q)))
+    sm = interval_tape.system_matrices(model, Interval.point(q))  # dynamics.system_matrices, replayed compiled
+    return interval_det.det_sign(Interval._concatenate([Interval._concatenate([sm.M_b, sm.M_bm], -1), Interval._concatenate([sm.J_b, sm.J_m], -1)], -2))
 
 
 CORNER_MAX_AXES = 3

@@ -1,0 +1,304 @@
+"""Compiled Taylor-model kernels (smap_core.arith.tm_kernels, smap_core.robot.tm_tape).
+
+Containment against an independent reference, 50-digit mpmath: for points ``x`` of
+``[-1, 1]^n`` (corners included) and the exact box point ``q = mid + rad x``,
+
+* every operation of ``run_tape`` on random input models (any magnitudes, zero and
+  infinite remainders): the exact result of the operation on the input functions at
+  ``x`` (polynomial evaluated exactly plus a value of the remainder) lies in the
+  result's polynomial at ``x`` plus its remainder;
+* the robot's ``A`` from the replayed tape: ``A(q)`` (the recorded program evaluated in
+  mpmath, itself checked against the float dynamics) lies in ``p(x) + I``;
+* the pivots of ``precondition_eliminate``: the exact pivots of ``P A(q) Q`` (elimination
+  in mpmath) lie in the kernel's pivot bounds.
+
+Plus: the criterion's verdicts against the numpy Taylor-model path, and the kernel module
+holds no rounding formula of its own (it composes ``rounding.up1``/``down1``).
+"""
+
+from __future__ import annotations
+
+import ast
+import itertools
+import re
+
+import mpmath
+import numpy as np
+import pytest
+
+from smap_core.arith import rounding as rnd
+from smap_core.arith import tm_kernels as tk
+from smap_core.arith.taylor import TMSpace
+from smap_core.engine import certificates as cert
+from smap_core.engine.boxes import var_axes
+from smap_core.robot import dynamics, interval_tape, tm_tape
+from smap_core.robot.robot import load_robot
+
+MP = mpmath.mp
+MP.dps = 50
+
+
+def _poly(space: TMSpace, coef: np.ndarray, x: list) -> mpmath.mpf:
+    """The polynomial with float coefficients ``coef (P,)`` at ``x``, exactly (50 digits)."""
+    total = mpmath.mpf(0)
+    for t, e in enumerate(space.exponents):
+        term = mpmath.mpf(float(coef[t]))
+        for v, p in enumerate(e):
+            if p:
+                term *= x[v] ** int(p)
+        total += term
+    return total
+
+
+def _points(n: int, rng: np.random.Generator, k: int) -> list[list]:
+    corners = [list(c) for c in itertools.product((-1.0, 1.0), repeat=n)][:8]
+    rand = [list(rng.uniform(-1, 1, size=n)) for _ in range(k)]
+    return [[mpmath.mpf(v) for v in p] for p in corners + rand + [[0.0] * n]]
+
+
+def _inside(v: mpmath.mpf, lo: float, hi: float) -> bool:
+    return mpmath.mpf(lo) <= v <= mpmath.mpf(hi)
+
+
+# ----------------------------------------------------------------- single operations
+OPS = {
+    "mul": (tk.MUL, 0, 1, 0.0, lambda a, b, c: a * b),
+    "sqr": (tk.SQR, 0, -1, 0.0, lambda a, b, c: a * a),
+    "add": (tk.ADD, 0, 1, 0.0, lambda a, b, c: a + b),
+    "sub": (tk.SUB, 0, 1, 0.0, lambda a, b, c: a - b),
+    "neg": (tk.NEG, 0, -1, 0.0, lambda a, b, c: -a),
+    "addc": (tk.ADDC, 0, -1, 0.1, lambda a, b, c: a + c),
+    "csub": (tk.CSUB, 0, -1, -3.7, lambda a, b, c: c - a),
+    "mulc": (tk.MULC, 0, -1, -1.3e-7, lambda a, b, c: a * c),
+    "mulc_pos": (tk.MULC, 0, -1, 7.25e5, lambda a, b, c: a * c),
+    "const": (tk.CONST, -1, -1, 2.0 / 3.0, lambda a, b, c: c),
+}
+
+
+def _random_models(rng: np.random.Generator, B: int, space: TMSpace, regime: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    P = space.size
+    scale = {"unit": 1.0, "huge": 1e150, "tiny": 1e-150, "mixed": 10.0 ** rng.uniform(-20, 20, size=(B, 2, 1))}[regime]
+    coef = rng.normal(size=(B, 2, P)) * scale
+    coef[rng.random(size=coef.shape) < 0.2] = 0.0
+    rad = np.abs(rng.normal(size=(B, 2))) * 1e-6 * np.max(np.abs(coef), axis=-1)
+    rad[rng.random(size=rad.shape) < 0.2] = 0.0
+    off = rng.normal(size=(B, 2)) * rad
+    return coef, off - rad, off + rad
+
+
+@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("regime", ["unit", "huge", "tiny", "mixed"])
+@pytest.mark.parametrize("name", list(OPS))
+def test_tape_operations_enclose(name: str, regime: str, order: int) -> None:
+    op, a, b, c, exact = OPS[name]
+    space = TMSpace(3, order)
+    rng = np.random.default_rng(abs(hash((name, regime, order))) % 2**32)
+    B = 24
+    coef, lo, hi = _random_models(rng, B, space, regime)
+    prog = (np.array([op]), np.array([a]), np.array([b]), np.array([c]), np.array([2]))
+    out_c, out_lo, out_hi = np.empty((B, 1, space.size)), np.empty((B, 1)), np.empty((B, 1))
+    tk.run_tape(*prog, 3, coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, space.nvars, order, space.quad_i, space.quad_j,
+                tm_tape.kernel_constants(space, 1))
+    checked = 0
+    for box in range(B):
+        for x in _points(3, rng, 3):
+            for wa, wb in ((0.0, 1.0), (1.0, 0.0), (0.5, 0.5)):
+                fa = _poly(space, coef[box, 0], x) + mpmath.mpf(lo[box, 0]) * wa + mpmath.mpf(hi[box, 0]) * (1 - wa)
+                fb = _poly(space, coef[box, 1], x) + mpmath.mpf(lo[box, 1]) * wb + mpmath.mpf(hi[box, 1]) * (1 - wb)
+                v = exact(fa, fb, mpmath.mpf(c)) - _poly(space, out_c[box, 0], x)
+                assert _inside(v, out_lo[box, 0], out_hi[box, 0]), (name, regime, box, x)
+                checked += 1
+    assert checked == B * 12 * 3
+
+
+def test_infinite_remainder_propagates() -> None:
+    space = TMSpace(2, 2)
+    coef = np.ones((1, 2, space.size))
+    lo, hi = np.array([[-np.inf, 0.0]]), np.array([[np.inf, 0.0]])
+    for op in (tk.MUL, tk.ADD, tk.MULC, tk.SUB):
+        out_c, out_lo, out_hi = np.empty((1, 1, space.size)), np.empty((1, 1)), np.empty((1, 1))
+        tk.run_tape(np.array([op]), np.array([0]), np.array([1]), np.array([0.0 if op == tk.MULC else 1.0]), np.array([2]), 3,
+                    coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, 2, 2, space.quad_i, space.quad_j, tm_tape.kernel_constants(space, 1))
+        assert out_lo[0, 0] == -np.inf and out_hi[0, 0] == np.inf, op  # 0 * inf included: never NaN, never finite
+
+
+# ----------------------------------------------------------------- the robot's A
+def _mp_program(prog: interval_tape.Program, q: list) -> list:
+    """The recorded program (the generic dynamics' operations) evaluated in mpmath at ``q``."""
+    n = prog.n
+    slots = [mpmath.cos(v) for v in q] + [mpmath.sin(v) for v in q]
+    for o, a, b, c in zip(prog.op, prog.a, prog.b, prog.c):
+        c = mpmath.mpf(float(c))
+        if o == tm_tape.CONST:
+            slots.append(c)
+        elif o == tm_tape.ADD:
+            slots.append(slots[a] + slots[b])
+        elif o == tm_tape.SUB:
+            slots.append(slots[a] - slots[b])
+        elif o == tm_tape.MUL:
+            slots.append(slots[a] * slots[b])
+        elif o == tm_tape.SQR:
+            slots.append(slots[a] * slots[a])
+        elif o == tm_tape.NEG:
+            slots.append(-slots[a])
+        elif o == tm_tape.ADDC:
+            slots.append(slots[a] + c)
+        elif o == tm_tape.MULC:
+            slots.append(slots[a] * c)
+        elif o == tm_tape.CSUB:
+            slots.append(c - slots[a])
+    assert len(slots) == 2 * n + len(prog.op)
+    return [slots[s] for s in prog.out]
+
+
+def _boxes(robot, rng: np.random.Generator, B: int, width: float) -> tuple[np.ndarray, np.ndarray]:
+    n = robot.n
+    c = rng.uniform(-1.4, 1.4, size=(B, n))
+    r = width * rng.uniform(0.3, 1.0, size=(B, n))
+    lo, hi = c - r, c + r
+    lo[:, -1] = hi[:, -1] = c[:, -1]  # the unsearched last joint, held
+    return lo, hi
+
+
+def _exact_q(lo: np.ndarray, hi: np.ndarray, axes: list[int], x: list) -> list:
+    q = [mpmath.mpf(float(v)) for v in lo]
+    for v, j in enumerate(axes):
+        q[j] = (mpmath.mpf(float(lo[j])) + mpmath.mpf(float(hi[j]))) / 2 + (mpmath.mpf(float(hi[j])) - mpmath.mpf(float(lo[j]))) / 2 * x[v]
+    return q
+
+
+@pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
+@pytest.mark.parametrize("order", [1, 2])
+def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
+    robot = load_robot(robot_name)
+    model = robot.model
+    rng = np.random.default_rng(11 + order)
+    lo, hi = _boxes(robot, rng, 3, 0.05)
+    axes = var_axes(lo, hi)
+    space = TMSpace(len(axes), order)
+    coef, rlo, rhi = tm_tape.a_matrix(model, space, lo, hi, axes)
+    prog = interval_tape.record(lambda q: {"A": dynamics.a_matrix(model, q)}, model.n)
+    d = coef.shape[1]
+    for box in range(len(lo)):
+        for x in _points(len(axes), rng, 1)[-3:]:
+            q = _exact_q(lo[box], hi[box], axes, x)
+            exact = _mp_program(prog, q)
+            qf = np.array([float(v) for v in q])
+            ref = dynamics.a_matrix(model, qf[None])[0]  # the program is the float dynamics
+            assert np.allclose(np.array([float(v) for v in exact]).reshape(d, d), ref, rtol=1e-9, atol=1e-9)
+            for e in range(d * d):
+                i, j = divmod(e, d)
+                v = exact[e] - _poly(space, coef[box, i, j], x)
+                assert _inside(v, rlo[box, i, j], rhi[box, i, j]), (robot_name, box, i, j)
+    assert np.all(np.isfinite(rhi - rlo)) and np.median(rhi - rlo) < 1e-2  # and the remainders are small on small boxes
+
+
+def test_a_matrix_tape_close_to_numpy_path() -> None:
+    """The replayed tape and the numpy Taylor-model path compute the same polynomial
+    (to rounding) with remainders of the same size."""
+    from smap_core.arith.taylor import variables
+
+    robot = load_robot("spatial6")
+    rng = np.random.default_rng(5)
+    lo, hi = _boxes(robot, rng, 64, 0.04)
+    axes = var_axes(lo, hi)
+    space = TMSpace(len(axes), 2)
+    coef, rlo, rhi = tm_tape.a_matrix(robot.model, space, lo, hi, axes)
+    T = dynamics.a_matrix(robot.model, variables(space, lo, hi, var_axes=axes))
+    ref = np.moveaxis(T.coeffs, 0, -1)
+    assert np.allclose(coef, ref, rtol=1e-10, atol=1e-10 * np.abs(ref).max())
+    width, ref_width = rhi - rlo, T.rem.hi - T.rem.lo
+    assert np.all(width <= 2.0 * ref_width + 1e-12)
+
+
+# ----------------------------------------------------------------- elimination
+def _mp_pivots(X: mpmath.matrix) -> list:
+    d = X.rows
+    X = X.copy()
+    piv = []
+    for k in range(d):
+        piv.append(X[k, k])
+        for i in range(k + 1, d):
+            f = X[i, k] / X[k, k]
+            for j in range(k + 1, d):
+                X[i, j] -= f * X[k, j]
+    return piv
+
+
+@pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
+def test_pivot_bounds_enclose_mpmath(robot_name: str) -> None:
+    robot = load_robot(robot_name)
+    model = robot.model
+    rng = np.random.default_rng(21)
+    lo, hi = _boxes(robot, rng, 4, 0.02)
+    axes = var_axes(lo, hi)
+    space = TMSpace(len(axes), 2)
+    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=2)
+    coef, _, _ = tm_tape.a_matrix(model, space, lo, hi, axes)
+    Pm, Qm, _ = cert._svd_factors(coef[..., 0])
+    prog = interval_tape.record(lambda q: {"A": dynamics.a_matrix(model, q)}, model.n)
+    d = coef.shape[1]
+    finite = 0
+    for box in range(len(lo)):
+        assert good[box]
+        for x in _points(len(axes), rng, 1)[-3:]:
+            A = mpmath.matrix(d, d)
+            for e, v in enumerate(_mp_program(prog, _exact_q(lo[box], hi[box], axes, x))):
+                A[e // d, e % d] = v
+            X = mpmath.matrix(Pm[box].tolist()) * A * mpmath.matrix(Qm[box].tolist())
+            for k, p in enumerate(_mp_pivots(X)):
+                assert _inside(p, plo[box, k], phi[box, k]), (robot_name, box, k)
+                finite += np.isfinite(phi[box, k])
+    assert finite > 0.9 * len(lo) * 3 * d  # the bounds were finite: the test checked them
+
+
+# ----------------------------------------------------------------- against the numpy path
+@pytest.mark.parametrize("scenario,splits", [("planar3", 4), ("spatial6-small", 6)])
+def test_pa_verdicts_match_numpy_path(scenario: str, splits: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    from smap_core.engine import search
+    from smap_core.engine.compute import build_problem
+
+    problem, _ = build_problem(scenario)
+    lo, hi = search.initial_boxes(problem)
+    for _ in range(splits):
+        lo, hi = search.bisect(lo, hi, problem.searched)
+    model = load_robot(problem.robot).model
+    for order in (1, 2):
+        fast = cert.pa(model, lo, hi, order=order)
+        monkeypatch.setattr(cert, "COMPILED", False)
+        ref = cert.pa(model, lo, hi, order=order)
+        monkeypatch.setattr(cert, "COMPILED", True)
+        if order == 2:
+            assert ref.sum() > 0 and (~ref).sum() > 0  # both verdicts occur
+        assert np.count_nonzero(fast != ref) <= 0.002 * len(lo), (order, np.count_nonzero(fast & ~ref), np.count_nonzero(ref & ~fast))
+
+
+# ----------------------------------------------------------------- rounding discipline
+def test_kernels_round_only_through_rounding() -> None:
+    """The kernels compose rounding's scalar forms; they hold no rounding formula or constant."""
+    tree = ast.parse(open(tk.__file__).read())
+    names = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    names |= {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert not names & {"nextafter", "EPS", "ETA", "LIB_REL", "down_raw", "up_raw", "gamma", "spacing"}, names
+    assert {"down1", "up1"} <= names
+    consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, float)}
+    assert not consts & {rnd.EPS, rnd.ETA, rnd.U, rnd.LIB_REL, rnd.LIB_ABS_TRIG}, consts
+
+
+@pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"), reason="x86-64 mnemonics")
+def test_kernels_contain_no_fma() -> None:
+    """No fused multiply-add: every bound is computed as the separately rounded operations
+    the error analysis assumes."""
+    import numba
+
+    robot = load_robot("planar3")
+    lo, hi = _boxes(robot, np.random.default_rng(0), 2, 0.01)
+    cert.pivot_bounds_compiled(robot.model, lo, hi, order=2)  # every kernel has run: signatures known
+    for f in (tk.run_tape, tk.precondition_eliminate, tk._mul, tk._add, tk._mulc, tk._summary, tk._bound1, tk._reciprocal,
+              tk._float_matmul_entry, tk._addc, tk._mul_interval_lane):
+        assert f.signatures, f
+        g = numba.njit(fastmath=False, nogil=True, error_model="numpy")(f.py_func)  # as tk._op, uncached
+        for sig in f.signatures:
+            g.compile(sig)
+            asm = g.inspect_asm(sig)
+            assert asm and not re.search(r"\bv?fn?m(add|sub)\w*", asm), f
