@@ -15,9 +15,11 @@ run: the commit is extracted with ``git archive`` into ``~/.cache/smap-bench/<co
 (kept, so its numba cache survives between runs; ``--baseline-path DIR`` uses an existing
 checkout instead) and run with ``PYTHONPATH`` pointing at it. Baseline and current runs
 alternate (``--repeat`` rounds) so that both share the machine's load; before the timed
-runs each tree computes a small map once, which compiles or loads its kernels. The table
-gives, per engine: the best wall time, boxes evaluated per second per core (``boxes /
-(wall time x workers)``), the map volume, and the ratio baseline / current. ``uptime``'s
+runs each tree computes the map once at 4 x epsilon (in one process, full batches), which
+compiles or loads its kernels. The table
+gives, per engine: the best wall time, the CPU time of that run (the process and its pool
+workers: steadier than wall time on a shared machine), boxes evaluated per second per core
+(``boxes / (wall time x workers)``), the map volume, and the ratios baseline / current. ``uptime``'s
 load average is printed before and after.
 """
 
@@ -26,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -49,8 +52,11 @@ try:
 except ImportError:  # the flat layout of older commits
     from smap_core.compute import compute_map
 scenario, criterion, workers, warm = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
-if warm:  # a small map first: compiles or loads every kernel the run needs
-    compute_map(scenario, criterion=criterion, workers=1, initial_splits=2, epsilon=0.5)
+if warm:  # a coarser map, on full batches: compiles every kernel the run needs (numba's disk cache)
+    import tomllib
+    eps = tomllib.load(open(f"assets/scenarios/{scenario}.toml", "rb"))["scenario"]["epsilon"]
+    compute_map(scenario, criterion=criterion, workers=1, epsilon=4 * eps)
+    sys.exit(0)
 t0 = time.perf_counter()
 smap = compute_map(scenario, criterion=criterion, workers=workers)
 seconds = time.perf_counter() - t0
@@ -62,22 +68,39 @@ print("RESULT " + json.dumps(dict(seconds=seconds, evaluated=int(smap.stats["box
 """
 
 
-def run_one(scenario: str, criterion: str, workers: int, timeout: float, tree: Path = ROOT, warm: bool = False) -> dict | None:
-    """One ``compute_map`` in a fresh interpreter on the code in ``tree``; None on timeout or failure."""
+def _spawn(args: list[str], tree: Path, timeout: float) -> tuple[str | None, str, float]:
+    """Run the runner with ``args`` on the code in ``tree``: ``(stdout or None on timeout,
+    stderr, CPU seconds of the process and its pool workers)``."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    cmd = [sys.executable, "-c", _RUNNER, scenario, criterion, str(workers), "1" if warm else "0"]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     # A session of its own: a timeout stops the runner and its pool workers together.
-    proc = subprocess.Popen(cmd, env=env, cwd=str(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen([sys.executable, "-c", _RUNNER, *args], env=env, cwd=str(tree), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
-        out, err = proc.communicate(timeout=timeout + (600 if warm else 0))
+        out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, 15)
         proc.communicate()
-        return None
-    for line in out.splitlines():
+        return None, "", 0.0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return out, err, cpu
+
+
+def run_one(scenario: str, criterion: str, workers: int, timeout: float, tree: Path = ROOT, warm: bool = False) -> dict | None:
+    """One ``compute_map`` in a fresh interpreter on the code in ``tree``; None on timeout or failure.
+
+    ``warm``: a separate interpreter first computes the map at 4 x epsilon (one process,
+    full batches), which compiles every kernel the run needs into numba's on-disk cache;
+    the timed run then loads them, as any later run would."""
+    if warm:
+        _spawn([scenario, criterion, str(workers), "1"], tree, timeout + 600)
+    out, err, cpu = _spawn([scenario, criterion, str(workers), "0"], tree, timeout)
+    for line in (out or "").splitlines():
         if line.startswith("RESULT "):
-            return json.loads(line[7:])
-    print(f"run failed ({tree}, {scenario}, {criterion}): {err.strip().splitlines()[-1:] }", file=sys.stderr)
+            return dict(json.loads(line[7:]), cpu=cpu)
+    if out is not None:
+        print(f"run failed ({tree}, {scenario}, {criterion}): {err.strip().splitlines()[-1:]}", file=sys.stderr)
     return None
 
 
@@ -137,13 +160,13 @@ def compare(args: argparse.Namespace) -> None:
                     r = run_one(scenario, criterion, args.workers, args.timeout, trees[who], warm=rnd == 0)
                     if r is not None:
                         runs[who].append(r)
-                    secs = f"{r['seconds']:.1f} s" if r else "stopped"
+                    secs = f"{r['seconds']:.1f} s wall, {r['cpu']:.1f} s CPU" if r else "stopped"
                     print(f"  {scenario} {criterion} {who} round {rnd + 1}: {secs}", flush=True)
             rows.append((scenario, criterion, runs))
     print(f"\nload after: {_uptime()}\n")
-    print(f"| scenario | criterion | wall s {label} | wall s current | ratio | boxes/s/core {label} | boxes/s/core current "
-          f"| map volume {label} | map volume current | boxes stored {label} / current |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print(f"| scenario | criterion | wall s {label} | wall s current | ratio | CPU s {label} | CPU s current | CPU ratio "
+          f"| boxes/s/core {label} | boxes/s/core current | map volume {label} | map volume current | boxes stored {label} / current |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for scenario, criterion, runs in rows:
         best = {}
         for who in ("baseline", "current"):
@@ -153,13 +176,15 @@ def compare(args: argparse.Namespace) -> None:
         rate = lambda r: f"{r['evaluated'] / (r['seconds'] * args.workers):,.0f}" if r else ""  # noqa: E731
         vol = lambda r: f"{100 * r['volume']:.3f} %" if r else ""  # noqa: E731
         ratio = f"{b['seconds'] / c['seconds']:.2f}x" if b and c else ""
+        cpu = lambda r: f"{r['cpu']:.1f}" if r else ""  # noqa: E731
+        cpu_ratio = f"{b['cpu'] / c['cpu']:.2f}x" if b and c and c["cpu"] > 0 else ""
         stored = f"{b['stored']:,} / {c['stored']:,}" if b and c else ""
-        cells = [scenario, criterion, fmt_s(b), fmt_s(c), ratio, rate(b), rate(c), vol(b), vol(c), stored]
+        cells = [scenario, criterion, fmt_s(b), fmt_s(c), ratio, cpu(b), cpu(c), cpu_ratio, rate(b), rate(c), vol(b), vol(c), stored]
         print("| " + " | ".join(cells) + " |")
     print("\nall runs (seconds):")
     for scenario, criterion, runs in rows:
         for who in ("baseline", "current"):
-            times = ", ".join(f"{r['seconds']:.1f}" for r in runs[who]) or "none"
+            times = ", ".join(f"{r['seconds']:.1f} (CPU {r['cpu']:.1f})" for r in runs[who]) or "none"
             print(f"  {scenario} {criterion} {who}: {times}")
 
 

@@ -302,3 +302,20 @@ def test_kernels_contain_no_fma() -> None:
             g.compile(sig)
             asm = g.inspect_asm(sig)
             assert asm and not re.search(r"\bv?fn?m(add|sub)\w*", asm), f
+
+
+# ----------------------------------------------------------------- the maps
+@pytest.mark.parametrize("scenario,kw", [("spatial6-small", {}), ("planar3", dict(epsilon=0.04, initial_splits=6))])
+def test_compiled_map_no_larger(scenario: str, kw: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The map with the compiled kernels has at most the volume of the numpy path's map."""
+    from smap_core.engine.compute import compute_map
+
+    def volume(smap) -> float:
+        return float(np.prod(np.where(smap.searched, smap.upper - smap.lower, 1.0), axis=1).sum())
+
+    fast = compute_map(scenario, workers=1, **kw)
+    monkeypatch.setattr(cert, "COMPILED", False)
+    ref = compute_map(scenario, workers=1, **kw)
+    assert len(ref) > 100
+    assert volume(fast) <= volume(ref) * (1 + 1e-12)
+    assert fast.stats["boxes_evaluated"] <= 1.01 * ref.stats["boxes_evaluated"]
