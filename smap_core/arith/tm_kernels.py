@@ -6,7 +6,8 @@ one compiled loop instead of one numpy pass per operation and batch:
 
 * :func:`run_tape`: a straight-line program over scalar Taylor models (the opcodes of
   ``smap_core.robot.interval_tape``: constants, ``+``, ``-``, ``*``, negation, sums and
-  products with float constants, squares), fed with the models of ``cos q_k``, ``sin q_k``;
+  products with float constants, squares, reciprocals), fed with the models of ``cos q_k``,
+  ``sin q_k``;
 * :func:`precondition_eliminate`: ``X = P A Q`` with float matrices ``P``, ``Q`` and the
   Gaussian elimination without pivoting of ``X`` in Taylor-model arithmetic; per box the
   range bound of every pivot (``-inf, inf`` after the first pivot that may vanish: the
@@ -79,7 +80,7 @@ the floor of upper bounds; ``gamma_d`` and ``P d eta`` of a float matrix product
 U, U_MULC, G_MUL, PAIRS_ETA, TERMS_ETA, F_LIN, F_QUAD, FLOOR, G_DOT, DOT_ETA = range(10)
 
 # Opcodes (as smap_core.robot.interval_tape).
-CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR = range(9)
+CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR, RECIP = range(10)
 
 BLOCK = 16
 """Boxes per pass: every operation runs over a block of boxes (the innermost loops, along
@@ -341,10 +342,20 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     """
     B, n_in, P = in_coef.shape
     K = BLOCK
-    C = np.empty((n_slots, P, K))
-    RL = np.empty((n_slots, K))
-    RH = np.empty((n_slots, K))
-    S = np.empty((n_slots, 4, K))
+    work = n_slots  # four scratch slots for reciprocals
+    C = np.empty((n_slots + 4, P, K))
+    RL = np.empty((n_slots + 4, K))
+    RH = np.empty((n_slots + 4, K))
+    S = np.empty((n_slots + 4, 4, K))
+    inv_lo = np.empty(K)
+    inv_hi = np.empty(K)
+    R = np.empty(K)
+    alive = np.empty(K, dtype=np.bool_)
+    sq = np.empty(n, dtype=np.int64)  # positions of x_v^2 (order 2)
+    if order == 2:
+        for q in range(qi.shape[0]):
+            if qi[q] == qj[q]:
+                sq[qi[q]] = n + 1 + q
     for start in range(0, B, K):
         m = min(K, B - start)
         for s in range(n_in):
@@ -375,6 +386,17 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
                 _neg(C, RL, RH, S, t, i, m)
             elif o == SQR:
                 _mul(C, RL, RH, S, t, i, i, m, n, order, qi, qj, k)
+            elif o == RECIP:
+                for r in range(m):
+                    alive[r] = True
+                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, sq, k, inv_lo, inv_hi, R, alive)
+                for r in range(m):
+                    if not alive[r]:  # 0 may be in the divisor: the whole line (as on_zero="entire")
+                        for v in range(P):
+                            C[t, v, r] = 0.0
+                        RL[t, r] = -np.inf
+                        RH[t, r] = np.inf
+                _summary(C, S, t, m, n, order, k)
             else:  # CONST
                 _const(C, RL, RH, S, t, c[row], m, n, order, k)
         for jj in range(out.shape[0]):

@@ -126,18 +126,21 @@ def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.ascontiguousarray(P), np.ascontiguousarray(Q), good
 
 
-def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``pa``'s pivots by the compiled kernels: ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
+def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2,
+                          matrix: Literal["A", "J"] = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``pa``'s (``matrix="A"``) or ``pj``'s (``"J"``) pivots by the compiled kernels:
+    ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
 
-    ``A`` from the recorded generic ``dynamics.a_matrix`` replayed on Taylor models
-    (``smap_core.robot.tm_tape``), the SVD factors at the centre in numpy, then the
-    preconditioning and the elimination in one compiled loop over the boxes
-    (``smap_core.arith.tm_kernels.precondition_eliminate``). After the first pivot whose
-    bound contains 0 the others are ``[-inf, inf]``.
+    The matrix from the recorded generic ``dynamics.a_matrix`` / ``generalized_jacobian``
+    replayed on Taylor models (``smap_core.robot.tm_tape``), the SVD factors at the centre
+    in numpy, then the preconditioning and the elimination in one compiled loop over the
+    boxes (``smap_core.arith.tm_kernels.precondition_eliminate``). After the first pivot
+    whose bound contains 0 the others are ``[-inf, inf]``.
     """
     axes = _var_axes(lo, hi)
     space = TMSpace(len(axes), order)
-    coef, rlo, rhi = tm_tape.a_matrix(model, space, lo, hi, axes)
+    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
+    coef, rlo, rhi = fn(model, space, lo, hi, axes)
     B, d = coef.shape[0], coef.shape[1]
     P, Q, good = _svd_factors(coef[..., 0])
     plo, phi = np.empty((B, d)), np.empty((B, d))
@@ -148,7 +151,7 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
 
 
 COMPILED = __import__("os").environ.get("SMAP_COMPILED", "1") != "0"
-"""Whether ``pa1``/``pa2`` run the compiled kernels (``SMAP_COMPILED=0``: the numpy path)."""
+"""Whether ``pa1``/``pa2``/``pj1``/``pj2`` run the compiled kernels (``SMAP_COMPILED=0``: the numpy path)."""
 
 
 def pa(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
@@ -165,6 +168,9 @@ def pa(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
 def pj(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
     """Ours: like ``pa`` on the Taylor model of J* itself (closed-form ``M_b^-1``, 6x6 pivots)."""
     axes = _var_axes(lo, hi)
+    if COMPILED and order <= 2 and axes and len(lo):
+        plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="J")
+        return good & np.all((plo > 0) | (phi < 0), axis=1)
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
     X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q))
     return good & _pivots_exclude_zero(X)

@@ -30,7 +30,7 @@ from smap_core.arith.interval import Interval
 Array = np.ndarray
 
 # Opcodes. Every operation writes one new slot; slots 0 .. 2n-1 hold cos q_k, sin q_k.
-CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR = range(9)
+CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR, RECIP = range(10)
 
 
 class _Recorder:
@@ -113,6 +113,10 @@ class Node:
     def __neg__(self) -> Node:
         return self.rec.emit(NEG, self.slot)
 
+    def reciprocal(self) -> Node:
+        """``1 / x`` (``algebra.reciprocal``): the interval division ``[1, 1] / x`` on replay."""
+        return self.rec.emit(RECIP, self.slot)
+
 
 class _Angle:
     """A box coordinate: only its cosine and sine enter the program (input slots)."""
@@ -184,6 +188,9 @@ class TapeArray:
 
     def __neg__(self) -> TapeArray:
         return TapeArray(-self.a)
+
+    def reciprocal(self) -> TapeArray:
+        return TapeArray(_map(lambda e: e.reciprocal(), self.a))
 
     def __matmul__(self, o: Any) -> TapeArray:
         return TapeArray(np.matmul(self.a, np.asarray(_unwrap(o), dtype=object)))
@@ -346,6 +353,9 @@ def _run(op: Array, a: Array, b: Array, c: Array, n_slots: int, in_lo: Array, in
             elif o == SQR:
                 for r in range(m):
                     lo[t, r], hi[t, r] = ik._square1(lo[i, r], hi[i, r])
+            elif o == RECIP:
+                for r in range(m):
+                    lo[t, r], hi[t, r] = ik._div1(1.0, 1.0, lo[i, r], hi[i, r])
             else:  # CONST
                 for r in range(m):
                     lo[t, r] = cc

@@ -16,6 +16,9 @@ enclosure property is untouched (a Taylor model encloses a finite real function 
 where its remainder is infinite). Then the slots are reused once their last reader has
 run (the program holds a few hundred live values, not thousands).
 
+``1 / x`` (``algebra.reciprocal``, recorded as ``interval_tape.RECIP``) replays as the
+Taylor-model reciprocal of ``tm_kernels`` (the whole line where 0 may be in the divisor).
+
 Inputs: the Taylor models of ``cos q_k`` and ``sin q_k`` (``taylor_ops.sincos`` of
 ``taylor.variables``, vectorized numpy), as the slots ``0 .. 2n - 1`` of the trace.
 """
@@ -210,6 +213,19 @@ def a_matrix_program(model: Any) -> TMProgram:
     from smap_core.robot import dynamics
 
     return program(model, "a_matrix", lambda q: {"A": dynamics.a_matrix(model, q)})
+
+
+def generalized_jacobian_program(model: Any) -> TMProgram:
+    """The program of ``dynamics.generalized_jacobian(model, q)`` (output ``"J"``; its one
+    reciprocal, of ``det`` in ``inverse3``, runs as the kernel's Taylor-model reciprocal)."""
+    from smap_core.robot import dynamics
+
+    return program(model, "generalized_jacobian", lambda q: {"J": dynamics.generalized_jacobian(model, q)})
+
+
+def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
+    """Taylor models of ``J*`` (eq. 8) on the boxes, as :func:`a_matrix`: ``(coef (B, m, n, P), lo, hi)``."""
+    return generalized_jacobian_program(model).evaluate(space, input_models(space, lo, hi, axes))["J"]
 
 
 def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:

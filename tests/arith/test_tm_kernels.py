@@ -147,6 +147,8 @@ def _mp_program(prog: interval_tape.Program, q: list) -> list:
             slots.append(slots[a] * c)
         elif o == tm_tape.CSUB:
             slots.append(c - slots[a])
+        elif o == interval_tape.RECIP:
+            slots.append(1 / slots[a])
     assert len(slots) == 2 * n + len(prog.op)
     return [slots[s] for s in prog.out]
 
@@ -193,6 +195,62 @@ def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
     assert np.all(np.isfinite(rhi - rlo)) and np.median(rhi - rlo) < 1e-2  # and the remainders are small on small boxes
 
 
+@pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
+def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str) -> None:
+    """J* (eq. 8, with the Taylor-model reciprocal of inverse3's determinant) from the tape."""
+    robot = load_robot(robot_name)
+    model = robot.model
+    rng = np.random.default_rng(7)
+    lo, hi = _boxes(robot, rng, 3, 0.03)
+    axes = var_axes(lo, hi)
+    space = TMSpace(len(axes), 2)
+    coef, rlo, rhi = tm_tape.generalized_jacobian(model, space, lo, hi, axes)
+    prog = interval_tape.record(lambda q: {"J": dynamics.generalized_jacobian(model, q)}, model.n)
+    assert interval_tape.RECIP in prog.op
+    m_, n_ = coef.shape[1], coef.shape[2]
+    for box in range(len(lo)):
+        for x in _points(len(axes), rng, 1)[-3:]:
+            q = _exact_q(lo[box], hi[box], axes, x)
+            exact = _mp_program(prog, q)
+            qf = np.array([float(v) for v in q])
+            assert np.allclose(np.array([float(v) for v in exact]).reshape(m_, n_), robot.generalized_jacobian(qf[None])[0], rtol=1e-8, atol=1e-9)
+            for e in range(m_ * n_):
+                i, j = divmod(e, n_)
+                assert _inside(exact[e] - _poly(space, coef[box, i, j], x), rlo[box, i, j], rhi[box, i, j]), (robot_name, box, i, j)
+    assert np.all(np.isfinite(rhi - rlo))
+
+
+def test_reciprocal_where_zero_may_be_in_the_divisor() -> None:
+    """RECIP of a model whose range contains 0: the whole line, never a finite bound."""
+    space = TMSpace(2, 2)
+    coef = np.zeros((2, 1, space.size))
+    coef[0, 0, 0], coef[0, 0, 1] = 0.5, 1.0  # 0.5 + x_0: crosses 0
+    coef[1, 0, 0], coef[1, 0, 1] = 2.0, 0.5  # 2 + x_0 / 2: does not
+    lo, hi = np.zeros((2, 1)), np.zeros((2, 1))
+    out_c, out_lo, out_hi = np.empty((2, 1, space.size)), np.empty((2, 1)), np.empty((2, 1))
+    tk.run_tape(np.array([tk.RECIP]), np.array([0]), np.array([-1]), np.array([0.0]), np.array([1]), 2, coef, lo, hi,
+                np.array([1]), out_c, out_lo, out_hi, 2, 2, space.quad_i, space.quad_j, tm_tape.kernel_constants(space, 1))
+    assert out_lo[0, 0] == -np.inf and out_hi[0, 0] == np.inf
+    assert np.isfinite(out_lo[1, 0]) and np.isfinite(out_hi[1, 0])
+    for xv in np.linspace(-1, 1, 9):
+        x = [mpmath.mpf(float(xv)), mpmath.mpf(0.3)]
+        v = 1 / (2 + x[0] / 2) - _poly(space, out_c[1, 0], x)
+        assert _inside(v, out_lo[1, 0], out_hi[1, 0])
+
+
+def test_interval_tape_reciprocal() -> None:
+    """The interval replay of a recorded reciprocal: J* on point boxes encloses the float J*."""
+    from smap_core.arith.interval import Interval
+
+    robot = load_robot("spatial6")
+    prog = interval_tape.record(lambda q: {"J": dynamics.generalized_jacobian(robot.model, q)}, robot.n)
+    q = np.random.default_rng(2).uniform(-1.2, 1.2, size=(50, robot.n))
+    J = prog.evaluate(Interval.point(q))["J"]
+    ref = robot.generalized_jacobian(q)
+    tol = 1e-9 * (1 + np.abs(ref))
+    assert np.all(J.lo <= ref + tol) and np.all(ref - tol <= J.hi) and np.all(J.hi - J.lo < 1e-8)
+
+
 def test_a_matrix_tape_close_to_numpy_path() -> None:
     """The replayed tape and the numpy Taylor-model path compute the same polynomial
     (to rounding) with remainders of the same size."""
@@ -226,17 +284,20 @@ def _mp_pivots(X: mpmath.matrix) -> list:
 
 
 @pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
-def test_pivot_bounds_enclose_mpmath(robot_name: str) -> None:
+@pytest.mark.parametrize("matrix", ["A", "J"])
+def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str) -> None:
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(21)
     lo, hi = _boxes(robot, rng, 4, 0.02)
     axes = var_axes(lo, hi)
     space = TMSpace(len(axes), 2)
-    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=2)
-    coef, _, _ = tm_tape.a_matrix(model, space, lo, hi, axes)
+    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=2, matrix=matrix)
+    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
+    coef, _, _ = fn(model, space, lo, hi, axes)
     Pm, Qm, _ = cert._svd_factors(coef[..., 0])
-    prog = interval_tape.record(lambda q: {"A": dynamics.a_matrix(model, q)}, model.n)
+    gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
+    prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
     d = coef.shape[1]
     finite = 0
     for box in range(len(lo)):
@@ -254,7 +315,7 @@ def test_pivot_bounds_enclose_mpmath(robot_name: str) -> None:
 
 # ----------------------------------------------------------------- against the numpy path
 @pytest.mark.parametrize("scenario,splits", [("planar3", 4), ("spatial6-small", 6)])
-def test_pa_verdicts_match_numpy_path(scenario: str, splits: int, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_verdicts_match_numpy_path(scenario: str, splits: int, monkeypatch: pytest.MonkeyPatch) -> None:
     from smap_core.engine import search
     from smap_core.engine.compute import build_problem
 
@@ -263,10 +324,10 @@ def test_pa_verdicts_match_numpy_path(scenario: str, splits: int, monkeypatch: p
     for _ in range(splits):
         lo, hi = search.bisect(lo, hi, problem.searched)
     model = load_robot(problem.robot).model
-    for order in (1, 2):
-        fast = cert.pa(model, lo, hi, order=order)
+    for crit, order in itertools.product((cert.pa, cert.pj), (1, 2)):
+        fast = crit(model, lo, hi, order=order)
         monkeypatch.setattr(cert, "COMPILED", False)
-        ref = cert.pa(model, lo, hi, order=order)
+        ref = crit(model, lo, hi, order=order)
         monkeypatch.setattr(cert, "COMPILED", True)
         if order == 2:
             assert ref.sum() > 0 and (~ref).sum() > 0  # both verdicts occur
@@ -305,17 +366,18 @@ def test_kernels_contain_no_fma() -> None:
 
 
 # ----------------------------------------------------------------- the maps
+@pytest.mark.parametrize("criterion", ["pa2", "pj2"])
 @pytest.mark.parametrize("scenario,kw", [("spatial6-small", {}), ("planar3", dict(epsilon=0.04, initial_splits=6))])
-def test_compiled_map_no_larger(scenario: str, kw: dict, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_compiled_map_no_larger(scenario: str, kw: dict, criterion: str, monkeypatch: pytest.MonkeyPatch) -> None:
     """The map with the compiled kernels has at most the volume of the numpy path's map."""
     from smap_core.engine.compute import compute_map
 
     def volume(smap) -> float:
         return float(np.prod(np.where(smap.searched, smap.upper - smap.lower, 1.0), axis=1).sum())
 
-    fast = compute_map(scenario, workers=1, **kw)
+    fast = compute_map(scenario, criterion=criterion, workers=1, **kw)
     monkeypatch.setattr(cert, "COMPILED", False)
-    ref = compute_map(scenario, workers=1, **kw)
+    ref = compute_map(scenario, criterion=criterion, workers=1, **kw)
     assert len(ref) > 100
     assert volume(fast) <= volume(ref) * (1 + 1e-12)
     assert fast.stats["boxes_evaluated"] <= 1.01 * ref.stats["boxes_evaluated"]
