@@ -31,6 +31,15 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
+Speed: ``pa1``, ``pa2``, ``pj1``, ``pj2`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
+selects the numpy ``TaylorModel`` path, the reference): the matrix is the generic
+``dynamics.a_matrix`` / ``generalized_jacobian`` recorded once per model and replayed on
+scalar Taylor models box by box (``smap_core.robot.tm_tape``), then the SVD factors at the
+centre (numpy) and the preconditioned elimination in one compiled loop
+(``smap_core.arith.tm_kernels``). Both paths are enclosures with the same formulas up to
+where rounding errors are bounded; on the benchmark scenarios they give the same verdicts
+and the same maps (``tests/arith/test_tm_kernels.py``). ``pa3``/``pj3`` use the numpy path.
+
 The search runs the float probes and the proofs of singularity (``smap_core.engine.probes``)
 beside these certificates.
 """
