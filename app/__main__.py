@@ -57,6 +57,11 @@ def prepare(map_path: str, robot_name: str | None):
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["review"]:  # smap-explorer review MAP --out DIR: the static review folder (app/review.py)
+        from app.review import main as review_main
+
+        return review_main(argv[1:])
     args = build_parser().parse_args(argv)
     from smap_core.errors import SmapError
 

@@ -14,7 +14,7 @@ import sys
 from smap_core.errors import SmapError
 
 # Subcommand modules, in the order ``smap --help`` lists them.
-_COMMANDS = ("info", "compute", "query", "segment", "plan", "figure")
+_COMMANDS = ("info", "compute", "query", "segment", "plan", "figure", "refine")
 
 
 class _Parser(argparse.ArgumentParser):

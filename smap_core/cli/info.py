@@ -18,9 +18,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.target.endswith((".h5", ".hdf5")):
+        from smap_core.maps.merge import describe_refinements
         from smap_core.maps.smap import load_map
 
-        print(load_map(args.target).summary())
+        smap = load_map(args.target)
+        print("\n".join([smap.summary(), *describe_refinements(smap)]))
         return 0
     from smap_core.robot.robot import load_robot
 
