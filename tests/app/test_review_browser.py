@@ -74,31 +74,48 @@ def test_review_folder_contents(review_folder):
     assert "389c8422ee192973" in prov and "epsilon 0.05 rad" in prov  # the map's digest and epsilon, from the file
 
 
-def test_review_renders_from_a_static_server(static_server, review_folder, tmp_path):
+def test_review_page_and_figures_are_served(static_server):
+    index = urllib.request.urlopen(static_server + "/index.html", timeout=10).read().decode()
+    assert '<iframe id="viewer" src="viewer.html?playbackPath=scene.viser"' in index
+    for name in ("fig2.png", "fig3.png", "fig4.png", "scene.viser", "provenance.html"):
+        body = urllib.request.urlopen(f"{static_server}/{name}", timeout=10).read()
+        assert len(body) > 1000, name
+    assert urllib.request.urlopen(static_server + "/fig2.png", timeout=10).read()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_review_renders_from_a_static_server(static_server, tmp_path):
+    """The page the review's iframe loads: viser's client playing scene.viser back, nothing else running."""
     path = chromium_path()
     if path is None:
         pytest.fail("the browser tests need Debian's chromium: apt-get install -y chromium (scripts/test.sh does it)")
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
+    from app.testing import HIDE_NOTIFICATIONS
+
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=path, headless=True)
         try:
-            page = browser.new_page(viewport={"width": 1280, "height": 900})
-            page.goto(static_server + "/index.html")
-            frame = page.frame_locator("#viewer")
-            canvas = frame.locator("canvas").first
+            page = browser.new_page(viewport={"width": 900, "height": 600})
+            logs: list[str] = []
+            page.on("console", lambda m: logs.append(m.text))
+            page.goto(static_server + "/viewer.html?playbackPath=scene.viser")
+            canvas = page.locator("canvas").first
             canvas.wait_for(timeout=60_000)
+            page.add_style_tag(content=HIDE_NOTIFICATIONS)
+            wait_for(lambda: any("File loaded" in m for m in logs), 60, what="the client to load the recording")
 
             def drawn() -> float:
-                img = np.asarray(Image.open(io.BytesIO(canvas.screenshot())).convert("RGB"), dtype=np.int64)
+                try:  # software WebGL draws a few frames a second: a shot may time out, then try again
+                    png = canvas.screenshot(timeout=20_000, animations="allow")
+                except Exception:  # noqa: BLE001 - playwright's TimeoutError
+                    return 0.0
+                img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int64)
                 background = np.median(img.reshape(-1, 3), axis=0)  # the clear colour covers most of the canvas
-                differs = np.abs(img - background).sum(axis=-1) > 30
-                return float(differs.mean())
+                return float((np.abs(img - background).sum(axis=-1) > 30).mean())
 
-            frac = wait_for(lambda: drawn() > 0.01 and drawn(), 90, step=0.5, what="a drawn playback canvas")
-            assert frac > 0.01
-            page.screenshot(path=str(tmp_path / "review.png"))
-            assert page.locator("img[src='fig2.png']").evaluate("i => i.naturalWidth") > 100
+            frac = wait_for(drawn, 150, step=1.0, what="a drawn playback canvas")
+            assert frac > 0.01, f"only {frac:.3%} of the canvas differs from the background"
+            page.screenshot(path=str(tmp_path / "review.png"), timeout=30_000)
         finally:
             browser.close()
