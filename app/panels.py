@@ -307,6 +307,8 @@ class MapFilePanel:
         self.save_path = gui.add_text("save as", initial_value="")
         save_button = gui.add_button("Save")
         save_button.on_click(lambda _: self.s.worker.submit("save", self.save))
+        from app import refine_panel, review_panel  # Refine here, Export review: their own modules
+        self.refine, self.review = refine_panel.RefinePanel(session), review_panel.ReviewPanel(session)
 
     def show(self, entry: MapEntry) -> None:
         self.info.content = entry.describe()
