@@ -97,9 +97,8 @@ def write_review(smap: Any, robot: Any, out: str | Path, *, q0: Any = None, axes
     baseline from q0, or ``plans = (result, baseline)`` already run (the explorer's).
     ``SmapError`` (one line) on bad input; nothing is left behind on failure.
     """
-    from smap_core.errors import SmapError
-
     from app.state import default_axes, start_configuration
+    from smap_core.errors import SmapError
 
     t0 = time.perf_counter()
     out = Path(out).expanduser()
@@ -152,15 +151,15 @@ def write_review(smap: Any, robot: Any, out: str | Path, *, q0: Any = None, axes
 def _record(smap: Any, robot: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thickness: float,
             res: Any, base: Any, path: Path, visual: bool) -> int:
     """Build the scene in a private viser server and write its recording; returns the frames."""
+    import contextlib
+    import io
+
     import viser
 
     from app.map_view import MapView
     from app.robot_view import RobotView
     from app.slicing import SliceIndex, ViewFrame
     from app.state import SliceState
-
-    import contextlib
-    import io
 
     with contextlib.redirect_stdout(io.StringIO()):  # viser prints its address banner: no one connects here
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)

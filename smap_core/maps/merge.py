@@ -45,7 +45,7 @@ def box_minus_box(lower: np.ndarray, upper: np.ndarray, cut_lower: np.ndarray, c
     upper = np.asarray(upper, dtype=np.float64)
     cut_lower = np.asarray(cut_lower, dtype=np.float64).reshape(-1)
     cut_upper = np.asarray(cut_upper, dtype=np.float64).reshape(-1)
-    m, n = lower.shape
+    n = lower.shape[1]
     if cut_lower.shape != (n,) or cut_upper.shape != (n,):
         raise SmapError(f"the cut box must have shape ({n},), got {cut_lower.shape} and {cut_upper.shape}")
     if axes is None:
@@ -129,7 +129,7 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
         "criterion": str(fine.criterion),
         "initial_splits": int(fine.initial_splits),
         "seconds": float(fine.stats.get("seconds", float("nan"))),
-        "boxes": int(len(fine)),
+        "boxes": len(fine),
         "coarse_boxes_removed": int(len(coarse) - np.count_nonzero(~clipped)),
         "pieces": int(np.count_nonzero(clipped)),
         "created": str(fine.created),

@@ -105,7 +105,7 @@ def test_merge_encloses_what_the_coarse_map_enclosed_outside_the_sub_box():
     assert merged.contains(pts[outside]).all()
     in_fine = fine.contains(pts[~outside])
     assert np.array_equal(merged.contains(pts[~outside]), in_fine | ~np.all((slo < pts[~outside]) & (pts[~outside] < shi), axis=1))
-    vol = lambda m: np.prod(m.upper - m.lower, axis=1).sum()  # noqa: E731
+    vol = lambda m: np.prod(m.upper - m.lower, axis=1).sum()
     assert vol(merged) < vol(coarse)
 
 
