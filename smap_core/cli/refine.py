@@ -58,7 +58,7 @@ def run(args: argparse.Namespace) -> int:
         raise SmapError(f"--splits must be between 0 and 24, got {args.splits}")
     smap = load_map(args.map)
     around = parse_vector(args.around, "--around", smap.n)
-    request = refine_request(smap, around, args.half_width, args.epsilon, initial_splits=args.splits)
+    request = refine_request(smap, around, args.half_width, args.epsilon, initial_splits=args.splits, workers=args.workers)
     bars: list = []
     progress = None
     if not args.quiet:
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
             bars[0].refresh()
 
     try:
-        fine = compute_map(**request.compute_kwargs, workers=args.workers, progress=progress)
+        fine = compute_map(**request.compute_kwargs, progress=progress)
     except KeyboardInterrupt:
         print(f"smap: interrupted; nothing written to {out}", file=sys.stderr)
         return 130

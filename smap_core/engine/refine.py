@@ -13,6 +13,7 @@ so that the explorer runs the computation in its background process and merges t
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,13 +95,19 @@ def refine_request(smap: Any, around: Any, half_width: float, epsilon: float, *,
                         "a refinement would mix two robots")
     splits = default_splits(lo, hi, sub, eps) if initial_splits is None else int(initial_splits)
     held_last = not bool(sub[-1])
-    kwargs = dict(robot=smap.robot, lower=lo, upper=hi, epsilon=eps, initial_splits=splits,
-                  search_last=not held_last, criterion=criterion or smap.criterion)
+    kwargs = {"robot": smap.robot, "lower": lo, "upper": hi, "epsilon": eps, "initial_splits": splits,
+              "search_last": not held_last, "criterion": criterion or smap.criterion}
     if held_last:
         # compute_map holds the last joint and stores the robot's range; the map's range must match
         kwargs["lower"], kwargs["upper"] = lo.copy(), hi.copy()
         kwargs["lower"][-1], kwargs["upper"][-1] = robot.lower[-1], robot.upper[-1]
     kwargs.update(compute_options)
+    if kwargs.get("task_size") is None:
+        # one task per worker: each criterion call costs ~0.3 s however small its batch, and a
+        # sub-box has few initial boxes (measured on spatial6.h5, W 0.05, epsilon 0.025, 1 worker:
+        # 16 tasks of 2 boxes 22 s, 1 task of 32 boxes 6 s; the same 415 boxes)
+        workers = kwargs.get("workers") or os.cpu_count() or 1
+        kwargs["task_size"] = int(max(1, min(64, math.ceil(2 ** splits / int(workers)))))
     return RefineRequest(lower=lo, upper=hi, around=q, half_width=w, epsilon=eps, compute_kwargs=kwargs)
 
 
