@@ -251,9 +251,9 @@ def _write_pages(smap: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thi
     plan_text = ""
     if res is not None:
         crossed = int(np.count_nonzero(cross)) if cross is not None else 0
-        plan_text = (f"<p><b>Planner</b> (blue): {res.nit} steps, {e(str(res.status))} ({e(str(res.message))}), "
+        plan_text = (f"<p><b>Planner</b> (blue): {res.nit} step(s), {e(str(res.status))} ({e(str(res.message))}), "
                      f"min distance {float(np.min(res.distances)):.4f} rad. "
-                     + (f"<b>Baseline</b> (purple, |det J*| constraint): {base.nit} steps, "
+                     + (f"<b>Baseline</b> (purple, |det J*| constraint): {base.nit} step(s), "
                         f"{crossed} step(s) across det J* = 0. " if base is not None else "")
                      + "The playback shows the robot following the planner, then the baseline.</p>")
     figs = "\n".join(f"<figure><img src='{e(f)}' alt='{e(c)}'><figcaption>{e(c)}</figcaption></figure>" for f, c in figures)
