@@ -14,7 +14,7 @@ import pytest
 
 from app.testing import chromium_path, open_page, wait_for
 
-pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
+pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
 
 
 @pytest.fixture(scope="module")
@@ -58,10 +58,15 @@ def test_refine_here_adds_boxes_to_the_slice(page_session):
     page.get_by_role("tab", name="Map").click()
     page.get_by_role("button", name="Refine here").click()
     wait_for(lambda: panel.job is not None, 30, what="the refinement to start")
-    wait_for(lambda: s.entry.smap is not smap, 200, step=0.2, what="the refined map to be merged into the view")
-    s.worker.idle(30)
-    wait_for(lambda: s._slice_key is not None, 30, what="the slice of the refined map")
+    # a process spawn, the robot's load and the search: ~20 s alone, minutes on a loaded 2-core machine
+    wait_for(lambda: s.entry.smap is not smap or "failed" in panel.status_md.content, 420, step=0.2,
+             what="the refined map to be merged into the view")
+    assert s.entry.smap is not smap, panel.status_md.content
     merged = s.entry.smap
+    # the slice drawn for the merged map (its key starts with the entry's id), not the old one
+    wait_for(lambda: s._slice_key is not None and s._slice_key[0] == id(s.entry) and s.entry.smap is merged, 60,
+             what="the slice of the refined map")
+    s.worker.idle(30)
     assert len(merged) > before_boxes
     assert len(s.map_view.geometry) > before_drawn and s.map_view.geometry.total > before_total
     from smap_core.maps.merge import refinements
@@ -89,11 +94,12 @@ def test_export_review_writes_the_folder(page_session, tmp_path):
     panel.folder.value = str(target)
     page.get_by_role("tab", name="Map").click()
     page.get_by_role("button", name="Export review").click()
-    wait_for(lambda: panel.last is not None or "failed" in panel.status_md.content, 200, step=0.2, what="the export")
+    wait_for(lambda: panel.last is not None or "failed" in panel.status_md.content, 420, step=0.2, what="the export")
     assert panel.last is not None, panel.status_md.content
     meta = json.loads((target / "review.json").read_text())
     assert meta["boxes"] == len(s.entry.smap) and meta["axes"] == list(s.slice.axes)
     assert np.allclose(meta["q0"], s.q)
     for name in ("index.html", "viewer.html", "scene.viser", "fig2.png", "fig3.png", "provenance.html"):
         assert (target / name).stat().st_size > 0
-    assert "refined 1" in (target / "provenance.html").read_text()  # the refinement's provenance shows
+    prov = (target / "provenance.html").read_text()
+    assert s.entry.smap.robot_digest[:16] in prov and f"{len(s.entry.smap)} boxes" in prov  # smap info's lines
