@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.engine.schedule import run_job
 from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task
 
 _WORKER_EVALUATOR: _Evaluator | None = None
@@ -42,6 +43,11 @@ exit abruptly once (it creates FLAGFILE first; an existing FLAGFILE disarms it).
 MAX_POOL_RESTARTS = 5
 """Consecutive pool breakdowns without a finished task before the run gives up."""
 MAX_TASK_SIZE = 64
+UNIT_BUDGET = 8192
+"""Boxes a work unit evaluates before it splits its open frontier into new units: a few
+seconds of one core on spatial6 (~1,500 boxes per second), so progress and checkpoints
+come often and 2 or 200 workers share the load."""
+PROGRESS_INTERVAL_S = 5.0
 TASKS_TARGET = 16
 """Default task size: ``2^N / 16`` initial boxes, at most 64 (planar3: 16 tasks of 16,
 spatial6: 16 of 64, spatial6-fine: 1024 tasks of 64, fine enough for checkpoints and load
@@ -71,6 +77,50 @@ def _run_task(task: int) -> TaskResult:
     return search_task(_WORKER_EVALUATOR.problem, task, _WORKER_EVALUATOR)
 
 
+def _run_job(job):
+    """Worker side: one work unit or finish job (``schedule.run_job``)."""
+    _maybe_crash(job.task)
+    return run_job(_WORKER_EVALUATOR.problem, job, _WORKER_EVALUATOR)
+
+
+class PoolBackend:
+    """Jobs on a spawn-context process pool; a broken pool is replaced (``drive`` requeues)."""
+
+    lost = (BrokenProcessPool,)
+
+    def __init__(self, problem: SearchProblem, workers: int):
+        self.problem, self.slots, self.restarts = problem, int(workers), 0
+        self._start()
+
+    def _start(self) -> None:
+        self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(self.problem,))
+
+    def submit(self, job):
+        return self.pool.submit(_run_job, job)
+
+    def wait(self, handles, timeout: float):
+        return wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)[0]
+
+    def result(self, handle):
+        res = handle.result()
+        self.restarts = 0
+        return res
+
+    def restart(self) -> None:
+        _kill_pool(self.pool)
+        self.restarts += 1
+        if self.restarts > MAX_POOL_RESTARTS:
+            raise SmapError(f"worker processes keep crashing ({self.restarts} pool breakdowns in a row)")
+        warnings.warn("a worker process died; restarting the pool for the unfinished work units", RuntimeWarning, stacklevel=2)
+        self._start()
+
+    def close(self, ok: bool = True) -> None:
+        if ok:
+            self.pool.shutdown(wait=True)
+        else:
+            _kill_pool(self.pool)
+
+
 @dataclass
 class Progress:
     """What a progress callback receives after each finished task."""
@@ -82,6 +132,13 @@ class Progress:
     certified_fraction: float
     """Volume proven regular so far, as a fraction of the searched volume."""
     elapsed: float
+    boxes_open: int = 0
+    """Boxes of the open frontier (work units not yet searched or in flight)."""
+    units_done: int = 0
+    estimated_total: float | None = None
+    """The engine's estimate of the boxes the whole run evaluates (``schedule.estimate_boxes``)."""
+    remaining_seconds: float | None = None
+    """Rough time left: the estimated boxes not yet evaluated (at least the open ones) at the run's rate."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +178,7 @@ def build_problem(
     batch_size: int = 2048,
     prepass: bool = True,
     task_size: int | None = None,
+    unit_budget: int | None = None,
 ) -> tuple[SearchProblem, dict]:
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
     from smap_core.engine.certificates import DEFAULT_CRITERION
@@ -172,6 +230,7 @@ def build_problem(
         batch_size=batch_size,
         task_size=int(task_size),
         prepass=prepass,
+        unit_budget=int(UNIT_BUDGET if unit_budget is None else unit_budget),
     )
     frame = {"robot": rob, "search_lower": map_lo, "search_upper": map_hi, "searched": searched, "search_last": search_last}
     return problem, frame
@@ -195,8 +254,22 @@ def identity(problem: SearchProblem, frame: dict, scenario: str | None, prune: P
         "batch_size": int(problem.batch_size),
         "task_size": int(problem.task_size),
         "prepass": bool(problem.prepass),
+        "unit_budget": int(problem.unit_budget),
         "prune": None if prune is None else asdict(prune),
+        "engine_digest": engine_digest(),
     }
+
+
+def engine_digest() -> str:
+    """SHA-256 of the sources that decide the map: ``smap_core/engine``, ``robot`` and ``arith``."""
+    import hashlib
+
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for sub in ("arith", "robot", "engine"):
+        for f in sorted((root / sub).rglob("*.py")):
+            h.update(f.relative_to(root).as_posix().encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()
 
 
 def make_cloud(problem: SearchProblem, prune: PruneOptions) -> tuple[np.ndarray, float, dict]:
@@ -239,6 +312,9 @@ def compute_map(
     scheduler: str | None = None,
     dask_local: int | None = None,
     task_size: int | None = None,
+    unit_budget: int | None = None,
+    force: bool = False,
+    progress_interval: float = PROGRESS_INTERVAL_S,
 ):
     """Compute a certified S-Map. Returns an ``SMap`` (not yet saved; ``SMap.save``).
 
@@ -252,12 +328,22 @@ def compute_map(
     another computation; an existing checkpoint is never overwritten without ``resume``:
     delete it first); ``scheduler`` (``tcp://HOST:PORT`` of a Dask scheduler) or
     ``dask_local`` (workers of a local Dask cluster) instead of the process pool;
-    ``task_size`` (initial boxes per task; default ``2^N / 16``, at most 64).
+    ``task_size`` (initial boxes per task; default ``2^N / 16``, at most 64);
+    ``unit_budget`` (boxes a work unit evaluates before its open frontier becomes new
+    units; the map does not depend on it); ``force`` (run even where the engine's estimate
+    passes ``schedule.MAX_BOXES`` evaluated boxes); ``progress`` is called at least every
+    ``progress_interval`` seconds.
     """
     problem, frame = build_problem(
         scenario, robot=robot, lower=lower, upper=upper, epsilon=epsilon, initial_splits=initial_splits,
         search_last=search_last, criterion=criterion, batch_size=batch_size, prepass=prepass, task_size=task_size,
+        unit_budget=unit_budget,
     )
+    from smap_core.engine.schedule import MAX_BOXES, estimate_boxes
+
+    estimate = estimate_boxes(problem)
+    if estimate["boxes"] > MAX_BOXES and not force:
+        raise SmapError(f"epsilon {problem.epsilon:g} would need about {estimate['boxes']:.2g} boxes evaluated (engine estimate: {100 * estimate['sign_fraction']:.1f}% of {estimate['cells']:.2g} finest cells change sign), over {MAX_BOXES:.0e}: pass --force to run it anyway")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise SmapError(f"workers must be at least 1, got {workers}")
@@ -299,22 +385,66 @@ def compute_map(
     tasks = [t for t in range(problem.n_tasks) if t not in done]
     memory = _MemoryStore()
     sink = ck.add if ck is not None else memory.add
-    if dask_local is not None or scheduler is not None:
-        from smap_core.engine.distributed import dask_results
+    from smap_core.engine.schedule import Frontier, LocalBackend, drive
 
-        results = dask_results(problem, tasks, scheduler=scheduler, local_workers=dask_local)
-        workers_used = int(dask_local or 0)
+    restored = ck.open_units if ck is not None else {}
+    extra["resumed_units"] = sum(len(v) for v in restored.values())
+    frontier = Frontier(problem, tasks, restored)
+    if dask_local is not None or scheduler is not None:
+        from smap_core.engine.distributed import DaskBackend
+
+        backend = DaskBackend(problem, scheduler=scheduler, local_workers=dask_local)
+        workers_used = backend.slots
+    elif workers == 1:
+        backend = LocalBackend(problem, make_evaluator(problem))
+        workers_used = 1
     else:
-        results = pool_results(problem, tasks, workers=workers)
+        backend = PoolBackend(problem, workers)
         workers_used = workers
+    total_volume = float(_volume(problem.lower, problem.upper, problem.searched))
+    state = {"tasks": len(done), "stored": ck.rows if ck is not None else 0, "evaluated": 0, "regular": 0.0}
+    if ck is not None:
+        for seg in ck.iter_segments(boxes=False):
+            state["evaluated"] += int(seg["evaluated"].sum())
+            state["regular"] += float(seg["regular_volume"].sum())
+        for units in restored.values():
+            state["evaluated"] += sum(int(u.evaluated.sum()) for u in units)
+            state["regular"] += sum(u.regular_volume for u in units)
+    prior_eval = state["evaluated"]
+
+    def on_task(res: TaskResult) -> None:
+        sink(res)
+        state["tasks"] += 1
+        state["stored"] += len(res.status)
+
+    def tick() -> None:
+        if ck is not None:
+            ck.maybe_flush()
+        if progress is None:
+            return
+        evaluated = state["evaluated"] + frontier.evaluated
+        elapsed = time.perf_counter() - t0
+        rate = (evaluated - prior_eval) / elapsed if elapsed > 0 else 0.0
+        left = max(estimate["boxes"] - evaluated, frontier.open_boxes)
+        progress(Progress(
+            state["tasks"], problem.n_tasks, evaluated, state["stored"] + frontier.leaves,
+            (state["regular"] + frontier.regular) / total_volume, elapsed,
+            boxes_open=frontier.open_boxes, units_done=frontier.units_done, estimated_total=estimate["boxes"],
+            remaining_seconds=left / rate if rate > 0 else None,
+        ))
+
+    on_unit = ck.add_unit if ck is not None else (lambda res: None)
+    ok = False
     try:
-        _consume(problem, results, sink, progress, t0, n_total=problem.n_tasks, n_done=len(done), prior=ck)
-    except BaseException:
+        drive(frontier, backend, on_unit=on_unit, on_task=on_task, tick=tick, interval=progress_interval)
+        ok = True
+    finally:
+        backend.close(ok)
         if ck is not None:
             ck.flush()
-        raise
+    extra["units"] = frontier.units_done
+    extra["estimated_boxes"] = float(estimate["boxes"])
     if ck is not None:
-        ck.flush()
         extra["checkpoint_flushes"] = ck.flushes
         extra["checkpoint_seconds"] = ck.flush_seconds
     seconds = time.perf_counter() - t0

@@ -1,43 +1,39 @@
-"""A Dask distributed backend: the same tasks, the same deterministic map, on a cluster.
+"""A Dask distributed backend: the same jobs, the same deterministic map, on a cluster.
 
-``dask_results(problem, tasks, scheduler="tcp://HOST:PORT")`` connects to a running
-scheduler; ``local_workers=N`` starts a ``LocalCluster`` of N single-threaded worker
-processes instead. The problem is scattered once to every worker; each task is one Dask
-task calling ``search_task`` (``smap_core.engine.search``) with an evaluator cached per worker
-process, exactly as the process pool does, so the map is identical box for box. Dask
-retries a task whose worker died (``retries``). See docs/distributed.md for the commands
-that start a scheduler and workers on several machines.
+``DaskBackend(problem, scheduler="tcp://HOST:PORT")`` connects to a running scheduler;
+``local_workers=N`` starts a ``LocalCluster`` of N single-threaded worker processes
+instead. The problem is scattered once to every worker; each job (a work unit or a
+task's finish job, ``smap_core.engine.schedule``) is one Dask task run with an evaluator
+cached per worker process, exactly as the process pool does, so the map is identical box
+for box. Dask retries a job whose worker died (``retries``). See docs/distributed.md for
+the commands that start a scheduler and workers on several machines.
 """
 
 from __future__ import annotations
 
 import hashlib
-import itertools
 import os
 import pickle
-from collections.abc import Iterable, Iterator
-
 from smap_core.errors import SmapError
-from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, make_evaluator, search_task
+from smap_core.engine.schedule import run_job
+from smap_core.engine.search import SearchProblem, _Evaluator, make_evaluator
 
 CONNECT_TIMEOUT_S = 10.0
 """Seconds to wait for a scheduler before failing."""
 RETRIES = 3
 """Resubmissions of a task whose worker died."""
-WINDOW_PER_WORKER = 4
-"""Tasks in flight per worker thread: enough to keep workers busy, results stream back."""
 
 _EVALUATORS: dict[str, _Evaluator] = {}
 
 
-def _dask_task(key: str, problem: SearchProblem, task: int) -> TaskResult:
-    """Worker side: one task, with this process's cached evaluator for ``problem``."""
+def _dask_task(key: str, problem: SearchProblem, job):
+    """Worker side: one job, with this process's cached evaluator for ``problem``."""
     ev = _EVALUATORS.get(key)
     if ev is None:
         os.environ.setdefault("OMP_NUM_THREADS", "1")
         _EVALUATORS.clear()
         ev = _EVALUATORS[key] = make_evaluator(problem)
-    return search_task(problem, task, ev)
+    return run_job(problem, job, ev)
 
 
 def connect(scheduler: str | None = None, local_workers: int | None = None, timeout: float = CONNECT_TIMEOUT_S):
@@ -80,33 +76,40 @@ def _probe(address: str, timeout: float) -> None:
         raise SmapError(f"no Dask scheduler answers at {address} ({exc.strerror or type(exc).__name__})") from None
 
 
-def dask_results(problem: SearchProblem, tasks: Iterable[int], *, scheduler: str | None = None, local_workers: int | None = None) -> Iterator[TaskResult]:
-    """Results of ``tasks`` as they finish on a Dask cluster (a sliding window of futures)."""
-    from distributed import as_completed
+class DaskBackend:
+    """Jobs on a Dask cluster (``schedule.drive``'s backend); Dask itself retries lost jobs."""
 
-    tasks = list(tasks)
-    if not tasks:
-        return
-    client, cluster = connect(scheduler, local_workers)
-    try:
-        key = hashlib.sha256(pickle.dumps(problem)).hexdigest()[:16]
-        [prob] = client.scatter([problem], broadcast=True, hash=False)
-        threads = max(1, sum(client.nthreads().values()))
-        window = WINDOW_PER_WORKER * threads
-        it = iter(tasks)
+    lost = ()
 
-        def submit(t: int):
-            return client.submit(_dask_task, key, prob, t, key=f"smap-task-{key}-{t}", retries=RETRIES, pure=False)
+    def __init__(self, problem: SearchProblem, *, scheduler: str | None = None, local_workers: int | None = None):
+        self.client, self.cluster = connect(scheduler, local_workers)
+        try:
+            self.key = hashlib.sha256(pickle.dumps(problem)).hexdigest()[:16]
+            [self.problem] = self.client.scatter([problem], broadcast=True, hash=False)
+            self.slots = max(1, sum(self.client.nthreads().values()))
+        except BaseException:
+            self.close(False)
+            raise
 
-        running = as_completed([submit(t) for t in itertools.islice(it, window)])
-        for fut in running:
-            res = fut.result()
-            fut.release()
-            nxt = next(it, None)
-            if nxt is not None:
-                running.add(submit(nxt))
-            yield res
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    def submit(self, job):
+        kind = "finish" if type(job).__name__ == "FinishJob" else "unit"
+        name = "-".join(str(k) for k in (job.key if kind == "unit" else (job.task,)))
+        return self.client.submit(_dask_task, self.key, self.problem, job, key=f"smap-{self.key}-{kind}-{name}", retries=RETRIES, pure=False)
+
+    def wait(self, handles, timeout: float):
+        from distributed import wait
+
+        try:
+            return wait(handles, timeout=max(timeout, 0.01), return_when="FIRST_COMPLETED").done
+        except TimeoutError:
+            return set()
+
+    def result(self, handle):
+        res = handle.result()
+        handle.release()
+        return res
+
+    def close(self, ok: bool = True) -> None:
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()

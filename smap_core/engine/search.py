@@ -55,12 +55,16 @@ class SearchProblem:
     """Heuristic near-singular points (pruning, paper III-D); None for a pure search."""
     prune_volume: float = 0.0
     """Boxes whose searched-volume is below this and contain a cloud point get status 1."""
+    unit_budget: int = 8192
+    """Boxes a work unit evaluates before its open frontier is split into new units."""
 
     def __post_init__(self) -> None:
         if self.criterion not in cert.CRITERIA:
             raise SmapError(f"unknown criterion {self.criterion!r}: choose one of {', '.join(cert.CRITERIA)}")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise SmapError(f"epsilon must be a positive number of radians, got {self.epsilon!r}")
+        if int(self.unit_budget) < 1:
+            raise SmapError(f"unit budget must be at least 1 box, got {self.unit_budget}")
         if not 0 <= self.initial_splits <= 24:
             raise SmapError(f"initial splits N must be in [0, 24], got {self.initial_splits}")
         lo, hi = np.asarray(self.lower), np.asarray(self.upper)
@@ -300,3 +304,187 @@ def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None 
         regular_volume=regular_volume,
         volume=total_volume,
     )
+
+
+# --- Frontier splitting: bounded work units, merged back box for box ---------------------
+#
+# A *work unit* is a list of nodes of the bisection tree, all at one depth below the
+# initial split, each named by its path: the index of its initial box and ``code``, the
+# bits of the bisections taken below it (child ``2c`` / ``2c+1`` of node ``c``). A task's
+# first unit holds its initial boxes. A unit is searched breadth-first like a task, but
+# stops before a level that would take it past ``unit_budget`` evaluated boxes; the nodes
+# of that level (its open frontier) become its child units, in fixed chunks, named by the
+# unit's key plus the chunk number. A unit returns its *stored leaves* with their paths.
+#
+# Whether a node is "full" (every leaf below it stored, so the node is stored instead)
+# depends only on the stored leaves: a node is full iff it is a stored leaf, or both its
+# children are full (a regular child, or a split child with no stored leaf under it, is
+# not). ``merge_leaves`` applies this rule bottom-up to a task's leaves, from any units,
+# and orders the result as the unsplit search does (by depth, then initial box, then
+# path): the map is the same, box for box, for any budget, any split and any worker.
+
+MAX_DEPTH = 62
+"""Bisections below the initial split that a path code (int64) can name."""
+
+
+@dataclass
+class WorkUnit:
+    """Nodes of one depth to search, with their paths (picklable; sent to a worker)."""
+
+    task: int
+    key: tuple[int, ...]
+    """``(task, chunk, chunk, ...)``: the unit's place in the split tree."""
+    depth: int
+    lower: np.ndarray
+    """Shape: (R, n)."""
+    upper: np.ndarray
+    initial: np.ndarray
+    """Index of each node's initial box. Shape: (R,) int64."""
+    code: np.ndarray
+    """Path below the initial box (``depth`` bits). Shape: (R,) int64."""
+    corners: np.ndarray | None = None
+    """Float ``det J*`` at the nodes' corners when known (bit for bit a fresh evaluation). Shape: (R, 2^v)."""
+
+
+@dataclass
+class UnitResult:
+    """Stored leaves of one unit with their paths, statistics and the child units."""
+
+    task: int
+    key: tuple[int, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    status: np.ndarray
+    initial: np.ndarray
+    depth: np.ndarray
+    code: np.ndarray
+    evaluated: np.ndarray
+    """Boxes evaluated per depth below the initial split (from depth 0). Shape: (levels,)."""
+    regular_volume: float
+    children: list[WorkUnit]
+
+
+def task_unit(problem: SearchProblem, task: int) -> WorkUnit:
+    """The first unit of ``task``: its initial boxes, at depth 0."""
+    start = task * problem.task_size
+    stop = min(start + problem.task_size, problem.n_initial)
+    lo, hi = initial_boxes(problem, start, stop)
+    return WorkUnit(task, (task,), 0, lo, hi, np.arange(start, stop, dtype=np.int64), np.zeros(stop - start, dtype=np.int64))
+
+
+def task_volume(problem: SearchProblem, task: int) -> float:
+    u = task_unit(problem, task)
+    return float(np.sum(_volume(u.lower, u.upper, problem.searched)))
+
+
+def _chunks(n: int, budget: int) -> list[np.ndarray]:
+    """Deterministic split of ``n`` frontier nodes into child units: at least 2 (where
+    ``n >= 2``, so the work spreads), at most ``max(1, budget // 8)`` nodes each."""
+    per = max(1, budget // 8)
+    k = max(min(n, 2), -(-n // per))
+    return np.array_split(np.arange(n), k)
+
+
+def search_unit(problem: SearchProblem, unit: WorkUnit, evaluator: _Evaluator | None = None, budget: int | None = None) -> UnitResult:
+    """Search ``unit`` breadth-first until its next level would pass ``budget`` evaluated
+    boxes (None: to the end); return its stored leaves and its open frontier as child units."""
+    ev = evaluator or _Evaluator(problem)
+    lo, hi, initial, code, depth = unit.lower, unit.upper, unit.initial, unit.code, unit.depth
+    axes = ev.corner_axes(lo, hi) if len(lo) else None
+    corners = None
+    if axes is not None:
+        corners = unit.corners if unit.corners is not None else ev.corner_dets(lo, hi, axes)
+    evaluated = np.zeros(depth, dtype=np.int64).tolist()
+    spent = 0
+    regular_volume = 0.0
+    leaves: list[tuple] = []
+    while len(lo) and (budget is None or spent == 0 or spent + len(lo) <= budget):
+        if depth > MAX_DEPTH:
+            raise SmapError(f"the search went {MAX_DEPTH} bisections below the initial split: epsilon {problem.epsilon:g} is too small for this box")
+        regular, leaf, status = ev.classify(lo, hi, corners)
+        evaluated.append(len(lo))
+        spent += len(lo)
+        regular_volume += float(np.sum(_volume(lo[regular], hi[regular], problem.searched)))
+        if np.any(leaf):
+            leaves.append((lo[leaf], hi[leaf], status[leaf], initial[leaf], np.full(int(leaf.sum()), depth, np.int64), code[leaf]))
+        split = ~regular & ~leaf
+        if corners is not None and np.any(split):
+            corners = ev.child_corner_dets(lo[split], hi[split], corners[split], axes)
+        lo, hi = bisect(lo[split], hi[split], problem.searched) if np.any(split) else (lo[:0], hi[:0])
+        initial = np.repeat(initial[split], 2)
+        code = (np.repeat(code[split], 2) << 1) | np.tile(np.array([0, 1], np.int64), int(split.sum()))
+        depth += 1
+    children = []
+    if len(lo):
+        for i, idx in enumerate(_chunks(len(lo), budget)):
+            children.append(WorkUnit(unit.task, unit.key + (i,), depth, lo[idx], hi[idx], initial[idx], code[idx], None if corners is None else corners[idx]))
+    n = len(problem.lower)
+    cat = lambda k, shape, dtype: np.concatenate([p[k] for p in leaves]) if leaves else np.zeros(shape, dtype)  # noqa: E731
+    return UnitResult(
+        task=unit.task, key=unit.key,
+        lower=cat(0, (0, n), float), upper=cat(1, (0, n), float), status=cat(2, (0,), np.uint8).astype(np.uint8),
+        initial=cat(3, (0,), np.int64), depth=cat(4, (0,), np.int64), code=cat(5, (0,), np.int64),
+        evaluated=np.array(evaluated, dtype=np.int64), regular_volume=regular_volume, children=children,
+    )
+
+
+def merge_leaves(lower, upper, status, initial, depth, code) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The stored boxes of a set of stored leaves: sibling pairs that are both full merge
+    into their parent (status: the larger), bottom-up; ordered by depth, initial box, path.
+
+    The parent of siblings ``2c``/``2c+1`` is their union: child 0 keeps the parent's lower
+    bound and child 1 its upper bound on the cut axis, so min/max restore it bit for bit.
+    """
+    n = lower.shape[-1]
+    out: list[tuple] = []
+    carry = None
+    top = int(depth.max()) if len(depth) else 0
+    for d in range(top, -1, -1):
+        at = depth == d
+        parts = [lower[at], upper[at], status[at], initial[at], code[at]]
+        if carry is not None:
+            parts = [np.concatenate([a, b]) for a, b in zip(parts, carry)]
+        lo, hi, st, ini, c = parts
+        order = np.lexsort((c, ini))
+        lo, hi, st, ini, c = lo[order], hi[order], st[order], ini[order], c[order]
+        carry = None
+        if d > 0 and len(c) > 1:
+            pair = ((c[:-1] & 1) == 0) & (c[1:] == c[:-1] + 1) & (ini[1:] == ini[:-1])
+            left = np.flatnonzero(pair)
+            if left.size:
+                right = left + 1
+                carry = [np.minimum(lo[left], lo[right]), np.maximum(hi[left], hi[right]), np.maximum(st[left], st[right]), ini[left], c[left] >> 1]
+                keep = np.ones(len(c), dtype=bool)
+                keep[left] = keep[right] = False
+                lo, hi, st, ini, c = lo[keep], hi[keep], st[keep], ini[keep], c[keep]
+        out.append((lo, hi, st))
+    out.reverse()
+    if not out:
+        return np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8)
+    return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]), np.concatenate([o[2] for o in out]).astype(np.uint8)
+
+
+def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """Status 2 where an undecided stored box provably contains a singular configuration."""
+    status = status.copy()
+    if problem.prepass and len(lower):
+        undecided = np.flatnonzero(status == UNDECIDED)
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+        status[undecided[proven]] = PROVEN
+    return status
+
+
+def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: _Evaluator, volume: float | None = None) -> TaskResult:
+    """The ``TaskResult`` of a task from all its units' results (any split, any order)."""
+    cat = lambda k: np.concatenate([getattr(u, k) for u in units])  # noqa: E731
+    lower, upper, status = merge_leaves(cat("lower"), cat("upper"), cat("status"), cat("initial"), cat("depth"), cat("code"))
+    status = prove_statuses(problem, ev, lower, upper, status)
+    levels = max((len(u.evaluated) for u in units), default=0)
+    evaluated = np.zeros(levels, dtype=np.int64)
+    for u in units:
+        evaluated[: len(u.evaluated)] += u.evaluated
+    regular = float(sum(u.regular_volume for u in sorted(units, key=lambda u: u.key)))
+    return TaskResult(task=task, lower=lower, upper=upper, status=status, evaluated=evaluated, regular_volume=regular,
+                      volume=task_volume(problem, task) if volume is None else volume)

@@ -1,0 +1,230 @@
+"""The run's frontier: work units in flight, their results merged back into tasks.
+
+A task's first work unit holds its initial boxes; each unit returns its stored leaves and
+its open frontier as child units (``smap_core.engine.search.search_unit``). ``Frontier``
+keeps the open units (earliest task first, then depth-first by key, so few tasks are open
+at once), the finished units of the unfinished tasks, and, once a task has no open unit,
+hands out a *finish job*: the merge of its leaves and the proofs of its singular boxes
+(``search.finish_task``), run on a worker like a unit. ``drive`` runs the jobs on a
+backend (``LocalBackend`` in this process, the process pool or Dask in ``compute``) and
+calls back for each result and at least every ``interval`` seconds.
+
+Nothing depends on the order in which jobs finish: units are keyed by their path in the
+split tree and a task's leaves are merged in one canonical order.
+"""
+
+from __future__ import annotations
+
+import heapq
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from smap_core.engine.search import SearchProblem, TaskResult, UnitResult, WorkUnit, _volume, finish_task, search_unit, task_unit, task_volume
+
+MAX_BOXES = 10**9
+"""Above this estimate of boxes evaluated a run is refused unless forced."""
+
+
+@dataclass
+class FinishJob:
+    """A task whose units are all done: merge its leaves, prove its singular boxes."""
+
+    task: int
+    units: list[UnitResult]
+    volume: float
+
+
+def run_job(problem: SearchProblem, job, evaluator) -> UnitResult | TaskResult:
+    """Worker side: a ``WorkUnit`` (searched within ``problem.unit_budget``) or a ``FinishJob``."""
+    if isinstance(job, FinishJob):
+        return finish_task(problem, job.task, job.units, evaluator, job.volume)
+    return search_unit(problem, job, evaluator, problem.unit_budget)
+
+
+class Frontier:
+    """Open units, finished units of open tasks, and the statistics of the run."""
+
+    def __init__(self, problem: SearchProblem, tasks: list[int], restored: dict[int, list[UnitResult]] | None = None):
+        self.problem = problem
+        self._heap: list[tuple] = []
+        self._units: dict[int, list[UnitResult]] = {}
+        self._pending: dict[int, int] = {}
+        """Task -> units open or in flight."""
+        self._finishing: list[FinishJob] = []
+        self.evaluated = 0
+        self.regular = 0.0
+        self.leaves = 0
+        self.units_done = 0
+        for t in tasks:
+            self._units[t] = []
+            self._pending[t] = 0
+            prior = (restored or {}).get(t) or []
+            if not prior:
+                self._push(task_unit(problem, t))
+                continue
+            done = {u.key for u in prior}
+            for u in prior:
+                self._units[t].append(u)
+                self.leaves += len(u.status)
+                for child in u.children:
+                    if child.key not in done:
+                        self._push(child)
+            if self._pending[t] == 0:
+                self._finishing.append(FinishJob(t, self._units.pop(t), task_volume(problem, t)))
+
+    def _push(self, unit: WorkUnit) -> None:
+        heapq.heappush(self._heap, (unit.key, id(unit), unit))
+        self._pending[unit.task] += 1
+
+    def requeue(self, job) -> None:
+        """A job whose worker died goes back (its count is unchanged)."""
+        if isinstance(job, FinishJob):
+            self._finishing.append(job)
+        else:
+            heapq.heappush(self._heap, (job.key, id(job), job))
+
+    def pop(self):
+        """The next job: a finish job first (it frees memory), else the earliest open unit."""
+        if self._finishing:
+            return self._finishing.pop(0)
+        if self._heap:
+            return heapq.heappop(self._heap)[2]
+        return None
+
+    def add(self, res: UnitResult) -> None:
+        """A finished unit: its leaves are kept, its children opened."""
+        self.units_done += 1
+        self.evaluated += int(res.evaluated.sum())
+        self.regular += res.regular_volume
+        self.leaves += len(res.status)
+        self._units[res.task].append(res)
+        self._pending[res.task] -= 1
+        for child in res.children:
+            self._push(child)
+        if self._pending[res.task] == 0:
+            self._finishing.append(FinishJob(res.task, self._units.pop(res.task), task_volume(self.problem, res.task)))
+
+    def finished(self, res: TaskResult) -> None:
+        self._pending.pop(res.task, None)
+
+    @property
+    def open_boxes(self) -> int:
+        return int(sum(len(u.lower) for _, _, u in self._heap))
+
+    @property
+    def open_units(self) -> int:
+        return len(self._heap)
+
+    @property
+    def empty(self) -> bool:
+        return not self._heap and not self._finishing
+
+
+class _Handle:
+    def __init__(self, job):
+        self.job = job
+
+
+class LocalBackend:
+    """Jobs run one at a time in this process (``workers=1``)."""
+
+    def __init__(self, problem: SearchProblem, evaluator):
+        self.problem, self.ev = problem, evaluator
+        self.slots = 1
+
+    def submit(self, job):
+        return _Handle(job)
+
+    def wait(self, handles, timeout: float):
+        return handles[:1]
+
+    def result(self, handle):
+        return run_job(self.problem, handle.job, self.ev)
+
+    def close(self, ok: bool = True) -> None:
+        pass
+
+
+def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None], on_task: Callable[[TaskResult], None],
+          tick: Callable[[], None], interval: float = 5.0, window: int | None = None) -> None:
+    """Run every job of ``frontier`` on ``backend`` until none is open or in flight.
+
+    ``backend``: ``submit(job) -> handle``, ``wait(handles, timeout) -> done handles``,
+    ``result(handle)`` (may raise to report a lost worker: ``backend.lost`` exceptions put
+    the in-flight jobs back), ``slots`` (parallel workers). ``tick`` is called after each
+    result and at least every ``interval`` seconds while jobs run.
+    """
+    window = window or 2 * max(1, backend.slots)
+    inflight: dict = {}
+    last = time.monotonic()
+    lost = getattr(backend, "lost", ())
+    tick()
+    while not frontier.empty or inflight:
+        while len(inflight) < window and not frontier.empty:
+            job = frontier.pop()
+            inflight[backend.submit(job)] = job
+        timeout = max(0.0, interval - (time.monotonic() - last))
+        done = backend.wait(list(inflight), timeout)
+        for h in done:
+            job = inflight.pop(h)
+            try:
+                res = backend.result(h)
+            except lost:
+                frontier.requeue(job)
+                for other in list(inflight):
+                    frontier.requeue(inflight.pop(other))
+                backend.restart()
+                break
+            if isinstance(res, TaskResult):
+                frontier.finished(res)
+                on_task(res)
+            else:
+                frontier.add(res)
+                on_unit(res)
+        if done or time.monotonic() - last >= interval:
+            tick()
+            last = time.monotonic()
+
+
+def estimate_boxes(problem: SearchProblem, samples: int = 4096, seed: int = 0) -> dict:
+    """The engine's estimate of the boxes a search evaluates, from a float sampling.
+
+    The finest cells are those of the widest-side bisection down to ``epsilon`` (``2^k``
+    of them). ``samples`` random finest cells are probed at their corners and centre
+    (float ``det J*``, as the pre-pass does); the fraction ``f`` with a sign change must
+    all be stored. Every stored cell and each of its ancestors is evaluated, its sibling
+    too: the estimate is ``EVAL_PER_SIGN_CELL * f * 2^k`` evaluations (the factor is
+    measured on planar3, spatial6 and spatial6-small; it is a lower bound where the
+    criterion fails far from the singular set). Returns ``cells``, ``sign_fraction``,
+    ``boxes`` (the estimate).
+    """
+    from smap_core.engine.boxes import corner_points
+    from smap_core.robot.robot import load_robot
+
+    lo, hi, s = np.asarray(problem.lower, float), np.asarray(problem.upper, float), np.asarray(problem.searched)
+    width = np.where(s, hi - lo, 0.0)
+    splits = np.zeros(len(lo), dtype=np.int64)
+    w = width.copy()
+    while w.max() > problem.epsilon and splits.sum() < 200:
+        i = int(np.argmax(w))
+        w[i] *= 0.5
+        splits[i] += 1
+    k = int(splits.sum())
+    rng = np.random.default_rng(seed)
+    idx = np.floor(rng.random((samples, len(lo))) * (2.0**splits)).astype(float)
+    clo = np.where(s, lo + idx * w, lo)
+    chi = np.where(s, np.minimum(clo + w, hi), hi)
+    robot = load_robot(problem.robot)
+    axes = [int(i) for i in np.flatnonzero(s)]
+    pts = np.concatenate([corner_points(clo, chi, axes), 0.5 * (clo + chi)[:, None]], axis=1)
+    with np.errstate(all="ignore"):
+        det = robot.det_generalized_jacobian(pts.reshape(-1, len(lo))).reshape(pts.shape[:2])
+    f = float(np.mean((det.max(axis=1) > 0) & (det.min(axis=1) < 0)))
+    cells = 2.0**k
+    return {"cells": cells, "sign_fraction": f, "boxes": EVAL_PER_SIGN_CELL * f * cells, "volume": float(_volume(lo, hi, s))}
+
+
+EVAL_PER_SIGN_CELL = 5.0
