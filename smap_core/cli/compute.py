@@ -42,6 +42,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the tasks on the Dask cluster of this scheduler")
     g.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N worker processes")
     g.add_argument("--task-size", type=int, help="initial boxes per task (default 2^N/64, at most 64)")
+    g.add_argument("--unit-budget", type=int, help="boxes a work unit evaluates before its open frontier is split into new units (default 8192; the map does not depend on it)")
+    p.add_argument("--force", action="store_true", help="I know: run even where the engine estimates over 1e9 boxes evaluated")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -79,8 +81,9 @@ def run(args: argparse.Namespace) -> int:
                 bars.append(tqdm(total=p.tasks_total, unit="task", desc="smap compute", file=sys.stderr, dynamic_ncols=True))
             bar = bars[0]
             bar.n = p.tasks_done
+            eta = f", about {p.remaining_seconds / 60:.0f} min left" if p.remaining_seconds is not None else ""
             bar.set_postfix_str(
-                f"boxes evaluated {p.boxes_evaluated:,}, stored {p.boxes_stored:,}, pending tasks {p.tasks_total - p.tasks_done}, certified {100 * p.certified_fraction:.2f}%",
+                f"boxes evaluated {p.boxes_evaluated:,}, stored {p.boxes_stored:,}, open {p.boxes_open:,}, certified {100 * p.certified_fraction:.2f}%{eta}",
                 refresh=False,
             )
             bar.refresh()
@@ -105,6 +108,8 @@ def run(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             dask_local=args.dask_local,
             task_size=args.task_size,
+            force=args.force,
+            unit_budget=args.unit_budget,
         )
     except KeyboardInterrupt:
         for bar in bars:

@@ -1,5 +1,6 @@
-"""The Dask backend: a LocalCluster of 2 worker processes gives the process pool's map, box
-for box; a scheduler that does not answer fails fast with its address in the message."""
+"""The Dask backend: a LocalCluster of 2 worker processes, and a scheduler with two workers
+started as separate processes by Dask's own command-line tools, give the process pool's
+map, box for box; a scheduler that does not answer fails fast with its address."""
 
 from __future__ import annotations
 
@@ -36,3 +37,62 @@ def test_unreachable_scheduler_fails_fast():
 def test_scheduler_and_local_are_exclusive():
     with pytest.raises(SmapError, match="not both"):
         compute_map(**KW, scheduler="tcp://127.0.0.1:9", dask_local=2)
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.timeout(300)
+def test_scheduler_and_workers_as_separate_processes_give_the_same_map(tmp_path):
+    """The cluster shape of docs/distributed.md: ``dask scheduler`` and two ``dask worker``
+    processes started from the command line (loopback only), then ``--scheduler``."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from distributed import Client
+
+    dask_cli = Path(sys.executable).with_name("dask")
+    if not dask_cli.exists():
+        pytest.skip("the dask command-line tool is not installed beside this Python")
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[2]), os.environ.get("PYTHONPATH", "")])}
+    logs = [open(tmp_path / f"{name}.log", "w") for name in ("scheduler", "worker0", "worker1")]
+    procs = [subprocess.Popen([str(dask_cli), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              env=env, stdout=logs[0], stderr=subprocess.STDOUT, start_new_session=True)]
+    try:
+        for i in (1, 2):
+            procs.append(subprocess.Popen([str(dask_cli), "worker", address, "--nthreads", "1", "--no-dashboard", "--local-directory", str(tmp_path / f"w{i}")],
+                                          env=env, stdout=logs[i], stderr=subprocess.STDOUT, start_new_session=True))
+        deadline = time.monotonic() + 120
+        with Client(address, timeout=120) as client:
+            while len(client.scheduler_info()["workers"]) < 2:
+                assert time.monotonic() < deadline, "two dask workers did not register within 120 s: " + (tmp_path / "worker0.log").read_text()[-2000:]
+                time.sleep(0.2)
+        pool = compute_map(**KW, workers=2, unit_budget=32)
+        dask = compute_map(**KW, scheduler=address, unit_budget=32, checkpoint=tmp_path / "c.ckpt")
+        np.testing.assert_array_equal(dask.lower, pool.lower)
+        np.testing.assert_array_equal(dask.upper, pool.upper)
+        np.testing.assert_array_equal(dask.status, pool.status)
+        assert dask.stats["boxes_evaluated"] == pool.stats["boxes_evaluated"]
+        assert dask.stats["workers"] == 2 and dask.stats["units"] > 16
+    finally:
+        for proc in reversed(procs):
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in reversed(procs):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        for log in logs:
+            log.close()

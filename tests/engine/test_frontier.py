@@ -1,0 +1,155 @@
+"""Frontier splitting: work units of bounded size give the unsplit map box for box, report
+progress while they run, checkpoint their open frontier (kill -9, then --resume, gives the
+uninterrupted map), and a checkpoint of another engine version is refused."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from smap_core.engine.checkpoint import Checkpoint, default_path
+from smap_core.engine.compute import assemble, build_problem, compute_map, identity
+from smap_core.engine.schedule import estimate_boxes
+from smap_core.engine.search import merge_leaves, search_task
+from smap_core.errors import SmapError
+from smap_core.maps.smap import load_map
+
+SMALL = dict(scenario="spatial6-small", epsilon=0.05)
+
+
+def _unsplit(**kw):
+    """The map of the plain breadth-first search per task (``search_task``), no units."""
+    problem, frame = build_problem(**kw)
+    results = {t: search_task(problem, t) for t in range(problem.n_tasks)}
+    return assemble(problem, frame, results, seconds=0.0, workers=1, scenario=kw.get("scenario"))
+
+
+def _same(a, b) -> None:
+    np.testing.assert_array_equal(a.lower, b.lower)
+    np.testing.assert_array_equal(a.upper, b.upper)
+    np.testing.assert_array_equal(a.status, b.status)
+    assert a.stats["boxes_evaluated"] == b.stats["boxes_evaluated"]
+    assert a.stats["certified_fraction"] == pytest.approx(b.stats["certified_fraction"], rel=1e-12)
+
+
+@pytest.mark.parametrize("kw, budget", [(dict(scenario="planar3", epsilon=0.1), 64), (SMALL, 16)])
+def test_split_map_equals_the_unsplit_map(kw, budget):
+    ref = _unsplit(**kw)
+    one = compute_map(**kw, workers=1, unit_budget=budget)
+    two = compute_map(**kw, workers=2, unit_budget=budget)
+    n_tasks = build_problem(**kw)[0].n_tasks
+    assert one.stats["units"] > 3 * n_tasks, "the budget did not split the tasks: the test proves nothing"
+    for m in (one, two):
+        _same(m, ref)
+
+
+def test_an_unbounded_budget_runs_one_unit_per_task():
+    whole = compute_map(**SMALL, workers=1, unit_budget=10**9)
+    assert whole.stats["units"] == build_problem(**SMALL)[0].n_tasks
+    _same(whole, _unsplit(**SMALL))
+
+
+def test_merge_restores_parents_bit_for_bit():
+    # Four leaves: the two children of node 0 at depth 1 merge into the initial box, whose
+    # sibling (initial box 1) is not full; two grandchildren whose siblings are missing stay.
+    lo = np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0], [1.0, 0.25]])
+    hi = np.array([[0.5, 1.0], [1.0, 1.0], [1.5, 0.25], [1.5, 0.5]])
+    lower, upper, status = merge_leaves(lo, hi, np.array([0, 2, 1, 0], np.uint8), np.array([0, 0, 1, 1]), np.array([1, 1, 2, 2]), np.array([0, 1, 0, 3]))
+    np.testing.assert_array_equal(lower, [[0.0, 0.0], [1.0, 0.0], [1.0, 0.25]])
+    np.testing.assert_array_equal(upper, [[1.0, 1.0], [1.5, 0.25], [1.5, 0.5]])
+    np.testing.assert_array_equal(status, [2, 1, 0])
+
+
+def test_progress_is_reported_while_units_run():
+    calls, stamps = [], []
+
+    def progress(p):
+        calls.append(p)
+        stamps.append(time.monotonic())
+
+    t0 = time.monotonic()
+    smap = compute_map(**SMALL, workers=2, unit_budget=8, progress=progress, progress_interval=0.3)
+    elapsed = time.monotonic() - t0
+    assert elapsed > 2.0, "the run was too short to show periodic progress"
+    before_any_task = [p for p in calls if p.tasks_done == 0 and p.boxes_evaluated > 0]
+    assert before_any_task, "no progress with boxes evaluated before the first task finished"
+    evaluated = [p.boxes_evaluated for p in calls]
+    assert evaluated == sorted(evaluated) and len(set(evaluated)) > 5
+    assert max(np.diff([t0, *stamps])) < 0.3 + 2.0, "a gap between progress reports is far over the interval"
+    assert calls[-1].boxes_evaluated == smap.stats["boxes_evaluated"]
+    assert any(p.boxes_open > 0 for p in calls) and calls[-1].boxes_open == 0
+    assert all(p.estimated_total and p.estimated_total > 0 for p in calls)
+
+
+def test_engine_estimate_is_within_a_factor_of_the_measured_count():
+    problem, _ = build_problem(**SMALL)
+    est = estimate_boxes(problem)
+    measured = compute_map(**SMALL, workers=1).stats["boxes_evaluated"]
+    assert measured / 3 < est["boxes"] < 3 * measured
+
+
+def _smap(*args: str, cwd: Path, **kw) -> subprocess.Popen:
+    code = "import sys; from smap_core.cli import main; sys.exit(main(sys.argv[1:]))"
+    return subprocess.Popen([sys.executable, "-c", code, *args], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+
+
+def test_kill_9_with_an_open_frontier_then_resume(tmp_path):
+    ref = compute_map("spatial6-small", workers=1)
+    out = tmp_path / "m.h5"
+    ck = default_path(out)
+    args = ["compute", "spatial6-small", "--unit-budget", "16", "-q", "-o", str(out)]
+    proc = _smap(*args, "--workers", "2", "--checkpoint-every", "0.01", cwd=tmp_path, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(ck.glob("units-*.h5"))) < 3 and proc.poll() is None:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be killed: " + proc.communicate()[1]
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    assert not out.exists()
+    problem, frame = build_problem("spatial6-small", unit_budget=16)
+    saved = Checkpoint.open(ck, identity(problem, frame, "spatial6-small", None))
+    open_units = sum(len(v) for v in saved.open_units.values())
+    assert open_units > 0, "the checkpoint holds no open frontier"
+    assert len(saved.completed) < problem.n_tasks
+    resumed = _smap(*args, "--workers", "2", "--resume", cwd=tmp_path)
+    _, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    got = load_map(out)
+    _same(got, ref)
+
+
+def test_resume_across_an_engine_change_is_refused(tmp_path):
+    ck = tmp_path / "c.ckpt"
+    compute_map(**SMALL, workers=1, checkpoint=ck)
+    with h5py.File(ck / "problem.h5", "r+") as f:
+        ident = json.loads(f.attrs["identity"])
+        ident["engine_digest"] = "0" * 64
+        f.attrs["identity"] = json.dumps(ident, sort_keys=True)
+    before = sorted(p.name for p in ck.iterdir())
+    with pytest.raises(SmapError, match="another engine version"):
+        compute_map(**SMALL, workers=1, checkpoint=ck, resume=True)
+    out = tmp_path / "x.h5"
+    proc = _smap("compute", "spatial6-small", "--epsilon", "0.05", "--resume", "--checkpoint", str(ck), "-q", "-o", str(out), cwd=tmp_path)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and "another engine version" in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists() and sorted(p.name for p in ck.iterdir()) == before
+
+
+def test_an_epsilon_over_a_billion_boxes_is_refused_unless_forced(tmp_path):
+    out = tmp_path / "x.h5"
+    proc = _smap("compute", "spatial6-full", "--epsilon", "0.02", "-q", "-o", str(out), cwd=tmp_path)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 2 and len(err.strip().splitlines()) == 1, err
+    assert "--force" in err and "boxes" in err
+    assert not out.exists() and not default_path(out).exists()
+    with pytest.raises(SmapError, match="would need about"):
+        compute_map("spatial6-full", epsilon=0.02, workers=1)
