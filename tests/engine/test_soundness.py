@@ -101,3 +101,16 @@ def test_shipped_maps_enclose_pinocchio_singularities(name, segments):
     smap = smap_core.load_map(path)
     assert smap.robot_digest == smap_core.load_robot(smap.robot).digest
     assert _check(smap, name, segments=segments, seed=5) >= 5
+
+
+@pytest.fixture(scope="module")
+def full_limits_map():
+    """spatial6-full (panda_joint1, 2, 4, 5, 6 over their joint limits) at a coarse epsilon,
+    its tasks split into many work units: the frontier-split engine on the whole robot."""
+    return compute_map("spatial6-full", epsilon=1.0, initial_splits=6, unit_budget=256, workers=2)
+
+
+@pytest.mark.slow  # about 75 s on 2 shared cores
+def test_full_limits_map_encloses_pinocchio_singularities(full_limits_map):
+    assert full_limits_map.stats["units"] > 4 * 16, "the tasks were not split into units"
+    assert _check(full_limits_map, "spatial6", segments=40, seed=7) >= 10
