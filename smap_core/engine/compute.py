@@ -1,20 +1,23 @@
 """``compute_map``: run the branch and bound over a backend and return an ``SMap``.
 
 The work is split into fixed tasks (``smap_core.engine.search``: a contiguous range of initial
-boxes each, fixed by the problem, never by the workers). Tasks run in a pool of worker
-processes (``spawn``-safe: each worker loads the robot once) or on a Dask cluster
-(``smap_core.engine.distributed``); their results are put back in task order, so the map is the
-same for any number of workers and either backend.
+boxes each, fixed by the problem, never by the workers), searched in work units of at most
+``unit_budget`` evaluated boxes whose open frontier becomes new units
+(``smap_core.engine.schedule``). Units run in a pool of worker processes (``spawn``-safe:
+each worker loads the robot once) or on a Dask cluster (``smap_core.engine.distributed``);
+a task's leaves are merged in one canonical order and tasks are put back in task order, so
+the map is the same for any unit budget, any number of workers and either backend.
 
 Around the search:
 
 * pruning (paper III-D, ``smap_core.engine.pruning``): a point cloud computed once, before the
   tasks, stored in the problem (every worker gets it) and in the map;
-* checkpoints (``smap_core.engine.checkpoint``): finished tasks stream to a folder beside the
-  output, a resumed run skips them and ends with the very same map;
+* checkpoints (``smap_core.engine.checkpoint``): finished tasks and finished units (with the
+  open frontier) stream to a folder beside the output, a resumed run reopens the frontier
+  and ends with the very same map;
 * faults: a crashed worker process breaks the pool; it is replaced and the unfinished
-  tasks are submitted again (tasks are idempotent and keyed by index, so nothing is lost
-  or counted twice).
+  units are submitted again (units are idempotent and keyed by their path, so nothing is
+  lost or counted twice).
 """
 
 from __future__ import annotations
