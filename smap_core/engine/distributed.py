@@ -113,3 +113,21 @@ class DaskBackend:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+
+def dask_results(problem: SearchProblem, tasks, *, scheduler: str | None = None, local_workers: int | None = None) -> list:
+    """Finished ``TaskResult``s of ``tasks`` computed on a Dask cluster (units and finish jobs)."""
+    from smap_core.engine.schedule import Frontier, drive
+
+    tasks = list(tasks)
+    if not tasks:
+        return []
+    out: list = []
+    backend = DaskBackend(problem, scheduler=scheduler, local_workers=local_workers)
+    ok = False
+    try:
+        drive(Frontier(problem, tasks), backend, on_unit=lambda res: None, on_task=out.append, tick=lambda: None)
+        ok = True
+    finally:
+        backend.close(ok)
+    return out
