@@ -62,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         raise SmapError(f"--checkpoint-every must be positive seconds, got {args.checkpoint_every}")
     from smap_core.engine.checkpoint import default_path
     from smap_core.engine.compute import PruneOptions
+    from smap_core.engine.schedule import MAX_BOXES
 
     ckpt = None if args.no_checkpoint else (Path(args.checkpoint) if args.checkpoint else default_path(out))
     if args.resume and ckpt is None:
@@ -108,7 +109,7 @@ def run(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             dask_local=args.dask_local,
             task_size=args.task_size,
-            force=args.force,
+            max_boxes=None if args.force else MAX_BOXES,
             unit_budget=args.unit_budget,
         )
     except KeyboardInterrupt:

@@ -316,7 +316,7 @@ def compute_map(
     dask_local: int | None = None,
     task_size: int | None = None,
     unit_budget: int | None = None,
-    force: bool = False,
+    max_boxes: float | None = None,
     progress_interval: float = PROGRESS_INTERVAL_S,
 ):
     """Compute a certified S-Map. Returns an ``SMap`` (not yet saved; ``SMap.save``).
@@ -333,8 +333,9 @@ def compute_map(
     ``dask_local`` (workers of a local Dask cluster) instead of the process pool;
     ``task_size`` (initial boxes per task; default ``2^N / 16``, at most 64);
     ``unit_budget`` (boxes a work unit evaluates before its open frontier becomes new
-    units; the map does not depend on it); ``force`` (run even where the engine's estimate
-    passes ``schedule.MAX_BOXES`` evaluated boxes); ``progress`` is called at least every
+    units; the map does not depend on it); ``max_boxes`` (refuse, before anything is
+    written, a run whose estimated boxes evaluated pass it: the CLI passes
+    ``schedule.MAX_BOXES`` unless ``--force``); ``progress`` is called at least every
     ``progress_interval`` seconds.
     """
     problem, frame = build_problem(
@@ -342,11 +343,11 @@ def compute_map(
         search_last=search_last, criterion=criterion, batch_size=batch_size, prepass=prepass, task_size=task_size,
         unit_budget=unit_budget,
     )
-    from smap_core.engine.schedule import MAX_BOXES, estimate_boxes
+    from smap_core.engine.schedule import estimate_boxes
 
     estimate = estimate_boxes(problem)
-    if estimate["boxes"] > MAX_BOXES and not force:
-        raise SmapError(f"epsilon {problem.epsilon:g} would need about {estimate['boxes']:.2g} boxes evaluated (engine estimate: {100 * estimate['sign_fraction']:.1f}% of {estimate['cells']:.2g} finest cells change sign), over {MAX_BOXES:.0e}: pass --force to run it anyway")
+    if max_boxes is not None and estimate["boxes"] > max_boxes:
+        raise SmapError(f"epsilon {problem.epsilon:g} would need about {estimate['boxes']:.2g} boxes evaluated (engine estimate: {100 * estimate['sign_fraction']:.1f}% of {estimate['cells']:.2g} finest cells change sign), over {max_boxes:.0e}: pass --force to run it anyway")
     workers = (os.cpu_count() or 1) if workers is None else int(workers)
     if workers < 1:
         raise SmapError(f"workers must be at least 1, got {workers}")

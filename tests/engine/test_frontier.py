@@ -18,7 +18,7 @@ import pytest
 
 from smap_core.engine.checkpoint import Checkpoint, default_path
 from smap_core.engine.compute import assemble, build_problem, compute_map, identity
-from smap_core.engine.schedule import estimate_boxes
+from smap_core.engine.schedule import MAX_BOXES, estimate_boxes
 from smap_core.engine.search import merge_leaves, search_task
 from smap_core.errors import SmapError
 from smap_core.maps.smap import load_map
@@ -152,4 +152,4 @@ def test_an_epsilon_over_a_billion_boxes_is_refused_unless_forced(tmp_path):
     assert "--force" in err and "boxes" in err
     assert not out.exists() and not default_path(out).exists()
     with pytest.raises(SmapError, match="would need about"):
-        compute_map("spatial6-full", epsilon=0.02, workers=1)
+        compute_map("spatial6-full", epsilon=0.02, workers=1, max_boxes=MAX_BOXES)
