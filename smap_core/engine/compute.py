@@ -61,6 +61,10 @@ fast as 256."""
 
 def _init_worker(problem: SearchProblem) -> None:
     global _WORKER_EVALUATOR
+    import signal
+
+    # Ctrl-C reaches the whole process group: the main process handles it and stops the pool.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER_EVALUATOR = make_evaluator(problem)
 

@@ -155,13 +155,13 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
     ``backend``: ``submit(job) -> handle``, ``wait(handles, timeout) -> done handles``,
     ``result(handle)`` (may raise to report a lost worker: ``backend.lost`` exceptions put
     the in-flight jobs back), ``slots`` (parallel workers). ``tick`` is called after each
-    result and at least every ``interval`` seconds while jobs run.
+    result and at least every ``interval`` seconds while jobs run (the first time after the
+    first result or ``interval`` seconds, once the workers are up).
     """
     window = window or 2 * max(1, backend.slots)
     inflight: dict = {}
     last = time.monotonic()
     lost = getattr(backend, "lost", ())
-    tick()
     while not frontier.empty or inflight:
         while len(inflight) < window and not frontier.empty:
             job = frontier.pop()
