@@ -23,6 +23,7 @@ Around the search:
 from __future__ import annotations
 
 import os
+import signal
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator
@@ -61,8 +62,6 @@ fast as 256."""
 
 def _init_worker(problem: SearchProblem) -> None:
     global _WORKER_EVALUATOR
-    import signal
-
     # Ctrl-C reaches the whole process group: the main process handles it and stops the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -103,7 +102,13 @@ class PoolBackend:
         self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(self.problem,))
 
     def submit(self, job):
-        return self.pool.submit(_run_job, job)
+        # The pool spawns its processes here: with SIGINT blocked, they start (and stay) deaf
+        # to the terminal's Ctrl-C, which reaches this process once unblocked.
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            return self.pool.submit(_run_job, job)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
     def wait(self, handles, timeout: float):
         return wait(handles, timeout=timeout, return_when=FIRST_COMPLETED)[0]
