@@ -26,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--no-prepass", action="store_true", help="skip the float sign-change pre-pass (no 'proven singular' statuses)")
     p.add_argument("--out", "-o", help="output map file (default: SCENARIO.h5); never overwrites a file that is not a map")
-    p.add_argument("--force", action="store_true", help="replace an existing map file at --out")
+    p.add_argument("--force", action="store_true", help="I know: replace an existing map file at --out, and run even where the engine estimates over 1e9 boxes evaluated")
     g = p.add_argument_group("heuristic pruning (paper III-D; adds boxes of status 1, the free space stays proven free)")
     g.add_argument("--prune", action="store_true", help="declare small boxes containing a near-singular cloud point singular without bisecting them")
     g.add_argument("--prune-starts", type=int, default=100_000, help="random configurations drawn for the point cloud (default 100000)")
@@ -44,6 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the tasks on the Dask cluster of this scheduler")
     g.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N worker processes")
     g.add_argument("--task-size", type=int, help="initial boxes per task (default 2^N/16, at least 1 and at most 64)")
+    g.add_argument("--unit-budget", type=int, help="boxes a work unit evaluates before its open frontier is split into new units (default 8192; the map does not depend on it)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -105,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
         raise SmapError(f"--checkpoint-every must be positive seconds, got {args.checkpoint_every}")
     from smap_core.engine.checkpoint import default_path
     from smap_core.engine.compute import PruneOptions
+    from smap_core.engine.schedule import MAX_BOXES
 
     ckpt = None if args.no_checkpoint else (Path(args.checkpoint) if args.checkpoint else default_path(out))
     if args.resume and ckpt is None:
@@ -126,8 +128,9 @@ def run(args: argparse.Namespace) -> int:
                 bars.append(tqdm(total=p.tasks_total, unit="task", desc="smap compute", file=sys.stderr, dynamic_ncols=True))
             bar = bars[0]
             bar.n = p.tasks_done
+            eta = f", about {p.remaining_seconds / 60:.0f} min left" if p.remaining_seconds is not None else ""
             bar.set_postfix_str(
-                f"boxes evaluated {p.boxes_evaluated:,}, stored {p.boxes_stored:,}, pending tasks {p.tasks_total - p.tasks_done}, certified {100 * p.certified_fraction:.2f}%",
+                f"boxes evaluated {p.boxes_evaluated:,}, stored {p.boxes_stored:,}, open {p.boxes_open:,}, certified {100 * p.certified_fraction:.2f}%{eta}",
                 refresh=False,
             )
             bar.refresh()
@@ -152,6 +155,8 @@ def run(args: argparse.Namespace) -> int:
             scheduler=args.scheduler,
             dask_local=args.dask_local,
             task_size=args.task_size,
+            max_boxes=None if args.force else MAX_BOXES,
+            unit_budget=args.unit_budget,
         )
     except KeyboardInterrupt:
         for bar in bars:
