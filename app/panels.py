@@ -6,7 +6,8 @@
   plotted (uPlot) as distance and det J* against the iteration.
 * ``ComputePanel``: a map computation in a background process (``app.compute_job``), with
   progress, ETA and cancel; the finished map replaces the session's map.
-* ``MapFilePanel``: open and save map files.
+* ``MapFilePanel``: the list of maps (shipped, computed in this session, saved), open and
+  save map files, and the Screenshot button (``app.map_list``).
 """
 
 from __future__ import annotations
@@ -295,21 +296,29 @@ class ComputePanel:
 
 
 class MapFilePanel:
-    """Open a map file from the server's disk, save the current map."""
+    """The map list, open a map file from the server's disk, save the current map, screenshots."""
 
     def __init__(self, session: Any):
+        from app.map_list import MapList
+
         self.s = session
         gui = session.client.gui
         self.info = gui.add_markdown("")
+        self.list = MapList(session)
         self.path = gui.add_text("map file", initial_value=str(session.entry.path or ""))
         open_button = gui.add_button("Open")
         open_button.on_click(lambda _: self.s.worker.submit("open", self.open))
         self.save_path = gui.add_text("save as", initial_value="")
         save_button = gui.add_button("Save")
         save_button.on_click(lambda _: self.s.worker.submit("save", self.save))
+        shot = gui.add_button("Screenshot", hint="save a PNG of the 3-D view (app.map_list.screenshot_dir)")
+        shot.on_click(lambda _: threading.Thread(target=self.screenshot, name="screenshot", daemon=True).start())
+        self.shot_md = gui.add_markdown("")
+        self.last_screenshot: Path | None = None
 
     def show(self, entry: MapEntry) -> None:
         self.info.content = entry.describe()
+        self.list.refresh()
         if entry.path is not None:
             self.path.value = str(entry.path)
 
@@ -332,4 +341,24 @@ class MapFilePanel:
         except Exception as exc:
             self.s.notify("Save map", str(exc).splitlines()[0], color="red")
             return
+        saved = Path(target).expanduser().resolve()
+        if saved not in self.list.saved:
+            self.list.saved.append(saved)
+        self.list.refresh()
         self.s.notify("Save map", f"saved {len(self.s.entry.smap):,} boxes to {target}")
+
+    def screenshot(self) -> None:
+        """Save the 3-D view as this browser renders it (a thread: the render waits for the client)."""
+        from app.map_list import take_screenshot
+
+        self.shot_md.content = "rendering..."
+        try:
+            path = take_screenshot(self.s.client)
+        except Exception as exc:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            self.shot_md.content = f"screenshot failed: {msg}"
+            self.s.notify("Screenshot", msg, color="red")
+            return
+        self.last_screenshot = path
+        self.shot_md.content = f"saved `{path}`"
+        self.s.notify("Screenshot", f"saved {path}")

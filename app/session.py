@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from app.gizmo import GizmoPanel
+from app.latency import probe_for
 from app.map_view import MapView
 from app.maps import MapEntry
 from app.panels import ComputePanel, MapFilePanel, PlannerPanel
@@ -34,7 +36,14 @@ class Session:
         self.robot = explorer.robot
         self.lock = threading.RLock()
         self.closed = False
-        self.timings: dict[str, deque] = {"pose": deque(maxlen=200), "slice": deque(maxlen=200)}
+        self.timings: dict[str, deque] = {"pose": deque(maxlen=200), "slice": deque(maxlen=200),
+                                          "latency": deque(maxlen=5000)}
+        """Seconds per job; ``latency``: from a GUI message's arrival to the readout it caused being sent."""
+        self.probe = probe_for(explorer.server)
+        self._unserved: float | None = None
+        """Arrival time of the oldest GUI update not yet answered by a readout."""
+        self.computed: list[MapEntry] = []
+        """Maps computed in this session (listed in the Map tab)."""
         self.worker_errors: list[str] = []
         from app.state import LatestWorker
 
@@ -79,6 +88,8 @@ class Session:
                 home.on_click(lambda _: self.set_q(start_configuration(self.robot, self.entry.smap)))
             with gui.add_folder("Readout"):
                 self.readout_md = gui.add_markdown("computing...")
+            with gui.add_folder("Drag the end effector"):
+                self.gizmo = GizmoPanel(self)
             with gui.add_folder("Map slice"):
                 self.axis_dropdowns = []
                 for slot, label in enumerate(("x axis", "y axis", "z axis")):
@@ -116,6 +127,7 @@ class Session:
         def cb(event: Any) -> None:
             if event.client is None:
                 return
+            self._mark_arrival()
             with self.lock:
                 self.q[i] = float(event.target.value)
                 if self.slice.follow_joints and i not in self.slice.axes and self.entry.smap.searched[i]:
@@ -123,6 +135,13 @@ class Session:
                     self._set_silently(self.slice_sliders[i], self.q[i])
             self.request_update()
         return cb
+
+    def _mark_arrival(self) -> None:
+        """Note when the GUI message being handled reached the server (for the latency timings)."""
+        t = self.probe.arrival(self.client.client_id)
+        with self.lock:
+            if self._unserved is None:
+                self._unserved = t
 
     def _slice_callback(self, i: int):
         def cb(event: Any) -> None:
@@ -199,6 +218,19 @@ class Session:
                 self._sync_slice_to_q()
         self.request_update()
 
+    def apply_drag(self, q: np.ndarray, base: BasePose) -> None:
+        """The gizmo moved the robot to ``q`` with the spacecraft at ``base`` (on the worker): redraw now."""
+        with self.lock:
+            self.q = np.asarray(q, dtype=np.float64).copy()
+            self.q_drawn = self.q.copy()  # the base was integrated along the chase already
+            self.base = base.copy()
+            for i, s in enumerate(self.joint_sliders):
+                self._set_silently(s, float(self.q[i]))
+            if self.slice.follow_joints:
+                self._sync_slice_to_q()
+        self._update_pose()
+        self.worker.submit("slice", self._update_slice)
+
     def _sync_slice_to_q(self) -> None:
         searched = self.entry.smap.searched
         for i in range(self.robot.n):
@@ -210,6 +242,8 @@ class Session:
         """Show another map (opened or computed): sliders, frame, slice, planner plots."""
         with self.lock:
             self.entry = entry
+            if entry.path is None and all(e is not entry for e in self.computed):
+                self.computed.append(entry)  # a map computed in this session: listed in the Map tab
             smap = entry.smap
             lo, hi = joint_bounds(self.robot, smap)
             for i, s in enumerate(self.joint_sliders):
@@ -302,7 +336,17 @@ class Session:
             self.map_view.set_nearest(None, None)
         text = r.markdown(indexing=smap is None)
         pos = ", ".join(f"{x:+.3f}" for x in base.position)
+        amp = self.gizmo.stats.amplification
+        text += (f"| rate amplification (gizmo) | `{amp:.2f}` |\n" if np.isfinite(amp) else "")
+        with self.lock:
+            arrived, self._unserved = self._unserved, None
         self.readout_md.content = text + f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms"
+        if arrived is not None:
+            self.timings["latency"].append(time.perf_counter() - arrived)
+        clear = ("outside the search box" if r.outside else "no map" if np.isnan(r.clearance)
+                 else f"`{r.clearance:.4f}` rad")
+        self.gizmo.md.content = self.gizmo.markdown(clear, r.det)
+        self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 
     def _draw_marker(self) -> None:

@@ -79,3 +79,25 @@ def fill_input(page: Any, current_value: str, text: str) -> None:
     el = page.locator(f'input[value="{current_value}"]').first.element_handle()
     el.fill(text)
     el.press("Enter")
+
+
+def drag_gizmo(session: Any, position: Any, wxyz: Any, timeout: float = 10.0) -> None:
+    """Deliver a gizmo update to the server as the browser would send it while dragging.
+
+    A ``TransformControlsUpdateMessage`` for ``/ee_target`` goes through viser's own message
+    dispatch on the server's event loop (pose update, then the ``on_update`` callbacks on
+    viser's thread pool), so everything after the browser's websocket is the real path.
+    """
+    import asyncio
+
+    from viser._messages import TransformControlsUpdateMessage
+
+    client = session.client
+    scene = client.scene
+    msg = TransformControlsUpdateMessage(name=session.gizmo.handle.name,
+                                         wxyz=tuple(float(x) for x in wxyz),
+                                         position=tuple(float(x) for x in position),
+                                         owner=scene._owner_id)
+    loop = session.explorer.server._event_loop
+    fut = asyncio.run_coroutine_threadsafe(scene._websock_interface._handle_incoming_message(client.client_id, msg), loop)
+    fut.result(timeout)

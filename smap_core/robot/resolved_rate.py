@@ -26,6 +26,9 @@ from smap_core.robot.model import PLANAR_XZ_INDICES
 
 JacobianKind = Literal["generalized", "fixed"]
 
+_AT_BOUND = 1e-9
+"""A joint this close to a bound [rad] counts as on it (else a step would shrink towards zero there)."""
+
 
 def _rotvec(R: np.ndarray) -> np.ndarray:
     """Rotation vector (3,) of a rotation matrix (axis times angle), stable near 0 and pi."""
@@ -73,7 +76,7 @@ class RateStep:
     dq: np.ndarray
     """Joint step (n,) [rad], clipped to the bounds; zero on joints outside the mask."""
     dq_unclipped: np.ndarray
-    """The damped-least-squares step (n,) before clipping."""
+    """The damped-least-squares step (n,) on all the masked joints, bounds aside."""
     amplification: float
     """``||dq_unclipped|| / ||nu||`` (rad per unit of twist, m and rad mixed); 0 for nu = 0."""
     det: float
@@ -111,8 +114,13 @@ def resolved_rate_step(robot: Any, q: Any, nu: Any, damping: float = 0.05, *, ki
     restricted to the joints of ``mask`` (bool (n,), default all); ``nu`` is ``(v, w)`` (6,)
     in ``S`` (a planar robot uses its rows ``(v_x, v_z, w_y)``; a 3-vector is taken as those
     rows).  With ``damping = 0`` and ``J`` of full row rank this is the minimum-norm exact
-    solution of ``J dq = nu``, so the end effector moves by ``nu + O(|nu|^2)``.  ``q + dq`` is
-    clipped to ``[lower, upper]`` (default the joint limits).  ValueError on bad shapes.
+    solution of ``J dq = nu``, so the end effector moves by ``nu + O(|nu|^2)``.  Bounds
+    ``[lower, upper]`` (default the joint limits): a joint at a bound that the step would push
+    beyond it is removed from the solve (the others take over its share), then the whole step
+    is scaled to stop at the first bound it reaches, so it stays a descent direction for the
+    error.  ``amplification`` and ``residual`` describe the step bounds aside (``dq_unclipped``):
+    properties of the Jacobian at ``q``, not of where the bounds stop the arm.
+    ValueError on bad shapes.
     """
     q = robot.check_q(q)
     n = robot.n
@@ -132,18 +140,36 @@ def resolved_rate_step(robot: Any, q: Any, nu: Any, damping: float = 0.05, *, ki
     lo = robot.lower if lower is None else np.asarray(lower, dtype=float)
     hi = robot.upper if upper is None else np.asarray(upper, dtype=float)
     J = jacobian(robot, q, kind)
-    Jm = J[:, move]
-    A = Jm @ Jm.T + damping ** 2 * np.eye(m)
-    dq = np.zeros(n)
-    try:
-        dq[move] = Jm.T @ np.linalg.solve(A, nu)
-    except np.linalg.LinAlgError:  # exactly singular and undamped: the least-squares solution
-        dq[move] = np.linalg.lstsq(Jm, nu, rcond=None)[0]
-    target = np.clip(q + dq, lo, hi)
-    step = np.where(move, target - q, 0.0)
+    free = _dls(J, move, nu, damping)  # what the Jacobian asks for, bounds aside
+    active = move.copy()
+    for _ in range(n + 1):  # a joint at a bound that the step would push further is dropped, then re-solve
+        dq = _dls(J, active, nu, damping)
+        blocked = active & (((q >= hi - _AT_BOUND) & (dq > 0)) | ((q <= lo + _AT_BOUND) & (dq < 0)))
+        if not blocked.any():
+            break
+        active &= ~blocked
+    with np.errstate(divide="ignore", invalid="ignore"):  # scale the whole step to stop at the first bound
+        room = np.where(dq > 0, (hi - q) / dq, np.where(dq < 0, (lo - q) / dq, np.inf))
+    scale = float(min(1.0, np.min(room))) if room.size else 1.0
+    step = np.where(active, np.clip(q + max(scale, 0.0) * dq, lo, hi) - q, 0.0)
     nnu = float(np.linalg.norm(nu))
-    amp = float(np.linalg.norm(dq)) / nnu if nnu > 0 else 0.0
+    amp = float(np.linalg.norm(free)) / nnu if nnu > 0 else 0.0
     det = float(np.linalg.det(J)) if J.shape[0] == J.shape[1] else float("nan")
+    Jm = J[:, move]
     sv = np.linalg.svd(Jm, compute_uv=False)
     sigma = float(sv[-1]) if Jm.shape[1] >= m else 0.0
-    return RateStep(step, dq, amp, det, sigma, J, nu - J @ dq, bool(np.any(step != dq)))
+    return RateStep(step, free, amp, det, sigma, J, nu - J @ free, bool(scale < 1.0 or np.any(active != move)))
+
+
+def _dls(J: np.ndarray, active: np.ndarray, nu: np.ndarray, damping: float) -> np.ndarray:
+    """``J_a^T (J_a J_a^T + damping^2 I)^-1 nu`` on the columns ``active``, zero elsewhere. Shape: (n,)."""
+    dq = np.zeros(J.shape[1])
+    Ja = J[:, active]
+    if Ja.shape[1] == 0:
+        return dq
+    A = Ja @ Ja.T + damping ** 2 * np.eye(J.shape[0])
+    try:
+        dq[active] = Ja.T @ np.linalg.solve(A, nu)
+    except np.linalg.LinAlgError:  # exactly singular and undamped: the least-squares solution
+        dq[active] = np.linalg.lstsq(Ja, nu, rcond=None)[0]
+    return dq

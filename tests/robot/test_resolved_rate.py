@@ -90,6 +90,17 @@ def test_mask_bounds_and_bad_input(robot) -> None:
     assert step.dq[3] == 0.0
     tight = resolved_rate_step(robot, q, nu, 0.01, lower=q - 1e-4, upper=q + 1e-4)
     assert tight.clipped and np.all(np.abs(tight.dq) <= 1e-4 + 1e-15)
+    # a joint on its bound that the step would push out is dropped; the others still move the end effector towards nu
+    free = resolved_rate_step(robot, q, nu, 0.01, lower=q - 1, upper=q + 1)
+    j = int(np.argmax(free.dq))
+    upper = q + 1
+    upper[j] = q[j]
+    held = resolved_rate_step(robot, q, nu, 0.01, lower=q - 1, upper=upper)
+    assert held.clipped and held.dq[j] == 0.0 and np.any(held.dq != 0)
+    naive = free.dq.copy()
+    naive[j] = 0.0  # plain clipping of the free step
+    assert (held.jacobian @ held.dq) @ nu > 0
+    assert np.linalg.norm(nu - held.jacobian @ held.dq) < np.linalg.norm(nu - free.jacobian @ naive)
     with pytest.raises(ValueError, match=r"nu must have shape"):
         resolved_rate_step(robot, q, np.zeros(5))
     with pytest.raises(ValueError, match=r"damping must be >= 0"):
