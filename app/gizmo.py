@@ -141,16 +141,16 @@ class GizmoPanel:
             nu_s = np.concatenate([R_b.T @ nu_w[:3], R_b.T @ nu_w[3:]])  # world axes -> S axes
             step = resolved_rate_step(s.robot, q, nu_s, lam, kind=kind, mask=move, lower=lo, upper=hi)
             dq = step.dq
+            big = float(np.max(np.abs(dq))) if dq.size else 0.0
+            if big > 0.1:  # at most 0.1 rad per joint per step (the base integration and redraw stay smooth)
+                dq = dq * (0.1 / big)
             projected, push = False, 0.0
-            if keep and len(smap):
+            if keep and len(smap):  # after the cap, so that the push of eq. 26 is taken in full
                 from smap_core.maps.keep_clear import keep_clear_step
 
                 kc = keep_clear_step(smap, q, dq, beta_star=float(self.beta_star.value), delta=float(self.delta.value),
                                      mask=move)
                 dq, projected, push = kc.dq, kc.projected, kc.push
-            big = float(np.max(np.abs(dq))) if dq.size else 0.0
-            if big > 0.1:  # at most 0.1 rad per joint per step (the base integration and redraw stay smooth)
-                dq = dq * (0.1 / big)
             q_new = np.clip(q + dq, lo, hi)
             if floating:
                 base = integrate_base(s.robot, q, q_new, base)
@@ -191,10 +191,10 @@ class GizmoPanel:
         return (f"| gizmo | {state} |\n| --- | --- |\n"
                 f"| certified clearance | {clearance} |\n"
                 f"| det J* | `{det_star:+.4e}` |\n"
-                f"| det of the Jacobian used | {det} |\n"
+                f"| det of J used | {det} |\n"
                 f"| amplification \\|\\|qdot\\|\\| / \\|\\|nu\\|\\| | {amp} |\n"
                 f"| smallest singular value | `{st.sigma_min:.4f}` |\n"
                 f"| error to the gizmo | {err} |\n"
-                f"| Jacobian | {jac} |\n"
+                f"| Jacobian in use | {jac} |\n"
                 f"| keep clear | {keep} |\n"
                 f"| steps since the gizmo moved | `{st.steps}` |\n")

@@ -17,7 +17,8 @@ import pytest
 
 from app.maps import DATA_DIR
 from app.state import joint_bounds
-from app.testing import canvas_variance, chromium_path, fill_input, open_page, readout_text, set_number, wait_for
+from app.testing import (canvas_variance, chromium_path, drag_gizmo, fill_input, open_page, readout_text, set_number,
+                         wait_for)
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -162,3 +163,125 @@ def _alive(pid: int) -> bool:
             return f.read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return False
+
+
+def _gizmo_row(page, row: str) -> str:
+    return readout_text(page, row)
+
+
+def test_gizmo_drag_moves_joints_and_readout(main_page) -> None:
+    page, s = main_page
+    page.get_by_role("tab", name="Explore").click()
+    s.gizmo.snap()
+    s.worker.idle(10)
+    q0 = s.q.copy()
+    before = _gizmo_row(page, "error to the gizmo")
+    pos, wxyz = np.array(s.gizmo.handle.position), np.array(s.gizmo.handle.wxyz)
+    drag_gizmo(s, pos + np.array([0.0, 0.04, 0.02]), wxyz)  # the message a drag sends, through viser's dispatch
+    wait_for(lambda: not np.allclose(s.q, q0), 20, what="the gizmo to move the joints")
+    wait_for(lambda: not s.gizmo.chasing, 60, what="the chase to end")
+    s.worker.idle(10)
+    assert s.gizmo.stats.steps > 0 and s.gizmo.stats.kind == "fixed"  # free-floating off: J_m
+    assert np.allclose([sl.value for sl in s.joint_sliders], s.q)  # the sliders follow
+    wait_for(lambda: _gizmo_row(page, "error to the gizmo") != before, 30, what="the gizmo readout in the page")
+    assert "mm" in _gizmo_row(page, "error to the gizmo")
+    amp = float(_gizmo_row(page, "amplification ||qdot|| / ||nu||").strip("`"))
+    assert np.isclose(amp, s.gizmo.stats.amplification, rtol=0.01, atol=0.01) and amp > 0
+    assert _gizmo_row(page, "det J*").strip("`") == f"{s.last_readout.det:+.4e}"
+    # free-floating: J*, and the spacecraft moves
+    page.get_by_text("Free-floating").click()
+    wait_for(lambda: s.floating, 10, what="free-floating on")
+    q1, base1 = s.q.copy(), s.base.copy()
+    drag_gizmo(s, np.array(s.gizmo.handle.position) + np.array([0.03, 0.0, 0.0]), wxyz)
+    wait_for(lambda: not np.allclose(s.q, q1), 20, what="the free-floating drag")
+    wait_for(lambda: not s.gizmo.chasing, 60, what="the chase to end")
+    s.worker.idle(10)
+    assert s.gizmo.stats.kind == "generalized" and not np.allclose(s.base.position, base1.position)
+    wait_for(lambda: "J* (free-floating" in _gizmo_row(page, "Jacobian in use"), 20, what="J* in the page")
+    page.get_by_text("Free-floating").click()
+    wait_for(lambda: not s.floating, 10, what="free-floating off")
+
+
+def test_gizmo_keep_clear_slides_along_the_map(main_page) -> None:
+    page, s = main_page
+    smap = s.entry.smap
+    lo, hi = joint_bounds(s.robot, smap)
+    pts = lo + (hi - lo) * np.random.default_rng(3).random((2000, s.robot.n))
+    c = smap.certified_clearance(pts)
+    ok = np.flatnonzero((np.asarray(c.bound) == "map") & (c.value > 0.03) & (c.value < 0.08))
+    s.set_q(pts[ok[0]])  # near the map, bounded by it
+    s.worker.idle(10)
+    s.gizmo.snap()
+    delta = 0.01
+    h = smap.clearance_and_gradient(s.q)[1]
+    s.gizmo.keep_clear.value = True
+    s.gizmo.delta.value = delta
+    s.floating = False
+    try:
+        # drag the gizmo where the end effector would be deep inside the map: q - 0.3 h
+        p_in, R_in = s.robot.end_effector_pose(np.clip(s.q - 0.3 * h, lo, hi))
+        from app.state import pose_from_matrix
+
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = R_in, p_in
+        drag_gizmo(s, *pose_from_matrix(t))
+        wait_for(lambda: s.gizmo.stats.steps > 0, 20, what="the chase to start")
+        wait_for(lambda: not s.gizmo.chasing, 60, what="the chase to end")
+        s.worker.idle(10)
+        assert float(smap.clearance(s.q)) >= delta - 1e-9 and not s.last_readout.inside
+        assert s.gizmo.stats.projected or s.gizmo.stats.push > 0  # it did meet the map
+    finally:
+        s.gizmo.keep_clear.value = False
+
+
+def test_five_pages_each_show_their_own_readout(explorer, browser, main_page) -> None:
+    page1, s1 = main_page
+    pages = [main_page] + [open_page(browser, explorer, width=640, height=480) for _ in range(4)]
+    try:
+        lo, hi = joint_bounds(s1.robot, s1.entry.smap)
+        for k, (page, s) in enumerate(pages):
+            page.get_by_role("tab", name="Explore").click()
+            set_number(page, 2, float(lo[2] + (0.15 + 0.15 * k) * (hi[2] - lo[2])))
+        for k, (page, s) in enumerate(pages):
+            target = float(lo[2] + (0.15 + 0.15 * k) * (hi[2] - lo[2]))
+            wait_for(lambda: abs(s.q[2] - target) < 1e-5, 30, what=f"page {k}'s joint")
+            s.worker.idle(10)
+            wait_for(lambda: readout_text(page, "det J*").strip("`") == f"{s.last_readout.det:+.4e}", 30,
+                     what=f"page {k}'s own readout")
+        dets = {readout_text(page, "det J*") for page, _ in pages}
+        assert len(dets) == 5  # five configurations, five readouts
+        assert len({id(s) for _, s in pages}) == 5 and not explorer.errors
+    finally:
+        for page, _ in pages[1:]:
+            page.close()
+
+
+def test_map_list_opens_maps_and_screenshot(main_page, tmp_path, monkeypatch) -> None:
+    page, s = main_page
+    monkeypatch.setenv("SMAP_SCREENSHOT_DIR", str(tmp_path / "shots"))
+    page.get_by_role("tab", name="Map").click()
+    labels = list(s.map_file.list.options())
+    assert "shipped: spatial6.h5" in labels and "shipped: planar3.h5" in labels
+    assert any(label.startswith("computed #1") for label in labels)  # the map computed in the test above
+    page.get_by_role("button", name="Screenshot").click()
+    wait_for(lambda: s.map_file.last_screenshot is not None, 60, what="the screenshot")
+    shot = s.map_file.last_screenshot
+    assert shot.parent == tmp_path / "shots" and shot.is_file()
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("RGB"), dtype=np.float64)
+    assert img.shape[0] > 100 and img.var() > 50.0
+    wait_for(lambda: str(shot) in page.locator("body").inner_text(), 20, what="the screenshot's path in the page")
+    # open the shipped spatial6 map from the list, then the computed one again
+    s.map_file.list.dropdown.value = "shipped: spatial6.h5"
+    page.get_by_role("button", name="Open selected").click()
+    wait_for(lambda: s.entry.path is not None and s.entry.path.name == "spatial6.h5", 30, what="spatial6 opened")
+    computed = next(label for label in s.map_file.list.options() if label.startswith("computed #1"))
+    s.map_file.list.dropdown.value = computed
+    page.get_by_role("button", name="Open selected").click()
+    wait_for(lambda: s.entry.path is None, 30, what="the computed map reopened")
+    # planar3 is for another robot: refused, the map stays
+    s.map_file.list.dropdown.value = "shipped: planar3.h5"
+    page.get_by_role("button", name="Open selected").click()
+    s.worker.idle(20)
+    assert s.entry.path is None and not s.worker_errors
