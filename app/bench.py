@@ -2,6 +2,13 @@
 
     python -m app.bench                 # 186k- and 372k-box maps, readout rate on data/spatial6.h5
     python -m app.bench --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
+    python -m app.bench --clients 5       # only: 5 headless Chromium pages dragging sliders at once
+
+``--clients N``: the explorer on data/spatial6.h5 and N pages of Debian's chromium, each
+dragging its panda_joint4 slider with the mouse (button held, moved back and forth) for
+``--seconds``; the server-side latency of each answered update is the time from the
+slider message's arrival on the server's websocket (``app.latency``) to the readout it
+caused being queued for sending (``Session.timings["latency"]``), over all clients.
 
 Maps are synthetic (``smap_core.maps.smap.synthetic_map``: a curved 4-D sheet in 5-D, dyadic
 boxes, Morton order), tiled along the first coordinate to reach the requested size.  A
@@ -82,6 +89,131 @@ def readout_rate(path: str, seconds: float = 3.0) -> dict[str, float]:
     return {"readouts_per_s": k / (time.perf_counter() - t0), "median_ms": float(np.median(times) * 1e3)}
 
 
+def multi_client(clients: int = 5, seconds: float = 20.0, *, width: int = 800, height: int = 500) -> dict[str, float]:
+    """Latency percentiles (ms) with ``clients`` browsers dragging a slider at once (see the module docstring)."""
+    from playwright.sync_api import sync_playwright
+
+    from app.__main__ import prepare
+    from app.maps import DATA_DIR
+    from app.server import Explorer
+    from app.testing import chromium_path, open_pages
+
+    entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium_path(), headless=True)
+            pages = open_pages(browser, ex, clients, width=width, height=height)
+            tracks = []
+            for page, s in pages:
+                s.timings["latency"].clear()
+                box = page.locator(".mantine-Slider-root").nth(2).bounding_box()
+                x0, y, w = box["x"], box["y"] + box["height"] / 2, box["width"]
+                thumb = page.get_by_role("slider").nth(2).bounding_box()
+                page.mouse.move(thumb["x"] + thumb["width"] / 2, thumb["y"] + thumb["height"] / 2)
+                page.mouse.down()
+                tracks.append((x0, y, w))
+            t0, k, moves = time.perf_counter(), 0, 0
+            while time.perf_counter() - t0 < seconds:
+                for i, ((page, _), (x0, y, w)) in enumerate(zip(pages, tracks)):
+                    page.mouse.move(x0 + w * (0.5 + 0.4 * np.sin(0.15 * k + i)), y)
+                    moves += 1
+                k += 1
+            for page, _ in pages:
+                page.mouse.up()
+            for _, s in pages:
+                s.worker.idle(10)
+            lat = np.concatenate([np.array(s.timings["latency"]) for _, s in pages]) * 1e3
+            per_client = [len(s.timings["latency"]) for _, s in pages]
+            browser.close()
+    finally:
+        ex.stop()
+    if len(lat) == 0:
+        raise RuntimeError("no slider update reached the server")
+    return {"updates": float(len(lat)), "moves": float(moves), "seconds": seconds,
+            "min_per_client": float(min(per_client)), "p50_ms": float(np.percentile(lat, 50)),
+            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())}
+
+
+def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0) -> dict[str, float]:
+    """Like ``multi_client`` with websocket clients speaking viser's protocol (no rendering).
+
+    Each client connects with viser's subprotocol, sends a camera (viser's sign that a client
+    is there), drains what the server sends, and sends
+    ``GuiUpdateMessage``s for its own panda_joint4 slider at ``rate_hz`` (a browser slider
+    sends at most about 20 per second), the value swept back and forth.
+    """
+    import asyncio
+
+    import msgspec
+    import viser
+    import websockets
+    from viser._messages import GuiUpdateMessage, ViewerCameraMessage
+
+    from app.__main__ import prepare
+    from app.maps import DATA_DIR
+    from app.server import Explorer
+    from app.state import joint_bounds
+    from app.testing import wait_for
+
+    entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    sessions: list = []
+
+    async def client(i: int, ready: asyncio.Event) -> None:
+        before = set(ex.sessions)
+        async with websockets.connect(f"ws://127.0.0.1:{ex.port}", subprotocols=[f"viser-v{viser.__version__}"],
+                                      max_size=None) as ws:
+            async def drain() -> None:
+                async for _ in ws:
+                    pass
+
+            drainer = asyncio.create_task(drain())
+            camera = ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.1, -2.7, 1.8), 1.0, 0.01, 100.0, 500, 800,
+                                         (1.25, 0.0, 0.45), (0.0, 0.0, 1.0))  # viser counts a client from its first camera
+            await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+            while not set(ex.sessions) - before:
+                await asyncio.sleep(0.05)
+            s = ex.sessions[sorted(set(ex.sessions) - before)[0]]
+            sessions.append(s)
+            ready.set()
+            while s.last_readout is None:
+                await asyncio.sleep(0.05)
+            lo, hi = joint_bounds(robot, s.entry.smap)
+            uuid = s.joint_sliders[2]._impl.uuid
+            t0, k = time.perf_counter(), 0
+            while time.perf_counter() - t0 < seconds:
+                x = lo[2] + (hi[2] - lo[2]) * (0.5 + 0.4 * np.sin(0.2 * k + i))
+                msg = GuiUpdateMessage(uuid, {"value": float(x)}).as_serializable_dict()
+                await ws.send(msgspec.msgpack.encode(msg))
+                k += 1
+                await asyncio.sleep(1.0 / rate_hz)
+            drainer.cancel()
+
+    async def run() -> None:
+        tasks = []
+        for i in range(clients):  # connect one after the other, so each knows its session
+            ready = asyncio.Event()
+            tasks.append(asyncio.create_task(client(i, ready)))
+            await asyncio.wait_for(ready.wait(), 60)
+        await asyncio.gather(*tasks)
+
+    try:
+        asyncio.run(run())
+        for s in sessions:
+            s.worker.idle(10)
+        wait_for(lambda: True, 1)
+        lat = np.concatenate([np.array(s.timings["latency"]) for s in sessions]) * 1e3
+        per_client = [len(s.timings["latency"]) for s in sessions]
+    finally:
+        ex.stop()
+    if len(lat) == 0:
+        raise RuntimeError("no slider update reached the server")
+    return {"updates": float(len(lat)), "moves": float(clients * seconds * rate_hz), "seconds": seconds,
+            "min_per_client": float(min(per_client)), "p50_ms": float(np.percentile(lat, 50)),
+            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())}
+
+
 def main(argv: list[str] | None = None) -> int:
     import viser
 
@@ -90,7 +222,20 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__.splitlines()[0])
     p.add_argument("--large", type=int, default=0, help="also time a map of this many boxes (e.g. 10000000)")
+    p.add_argument("--clients", type=int, default=0, help="only: this many browsers dragging sliders at once")
+    p.add_argument("--seconds", type=float, default=20.0, help="how long the clients drag (default %(default)s)")
+    p.add_argument("--scripted", action="store_true",
+                   help="with --clients: websocket clients speaking viser's protocol instead of Chromium pages")
     args = p.parse_args(argv)
+    if args.clients:
+        load = os.getloadavg()
+        r = (scripted_clients if args.scripted else multi_client)(args.clients, args.seconds)
+        kind = "scripted websocket" if args.scripted else "Chromium"
+        print(f"{kind} clients {args.clients}: {r['updates']:.0f} readout updates in {r['seconds']:.0f} s "
+              f"(at least {r['min_per_client']:.0f} per client, {r['moves']:.0f} slider moves sent); server-side latency "
+              f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms; "
+              f"load average before {load[0]:.1f}, after {os.getloadavg()[0]:.1f}", flush=True)
+        return 0
     server = viser.ViserServer(port=0, verbose=False)
     try:
         for boxes in (186_000, 372_000):

@@ -101,3 +101,23 @@ def drag_gizmo(session: Any, position: Any, wxyz: Any, timeout: float = 10.0) ->
     loop = session.explorer.server._event_loop
     fut = asyncio.run_coroutine_threadsafe(scene._websock_interface._handle_incoming_message(client.client_id, msg), loop)
     fut.result(timeout)
+
+
+def open_pages(browser: Any, explorer: Any, count: int, *, width: int = 800, height: int = 500,
+               timeout: float = 120.0) -> list[tuple[Any, Any]]:
+    """``count`` new pages and their sessions: each page connects before the next one starts
+    loading, then all are waited for together (first slice and readout), so loading overlaps."""
+    out = []
+    for _ in range(count):
+        before = set(explorer.sessions)
+        page = browser.new_page(viewport={"width": width, "height": height})
+        page.goto(explorer.url, wait_until="commit", timeout=timeout * 1000)
+        new = wait_for(lambda: sorted(set(explorer.sessions) - before), timeout, what="the client session")
+        out.append((page, explorer.sessions[new[0]]))
+    for page, session in out:
+        wait_for(lambda: session.map_view.geometry is not None and session.last_readout is not None, timeout,
+                 what="the first slice and readout")
+        session.worker.idle(timeout)
+        page.wait_for_load_state("load", timeout=timeout * 1000)
+        page.add_style_tag(content=HIDE_NOTIFICATIONS)
+    return out

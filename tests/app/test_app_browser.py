@@ -17,8 +17,8 @@ import pytest
 
 from app.maps import DATA_DIR
 from app.state import joint_bounds
-from app.testing import (canvas_variance, chromium_path, drag_gizmo, fill_input, open_page, readout_text, set_number,
-                         wait_for)
+from app.testing import (canvas_variance, chromium_path, drag_gizmo, fill_input, open_page, open_pages, readout_text,
+                         set_number, wait_for)
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -189,7 +189,7 @@ def test_gizmo_drag_moves_joints_and_readout(main_page) -> None:
     assert np.isclose(amp, s.gizmo.stats.amplification, rtol=0.01, atol=0.01) and amp > 0
     assert _gizmo_row(page, "det J*").strip("`") == f"{s.last_readout.det:+.4e}"
     # free-floating: J*, and the spacecraft moves
-    page.get_by_text("Free-floating").click()
+    page.get_by_text("Free-floating", exact=True).click()
     wait_for(lambda: s.floating, 10, what="free-floating on")
     q1, base1 = s.q.copy(), s.base.copy()
     drag_gizmo(s, np.array(s.gizmo.handle.position) + np.array([0.03, 0.0, 0.0]), wxyz)
@@ -198,7 +198,7 @@ def test_gizmo_drag_moves_joints_and_readout(main_page) -> None:
     s.worker.idle(10)
     assert s.gizmo.stats.kind == "generalized" and not np.allclose(s.base.position, base1.position)
     wait_for(lambda: "J* (free-floating" in _gizmo_row(page, "Jacobian in use"), 20, what="J* in the page")
-    page.get_by_text("Free-floating").click()
+    page.get_by_text("Free-floating", exact=True).click()
     wait_for(lambda: not s.floating, 10, what="free-floating off")
 
 
@@ -236,7 +236,7 @@ def test_gizmo_keep_clear_slides_along_the_map(main_page) -> None:
 
 def test_five_pages_each_show_their_own_readout(explorer, browser, main_page) -> None:
     page1, s1 = main_page
-    pages = [main_page] + [open_page(browser, explorer, width=640, height=480) for _ in range(4)]
+    pages = [main_page] + open_pages(browser, explorer, 4)
     try:
         lo, hi = joint_bounds(s1.robot, s1.entry.smap)
         for k, (page, s) in enumerate(pages):
@@ -244,9 +244,9 @@ def test_five_pages_each_show_their_own_readout(explorer, browser, main_page) ->
             set_number(page, 2, float(lo[2] + (0.15 + 0.15 * k) * (hi[2] - lo[2])))
         for k, (page, s) in enumerate(pages):
             target = float(lo[2] + (0.15 + 0.15 * k) * (hi[2] - lo[2]))
-            wait_for(lambda: abs(s.q[2] - target) < 1e-5, 30, what=f"page {k}'s joint")
+            wait_for(lambda: abs(s.q[2] - target) < 1e-5, 60, what=f"page {k}'s joint")
             s.worker.idle(10)
-            wait_for(lambda: readout_text(page, "det J*").strip("`") == f"{s.last_readout.det:+.4e}", 30,
+            wait_for(lambda: readout_text(page, "det J*").strip("`") == f"{s.last_readout.det:+.4e}", 60,
                      what=f"page {k}'s own readout")
         dets = {readout_text(page, "det J*") for page, _ in pages}
         assert len(dets) == 5  # five configurations, five readouts
