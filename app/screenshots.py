@@ -1,8 +1,10 @@
 """Regenerate docs/screenshots/ in headless Chromium: ``python -m app.screenshots``.
 
 Views: the explorer on data/spatial6.h5 (robot, slice, readout), the planner tab after a
-run (iterates in the map view, uPlot plots), a computation in progress, and data/planar3.h5
-(the whole map as points, the lighter drawing) after a free-floating joint motion.
+run (iterates in the map view, uPlot plots), a computation in progress, data/planar3.h5
+(the whole map as points, the lighter drawing) after a free-floating joint motion, and the
+end-effector gizmo dragged towards the singular sheet (the arm lags, the amplification
+grows).  ``--only gizmo`` (or ``spatial6``, ``planar3``) rewrites only those views.
 """
 
 from __future__ import annotations
@@ -16,6 +18,45 @@ import numpy as np
 OUT = Path(__file__).resolve().parent.parent / "docs" / "screenshots"
 
 
+class _Skip(Exception):
+    """A view left out by ``--only``."""
+
+
+def gizmo_shot(browser, shot) -> None:
+    """The gizmo dragged from a configuration near the singular sheet into it (no keep-clear)."""
+    from app.__main__ import prepare
+    from app.maps import DATA_DIR
+    from app.server import Explorer
+    from app.state import joint_bounds, pose_from_matrix
+    from app.testing import drag_gizmo, open_page, wait_for
+
+    entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    try:
+        page, s = open_page(browser, ex)
+        smap = s.entry.smap
+        lo, hi = joint_bounds(robot, smap)
+        pts = lo + (hi - lo) * np.random.default_rng(3).random((2000, robot.n))
+        c = smap.certified_clearance(pts)
+        ok = np.flatnonzero((np.asarray(c.bound) == "map") & (c.value > 0.03) & (c.value < 0.08))
+        s.set_q(pts[ok[0]])
+        s.worker.idle(10)
+        s.gizmo.snap()
+        h = smap.clearance_and_gradient(s.q)[1]
+        p_in, R_in = robot.end_effector_pose(np.clip(s.q - 0.25 * h, lo, hi))
+        t = np.eye(4)
+        t[:3, :3], t[:3, 3] = R_in, p_in + np.array([0.0, 0.0, 0.04])
+        page.get_by_text("Joints", exact=True).click()  # fold the sliders: the gizmo's readout in view
+        drag_gizmo(s, *pose_from_matrix(t))
+        wait_for(lambda: s.gizmo.stats.steps > 0, 20, what="the chase")
+        wait_for(lambda: not s.gizmo.chasing, 60, what="the chase to end")
+        s.worker.idle(10)
+        shot(page, "gizmo-singular-spatial6.png")
+        page.close()
+    finally:
+        ex.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     from playwright.sync_api import sync_playwright
 
@@ -26,7 +67,10 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m app.screenshots")
     p.add_argument("--out", default=str(OUT))
+    p.add_argument("--only", choices=["spatial6", "planar3", "gizmo"], action="append",
+                   help="only these views (repeatable; default all)")
     args = p.parse_args(argv)
+    only = set(args.only or ["spatial6", "planar3", "gizmo"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -38,9 +82,13 @@ def main(argv: list[str] | None = None) -> int:
 
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=chromium_path(), headless=True)
+        if "gizmo" in only:
+            gizmo_shot(browser, shot)
         entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
         ex = Explorer(entry, robot, host="127.0.0.1", port=0)
         try:
+            if "spatial6" not in only:
+                raise _Skip
             page, s = open_page(browser, ex)
             shot(page, "explorer-spatial6.png")
             page.get_by_role("tab", name="Planner").click()
@@ -54,11 +102,15 @@ def main(argv: list[str] | None = None) -> int:
             shot(page, "compute-spatial6.png")
             s.compute.cancel()
             page.close()
+        except _Skip:
+            pass
         finally:
             ex.stop()
         entry, robot = prepare(str(DATA_DIR / "planar3.h5"), None)
         ex = Explorer(entry, robot, host="127.0.0.1", port=0)
         try:
+            if "planar3" not in only:
+                raise _Skip
             page, s = open_page(browser, ex)
             s.floating = True
             s.floating_box.value = True
@@ -68,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
                 s.worker.idle(10)
             shot(page, "explorer-planar3-free-floating.png")
             page.close()
+        except _Skip:
+            pass
         finally:
             ex.stop()
         browser.close()
