@@ -41,6 +41,8 @@ class DragStats:
     push: float = 0.0
     steps: int = 0
     """Steps taken since the gizmo last moved."""
+    slides: int = 0
+    """Of those, steps that keep-clear projected or pushed."""
 
 
 def ee_world(robot: Any, q: np.ndarray, base: BasePose) -> tuple[np.ndarray, np.ndarray]:
@@ -95,7 +97,7 @@ class GizmoPanel:
             self.goal = (np.asarray(position, dtype=float).copy(), np.asarray(wxyz, dtype=float).copy())
             self._left = self.max_chase
             self.chasing = True
-            self.stats.steps = 0
+            self.stats.steps = self.stats.slides = 0
         self.s.worker.submit("ik", self.chase)
 
     def snap(self) -> None:
@@ -158,6 +160,7 @@ class GizmoPanel:
             stats.amplification, stats.det, stats.sigma_min = step.amplification, step.det, step.sigma_min
             stats.kind, stats.projected, stats.push = kind, projected, push
             stats.steps += 1
+            stats.slides += int(projected or push > 0)
         err = self._error(q, base, p_goal, R_goal)
         stats.error_m, stats.error_rad = err
         s.apply_drag(q, base)
@@ -186,7 +189,8 @@ class GizmoPanel:
         err = (f"`{st.error_m * 1e3:.1f}` mm, `{np.degrees(st.error_rad):.2f}` deg"
                if np.isfinite(st.error_m) else "-")
         keep = "off" if not self.keep_clear.value else (
-            ("**sliding along the map**" if st.projected else "clear") + (f", pushed {st.push:.4f} rad" if st.push else ""))
+            ("**sliding along the map**" if st.projected else "clear") + (f", pushed {st.push:.4f} rad" if st.push else "")
+            + f" ({st.slides} of {st.steps} steps held off)")
         state = "chasing the gizmo" if self.chasing else "at rest"
         return (f"| gizmo | {state} |\n| --- | --- |\n"
                 f"| certified clearance | {clearance} |\n"

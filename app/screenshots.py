@@ -22,7 +22,7 @@ class _Skip(Exception):
     """A view left out by ``--only``."""
 
 
-def gizmo_shot(browser, shot) -> None:
+def gizmo_shot(browser, out: Path) -> None:
     """The gizmo dragged from a configuration near the singular sheet into it (no keep-clear)."""
     from app.__main__ import prepare
     from app.maps import DATA_DIR
@@ -33,7 +33,7 @@ def gizmo_shot(browser, shot) -> None:
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     try:
-        page, s = open_page(browser, ex)
+        page, s = open_page(browser, ex, width=1600, height=1100)  # tall: the gizmo's readout in view
         smap = s.entry.smap
         lo, hi = joint_bounds(robot, smap)
         pts = lo + (hi - lo) * np.random.default_rng(3).random((2000, robot.n))
@@ -46,12 +46,13 @@ def gizmo_shot(browser, shot) -> None:
         p_in, R_in = robot.end_effector_pose(np.clip(s.q - 0.25 * h, lo, hi))
         t = np.eye(4)
         t[:3, :3], t[:3, 3] = R_in, p_in + np.array([0.0, 0.0, 0.04])
-        page.get_by_text("Joints", exact=True).click()  # fold the sliders: the gizmo's readout in view
         drag_gizmo(s, *pose_from_matrix(t))
         wait_for(lambda: s.gizmo.stats.steps > 0, 20, what="the chase")
         wait_for(lambda: not s.gizmo.chasing, 60, what="the chase to end")
         s.worker.idle(10)
-        shot(page, "gizmo-singular-spatial6.png")
+        time.sleep(3.0)
+        page.screenshot(path=str(out / "gizmo-singular-spatial6.png"), timeout=180_000)  # software WebGL: slow frames
+        print(f"wrote {out / 'gizmo-singular-spatial6.png'}", flush=True)
         page.close()
     finally:
         ex.stop()
@@ -83,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     with sync_playwright() as pw:
         browser = pw.chromium.launch(executable_path=chromium_path(), headless=True)
         if "gizmo" in only:
-            gizmo_shot(browser, shot)
+            gizmo_shot(browser, out)
         entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
         ex = Explorer(entry, robot, host="127.0.0.1", port=0)
         try:

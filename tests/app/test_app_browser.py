@@ -202,8 +202,11 @@ def test_gizmo_drag_moves_joints_and_readout(main_page) -> None:
     wait_for(lambda: not s.floating, 10, what="free-floating off")
 
 
-def test_gizmo_keep_clear_slides_along_the_map(main_page) -> None:
+def test_gizmo_keep_clear_slides_along_the_map(explorer, main_page) -> None:
     page, s = main_page
+    if s.entry.path is None or s.entry.path.name != "spatial6.h5":
+        s.set_map(explorer.open_map(DATA_DIR / "spatial6.h5"))
+        s.worker.idle(20)
     smap = s.entry.smap
     lo, hi = joint_bounds(s.robot, smap)
     pts = lo + (hi - lo) * np.random.default_rng(3).random((2000, s.robot.n))
@@ -229,11 +232,12 @@ def test_gizmo_keep_clear_slides_along_the_map(main_page) -> None:
         wait_for(lambda: not s.gizmo.chasing, 60, what="the chase to end")
         s.worker.idle(10)
         assert float(smap.clearance(s.q)) >= delta - 1e-9 and not s.last_readout.inside
-        assert s.gizmo.stats.projected or s.gizmo.stats.push > 0  # it did meet the map
+        assert s.gizmo.stats.slides > 0  # it did meet the map and was held off
     finally:
         s.gizmo.keep_clear.value = False
 
 
+@pytest.mark.timeout(600)  # five software-WebGL pages on two shared cores
 def test_five_pages_each_show_their_own_readout(explorer, browser, main_page) -> None:
     page1, s1 = main_page
     pages = [main_page] + open_pages(browser, explorer, 4)
