@@ -79,3 +79,45 @@ def fill_input(page: Any, current_value: str, text: str) -> None:
     el = page.locator(f'input[value="{current_value}"]').first.element_handle()
     el.fill(text)
     el.press("Enter")
+
+
+def drag_gizmo(session: Any, position: Any, wxyz: Any, timeout: float = 10.0) -> None:
+    """Deliver a gizmo update to the server as the browser would send it while dragging.
+
+    A ``TransformControlsUpdateMessage`` for ``/ee_target`` goes through viser's own message
+    dispatch on the server's event loop (pose update, then the ``on_update`` callbacks on
+    viser's thread pool), so everything after the browser's websocket is the real path.
+    """
+    import asyncio
+
+    from viser._messages import TransformControlsUpdateMessage
+
+    client = session.client
+    scene = client.scene
+    msg = TransformControlsUpdateMessage(name=session.gizmo.handle.name,
+                                         wxyz=tuple(float(x) for x in wxyz),
+                                         position=tuple(float(x) for x in position),
+                                         owner=scene._owner_id)
+    loop = session.explorer.server._event_loop
+    fut = asyncio.run_coroutine_threadsafe(scene._websock_interface._handle_incoming_message(client.client_id, msg), loop)
+    fut.result(timeout)
+
+
+def open_pages(browser: Any, explorer: Any, count: int, *, width: int = 800, height: int = 500,
+               timeout: float = 120.0) -> list[tuple[Any, Any]]:
+    """``count`` new pages and their sessions: each page connects before the next one starts
+    loading, then all are waited for together (first slice and readout), so loading overlaps."""
+    out = []
+    for _ in range(count):
+        before = set(explorer.sessions)
+        page = browser.new_page(viewport={"width": width, "height": height})
+        page.goto(explorer.url, wait_until="commit", timeout=timeout * 1000)
+        new = wait_for(lambda: sorted(set(explorer.sessions) - before), timeout, what="the client session")
+        out.append((page, explorer.sessions[new[0]]))
+    for page, session in out:
+        wait_for(lambda: session.map_view.geometry is not None and session.last_readout is not None, timeout,
+                 what="the first slice and readout")
+        session.worker.idle(timeout)
+        page.wait_for_load_state("load", timeout=timeout * 1000)
+        page.add_style_tag(content=HIDE_NOTIFICATIONS)
+    return out
