@@ -77,14 +77,15 @@ def test_progress_is_reported_while_units_run():
         stamps.append(time.monotonic())
 
     t0 = time.monotonic()
-    smap = compute_map(**SMALL, workers=2, unit_budget=8, progress=progress, progress_interval=0.3)
+    interval = 0.05  # short, so that even a fast run spans many intervals
+    smap = compute_map(**SMALL, workers=2, unit_budget=8, progress=progress, progress_interval=interval)
     elapsed = time.monotonic() - t0
-    assert elapsed > 2.0, "the run was too short to show periodic progress"
+    assert elapsed > 10 * interval, "the run was too short to show periodic progress"
     before_any_task = [p for p in calls if p.tasks_done == 0 and p.boxes_evaluated > 0]
     assert before_any_task, "no progress with boxes evaluated before the first task finished"
     evaluated = [p.boxes_evaluated for p in calls]
     assert evaluated == sorted(evaluated) and len(set(evaluated)) > 5
-    assert max(np.diff([t0, *stamps])) < 0.3 + 2.0, "a gap between progress reports is far over the interval"
+    assert max(np.diff([t0, *stamps])) < interval + 2.0, "a gap between progress reports is far over the interval"
     assert calls[-1].boxes_evaluated == smap.stats["boxes_evaluated"]
     assert any(p.boxes_open > 0 for p in calls) and calls[-1].boxes_open == 0
     assert all(p.estimated_total and p.estimated_total > 0 for p in calls)
