@@ -33,3 +33,14 @@ def write_case_report(prefix: str, cases) -> None:
         old.update({f"{prefix}.{k}": v for k, v in cases.items()})
         with open(path, "w") as f:
             json.dump(old, f, indent=1, sort_keys=True)
+
+
+def assert_same_map(a, b) -> None:
+    """Two maps are the same: boxes and statuses bit for bit, the same search statistics."""
+    import numpy as np
+
+    np.testing.assert_array_equal(a.lower, b.lower)
+    np.testing.assert_array_equal(a.upper, b.upper)
+    np.testing.assert_array_equal(a.status, b.status)
+    assert a.stats["boxes_evaluated"] == b.stats["boxes_evaluated"]
+    assert a.stats["certified_fraction"] == pytest.approx(b.stats["certified_fraction"], rel=1e-12)

@@ -288,13 +288,7 @@ def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None 
     n = len(problem.lower)
     cat = lambda parts, shape, dtype: np.concatenate(parts) if parts else np.zeros(shape, dtype)  # noqa: E731
     lower, upper = cat(out_lo, (0, n), float), cat(out_hi, (0, n), float)
-    status = cat(out_st, (0,), np.uint8).astype(np.uint8)
-    if problem.prepass and len(lower):
-        undecided = np.flatnonzero(status == UNDECIDED)
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore", RuntimeWarning)
-            proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
-        status[undecided[proven]] = PROVEN
+    status = prove_statuses(problem, ev, lower, upper, cat(out_st, (0,), np.uint8).astype(np.uint8))
     return TaskResult(
         task=task,
         lower=lower,

@@ -16,6 +16,8 @@ import h5py
 import numpy as np
 import pytest
 
+from conftest import assert_same_map
+
 from smap_core.engine.checkpoint import Checkpoint, default_path
 from smap_core.engine.compute import assemble, build_problem, compute_map, identity
 from smap_core.engine.schedule import MAX_BOXES, estimate_boxes
@@ -33,14 +35,6 @@ def _unsplit(**kw):
     return assemble(problem, frame, results, seconds=0.0, workers=1, scenario=kw.get("scenario"))
 
 
-def _same(a, b) -> None:
-    np.testing.assert_array_equal(a.lower, b.lower)
-    np.testing.assert_array_equal(a.upper, b.upper)
-    np.testing.assert_array_equal(a.status, b.status)
-    assert a.stats["boxes_evaluated"] == b.stats["boxes_evaluated"]
-    assert a.stats["certified_fraction"] == pytest.approx(b.stats["certified_fraction"], rel=1e-12)
-
-
 @pytest.mark.parametrize("kw, budget", [(dict(scenario="planar3", epsilon=0.1), 64), (SMALL, 16)])
 def test_split_map_equals_the_unsplit_map(kw, budget):
     ref = _unsplit(**kw)
@@ -49,13 +43,13 @@ def test_split_map_equals_the_unsplit_map(kw, budget):
     n_tasks = build_problem(**kw)[0].n_tasks
     assert one.stats["units"] > 3 * n_tasks, "the budget did not split the tasks: the test proves nothing"
     for m in (one, two):
-        _same(m, ref)
+        assert_same_map(m, ref)
 
 
 def test_an_unbounded_budget_runs_one_unit_per_task():
     whole = compute_map(**SMALL, workers=1, unit_budget=10**9)
     assert whole.stats["units"] == build_problem(**SMALL)[0].n_tasks
-    _same(whole, _unsplit(**SMALL))
+    assert_same_map(whole, _unsplit(**SMALL))
 
 
 def test_merge_restores_parents_bit_for_bit():
@@ -125,7 +119,7 @@ def test_kill_9_with_an_open_frontier_then_resume(tmp_path):
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
     got = load_map(out)
-    _same(got, ref)
+    assert_same_map(got, ref)
 
 
 def test_resume_across_an_engine_change_is_refused(tmp_path):

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import assert_same_map
+
 from smap_core.engine.checkpoint import Checkpoint, default_path
 from smap_core.engine.compute import build_problem, compute_map, identity
 from smap_core.errors import SmapError
@@ -31,14 +33,6 @@ def _smap(*args: str, cwd: Path, **kw) -> subprocess.Popen:
 @pytest.fixture(scope="module")
 def reference():
     return compute_map(**KW, workers=1)
-
-
-def _same(a, b) -> None:
-    np.testing.assert_array_equal(a.lower, b.lower)
-    np.testing.assert_array_equal(a.upper, b.upper)
-    np.testing.assert_array_equal(a.status, b.status)
-    assert a.stats["boxes_evaluated"] == b.stats["boxes_evaluated"]
-    assert a.stats["certified_fraction"] == pytest.approx(b.stats["certified_fraction"], rel=1e-12)
 
 
 def test_kill_9_then_resume_gives_the_same_map(tmp_path, reference):
@@ -61,7 +55,7 @@ def test_kill_9_then_resume_gives_the_same_map(tmp_path, reference):
     resumed = _smap("compute", *ARGS, "--workers", "2", "--resume", "-q", "-o", str(out), cwd=tmp_path)
     _, err = resumed.communicate(timeout=300)
     assert resumed.returncode == 0, err
-    _same(load_map(out), reference)
+    assert_same_map(load_map(out), reference)
     assert not ck.exists(), "the checkpoint is removed once the map is written"
 
 
@@ -87,7 +81,7 @@ def test_resume_of_a_finished_checkpoint_recomputes_nothing(tmp_path, reference)
     ck = tmp_path / "c.ckpt"
     compute_map(**KW, workers=1, checkpoint=ck)
     again = compute_map(**KW, workers=1, checkpoint=ck, resume=True)
-    _same(again, reference)
+    assert_same_map(again, reference)
     assert again.stats["resumed_tasks"] == build_problem(**KW)[0].n_tasks
 
 
@@ -97,7 +91,7 @@ def test_crashed_worker_is_replaced(tmp_path, monkeypatch, reference):
     with pytest.warns(RuntimeWarning, match="worker process died"):
         smap = compute_map(**KW, workers=2, checkpoint=tmp_path / "c.ckpt")
     assert flag.exists(), "the fault was not injected"
-    _same(smap, reference)
+    assert_same_map(smap, reference)
 
 
 def test_full_disk_keeps_the_previous_checkpoint(tmp_path, monkeypatch, reference):
@@ -122,7 +116,7 @@ def test_full_disk_keeps_the_previous_checkpoint(tmp_path, monkeypatch, referenc
     with pytest.warns(RuntimeWarning, match="previous checkpoint is intact"):
         smap = compute_map(**KW, workers=1, checkpoint=ck, checkpoint_every=0.0)
     assert not list(ck.glob(".*.tmp")), "the failed write left a temporary file"
-    _same(smap, reference)
+    assert_same_map(smap, reference)
     monkeypatch.setattr(ckmod, "_atomic_h5", real)
     problem, frame = build_problem(**KW)
     reopened = Checkpoint.open(ck, identity(problem, frame, "spatial6-small", None))
