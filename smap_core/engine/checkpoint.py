@@ -275,10 +275,7 @@ class Checkpoint:
         def write(f):
             f.create_dataset("tasks", data=np.array([r.task for r in buf], dtype=np.int64))
             f.create_dataset("rows", data=np.array([len(r.status) for r in buf], dtype=np.int64))
-            ev = np.zeros((len(buf), _LEVELS), dtype=np.int64)
-            for i, r in enumerate(buf):
-                ev[i, : len(r.evaluated)] = r.evaluated[:_LEVELS]
-            f.create_dataset("evaluated", data=ev)
+            f.create_dataset("evaluated", data=_evaluated(buf))
             f.create_dataset("regular_volume", data=np.array([r.regular_volume for r in buf]))
             f.create_dataset("volume", data=np.array([r.volume for r in buf]))
             rows = sum(len(r.status) for r in buf)
@@ -321,6 +318,14 @@ class Checkpoint:
         shutil.rmtree(self.path, ignore_errors=True)
 
 
+def _evaluated(results) -> np.ndarray:
+    """Boxes evaluated per level of each task or unit result, zero-padded. Shape: (len, _LEVELS)."""
+    ev = np.zeros((len(results), _LEVELS), dtype=np.int64)
+    for i, r in enumerate(results):
+        ev[i, : len(r.evaluated)] = r.evaluated[:_LEVELS]
+    return ev
+
+
 def _write_units(f, units: list[UnitResult]) -> None:
     """Finished units, flattened: per unit its key, leaves and statistics; per child unit its roots."""
     n = units[0].lower.shape[1]
@@ -330,10 +335,7 @@ def _write_units(f, units: list[UnitResult]) -> None:
         keys[i, : len(u.key)] = u.key
     f.create_dataset("key", data=keys)
     f.create_dataset("rows", data=np.array([len(u.status) for u in units], dtype=np.int64))
-    ev = np.zeros((len(units), _LEVELS), dtype=np.int64)
-    for i, u in enumerate(units):
-        ev[i, : len(u.evaluated)] = u.evaluated[:_LEVELS]
-    f.create_dataset("evaluated", data=ev)
+    f.create_dataset("evaluated", data=_evaluated(units))
     f.create_dataset("regular_volume", data=np.array([u.regular_volume for u in units]))
     cat = lambda xs, shape, dtype: np.concatenate(xs) if xs else np.zeros(shape, dtype)  # noqa: E731
     for k, shape, dtype in (("lower", (0, n), float), ("upper", (0, n), float), ("status", (0,), np.uint8), ("initial", (0,), np.int64), ("depth", (0,), np.int64), ("code", (0,), np.int64)):

@@ -12,14 +12,13 @@ from __future__ import annotations
 import ast
 import math
 import operator
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.robot.model import ASSETS, warn_unknown_keys
+from smap_core.robot.model import ASSETS, read_toml, warn_unknown_keys
 
 SCENARIOS_DIR = ASSETS / "scenarios"
 
@@ -81,14 +80,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not path.is_file():
             known = ", ".join(sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml")))
             raise SmapError(f"unknown scenario {text!r}: not one of {known} nor a scenario file")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise SmapError(f"malformed scenario {path}: not a UTF-8 text file (a TOML scenario is text)") from None
-    except OSError as exc:
-        raise SmapError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SmapError(f"malformed scenario {path}: {exc}") from None
+    data = read_toml(path, "scenario", "scenario")
     head, search = data.get("scenario"), data.get("search")
     if not isinstance(head, dict) or not isinstance(search, dict):
         raise SmapError(f"malformed scenario {path}: needs [scenario] and [search] sections")

@@ -248,17 +248,22 @@ def _joint_transform(joint: UrdfJoint, value: float) -> np.ndarray:
     return T
 
 
+def read_toml(path: Path, what: str, noun: str) -> dict:
+    """The TOML table of ``path``; an unreadable, non-UTF-8 or malformed file is one
+    ``SmapError`` line naming ``what`` (``"robot spec"``, ``"scenario"``) and the path."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError:
+        raise SmapError(f"malformed {what} {path}: not a UTF-8 text file (a TOML {noun} is text)") from None
+    except OSError as exc:
+        raise SmapError(f"cannot read {what} {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SmapError(f"malformed {what} {path}: {exc}") from None
+
+
 def load_spec(name_or_path: str | Path) -> tuple[dict, Path, str]:
     path, source = _spec_path(name_or_path)
-    try:
-        spec = tomllib.loads(path.read_text(encoding="utf-8"))
-    except UnicodeDecodeError:
-        raise SmapError(f"malformed robot spec {path}: not a UTF-8 text file (a TOML spec is text)") from None
-    except OSError as exc:
-        raise SmapError(f"cannot read robot spec {path}: {exc.strerror or exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise SmapError(f"malformed robot spec {path}: {exc}") from None
-    return spec, path, source
+    return read_toml(path, "robot spec", "spec"), path, source
 
 
 def build_model(name_or_path: str | Path) -> ChainModel:
