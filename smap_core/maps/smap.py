@@ -50,6 +50,12 @@ def _software_version() -> str:
         return "unknown"
 
 
+SINGULARITY = {"det": "det J* = 0", "rank": "rank J* < 6"}
+"""The singularity notions a map may enclose (the file's ``singularity`` attribute; maps
+written before it existed enclose ``det J* = 0``): ``"det"`` for a square J*, ``"rank"``
+for a redundant arm's 6x7 J* (rank J* < task dimension)."""
+
+
 class SMap:
     """A singularity map: boxes whose union encloses every singular configuration.
 
@@ -78,7 +84,10 @@ class SMap:
         software_version: str | None = None,
         sort: bool = True,
         robot_spec: dict[str, str] | None = None,
+        singularity: str = "det",
     ) -> None:
+        if singularity not in SINGULARITY:
+            raise SmapError(f"singularity must be one of {sorted(SINGULARITY)}, got {singularity!r}")
         search_lower = np.array(search_lower, dtype=np.float64).reshape(-1)
         search_upper = np.array(search_upper, dtype=np.float64).reshape(-1)
         n = search_lower.shape[0]
@@ -145,6 +154,7 @@ class SMap:
         self.robot_spec = dict(robot_spec) if robot_spec else None
         """The robot spec the map was computed for, embedded (``smap_core.maps.robot_spec``), or None."""
         self.criterion = str(criterion)
+        self.singularity = singularity
         self.epsilon = float(epsilon)
         self.initial_splits = int(initial_splits)
         self.stats = dict(stats or {})
@@ -447,6 +457,7 @@ def _write(f: Any, smap: SMap) -> None:
     f.attrs["robot_digest"] = smap.robot_digest
     f.attrs.create("joints", np.array(smap.joints, dtype=object), dtype=h5py.string_dtype())
     f.attrs["criterion"] = smap.criterion
+    f.attrs["singularity"] = smap.singularity
     f.attrs["epsilon"] = np.float64(smap.epsilon)
     f.attrs["initial_splits"] = np.int64(smap.initial_splits)
     f.attrs["created"] = smap.created
@@ -603,7 +614,8 @@ def _read(path: str | os.PathLike, region: tuple[Any, Any] | None) -> SMap:
                        criterion=_text(attrs.get("criterion", "")), epsilon=float(attrs.get("epsilon", np.nan)),
                        initial_splits=int(attrs.get("initial_splits", 0)), stats=stats, cloud=cloud,
                        created=_text(attrs.get("created", "")) or None,
-                       software_version=_text(attrs.get("software_version", "")) or None, sort=False)
+                       software_version=_text(attrs.get("software_version", "")) or None, sort=False,
+                       singularity=_text(attrs.get("singularity", "det")))
         except SmapError as exc:
             raise SmapError(f"{str(path)!r} is not a valid map: {exc}") from exc
         out._sorted = _text(attrs.get("box_order", "")) == "morton"

@@ -53,6 +53,13 @@ class Robot:
         return self.model.task_dim
 
     @property
+    def singularity(self) -> str:
+        """The singularity notion of this robot's maps: ``"det"`` (``det J* = 0``, a square
+        J*) or ``"rank"`` (``rank J* < task_dim``, a redundant arm: more free joints than task
+        coordinates)."""
+        return "det" if self.n == self.task_dim else "rank"
+
+    @property
     def lower(self) -> np.ndarray:
         return self.model.lower.copy()
 
@@ -133,8 +140,19 @@ class Robot:
         return float_kernels.det_generalized_jacobian(self.model, self.check_q(q))
 
     def manipulability(self, q: Any) -> np.ndarray:
-        """|det J*|, the paper's m(q). Shape: (*batch,)."""
-        return np.abs(self.det_generalized_jacobian(q))
+        """|det J*|, the paper's m(q); for a redundant arm Yoshikawa's ``sqrt(det(J* J*^T))``
+        (the product of the singular values, which is |det J*| when J* is square). Shape: (*batch,)."""
+        if self.singularity == "det":
+            return np.abs(self.det_generalized_jacobian(q))
+        return np.prod(self.singular_values(q), axis=-1)
+
+    def singular_values(self, q: Any) -> np.ndarray:
+        """Singular values of J*, largest first. Shape: (*batch, min(m, n))."""
+        return np.linalg.svd(self.generalized_jacobian(q), compute_uv=False)
+
+    def sigma_min(self, q: Any) -> np.ndarray:
+        """Smallest singular value of J*: 0 exactly where J* loses rank. Shape: (*batch,)."""
+        return self.singular_values(q)[..., -1]
 
     def base_twist(self, q: Any, qdot: Any) -> np.ndarray:
         """Spacecraft twist ``(v, w)`` in ``S`` induced by joint rates (eq. 6). Shape: (*batch, 6)."""
