@@ -8,7 +8,11 @@ same pivot choice, ``numpy.argmax`` semantics included, and the interval ``/``, 
 ``-`` of ``smap_core.arith.interval_kernels``, which are bit-identical to the numpy
 interval kernels), so its results are the reference's, bit for bit
 (``tests/arith/test_interval_det.py``); it stops a matrix at its first pivot that may
-vanish (the answer is then 0 whatever follows).
+vanish (the answer is then 0 whatever follows). Both leave an entry exactly as it is
+where its multiplier or its row entry is exactly ``[0, 0]`` (the update subtracts an exact
+zero): the point matrices ``[[M_b, M_bm], [J_b, J_m]]`` of the proofs of singularity have
+many structural zeros, and rounding each update of them outward had filled the
+elimination with tiny intervals, several times slower.
 """
 
 from __future__ import annotations
@@ -57,8 +61,12 @@ def _det_sign(lo, hi, out):  # pragma: no cover - compiled
             if k == d - 1:
                 break
             for i in range(k + 1, d):
+                if lo[b, i, k] == 0.0 and hi[b, i, k] == 0.0:
+                    continue  # a zero multiplier: row i is unchanged, exactly
                 cl, ch = ik._div1(lo[b, i, k], hi[b, i, k], plo, phi)
                 for j in range(k + 1, d):
+                    if lo[b, k, j] == 0.0 and hi[b, k, j] == 0.0:
+                        continue  # minus [cl, ch] * 0: unchanged, exactly
                     ml, mh = ik._mul1(cl, ch, lo[b, k, j], hi[b, k, j])
                     lo[b, i, j], hi[b, i, j] = ik._sub1(lo[b, i, j], hi[b, i, j], ml, mh)
         out[b] = sign if known else 0

@@ -8,15 +8,17 @@ in the subnormal range; additions of subnormals are exact).  Moving ``r`` outwar
 least one spacing therefore gives a rigorous bound.  This module provides:
 
 ``down(x)``, ``up(x)``
-    the bounds used throughout: ``x - (|x| * 2^-52 + 2^-1074)`` and
-    ``x + (|x| * 2^-52 + 2^-1074)``, evaluated in round-to-nearest.  *Proof* that
+    the bounds used throughout: ``x - (|x| * 2^-52 + ETA)`` and
+    ``x + (|x| * 2^-52 + ETA)``, evaluated in round-to-nearest, with the absolute term
+    ``ETA = 2^-960`` (any ``ETA >= 2^-1074`` is sound; see ``ETA`` for why it is larger
+    than the smallest subnormal).  *Proof* that
     ``down(x) <= x - spacing(x)`` (``up`` is symmetric): let ``t = fl(fl(|x| 2^-52) +
-    2^-1074)``.  For ``|x| >= 2^-970`` the scaling is exact and ``t >= |x| 2^-52 >=
+    ETA)``.  For ``|x| >= 2^-970`` the scaling is exact and ``t >= |x| 2^-52 >=
     spacing(x)``; for smaller ``|x|`` the scaling loses at most ``2^-1075`` so that
     still ``t >= |x| 2^-52 + 2^-1075 >= spacing(x)``.  Hence ``x - t <= x - spacing(x)``,
     a representable number, and rounding to nearest is monotone, so
-    ``fl(x - t) <= x - spacing(x)``.  The bound moves by one or two ulps (three for
-    ``|x| < 2^-969``, where the scaling itself rounds; never zero)
+    ``fl(x - t) <= x - spacing(x)``.  The bound moves by one or two ulps for ``|x| >=
+    2^-850`` (by at most ``2 (|x| 2^-52 + ETA)`` below; never zero)
     and costs five cheap in-place passes, two to four times faster than
     ``np.nextafter`` here.  ``down_raw``/``up_raw`` are the same without their own
     ``np.errstate`` (for callers that hold one); on C-contiguous arrays they run the
@@ -151,8 +153,15 @@ U = 2.0**-53
 """Unit roundoff of binary64, round to nearest."""
 EPS = 2.0**-52
 """Relative step used by ``down``/``up`` (one ulp of 1.0)."""
-ETA = 2.0**-1074
-"""Smallest positive subnormal."""
+ETA = 2.0**-960
+"""The absolute term of ``down``/``up`` (about 1.1e-289): it covers the error of a result
+that underflowed (at most 2^-1075, half the smallest subnormal), and it is chosen larger
+than that, a normal number whose products with factors above 2^-62 stay normal, so that
+rounding a zero or a tiny result never makes a subnormal: subnormal operands cost about a
+hundred cycles each on x86 (microcode assists), and the structural zeros of the robot's
+matrices, each rounded to ``[-ETA, ETA]``, had made the interval elimination at points
+four times slower with ETA = 2^-1074. Raising an upper bound keeps it an upper bound
+(as ``taylor_space.BOUND_FLOOR``)."""
 MAX = float(np.finfo(np.float64).max)
 """Largest finite binary64."""
 

@@ -31,7 +31,9 @@ def det_sign(A: Interval) -> np.ndarray:
 
     Interval Gaussian elimination with partial pivoting on the midpoints: ``det`` lies
     in ``parity * prod(pivots)``; returns +1 or -1 where every pivot interval excludes 0,
-    else 0 (unknown). Returns shape ``(K,)``, int8.
+    else 0 (unknown). Returns shape ``(K,)``, int8. An entry whose multiplier or row
+    entry is exactly ``[0, 0]`` is left as it is (the exact result), not rounded outward:
+    the robot's matrices have many structural zeros.
     """
     lo, hi = A.lo.copy(), A.hi.copy()
     K, d = lo.shape[0], lo.shape[-1]
@@ -56,8 +58,13 @@ def det_sign(A: Interval) -> np.ndarray:
         p = Interval._make(np.where(nonzero, plo, 1.0), np.where(nonzero, phi, 1.0))
         col = Interval._make(lo[:, k + 1 :, k], hi[:, k + 1 :, k]) / p[:, None]
         row = Interval._make(lo[:, k, k + 1 :], hi[:, k, k + 1 :])
-        sub = Interval._make(lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :]) - col[:, :, None] * row[:, None, :]
-        lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :] = sub.lo, sub.hi
+        old = Interval._make(lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :])
+        sub = old - col[:, :, None] * row[:, None, :]
+        # An exact zero multiplier or row entry leaves the entry unchanged, exactly.
+        zero_col = (lo[:, k + 1 :, k] == 0) & (hi[:, k + 1 :, k] == 0)
+        zero_row = (lo[:, k, k + 1 :] == 0) & (hi[:, k, k + 1 :] == 0)
+        keep = zero_col[:, :, None] | zero_row[:, None, :]
+        lo[:, k + 1 :, k + 1 :], hi[:, k + 1 :, k + 1 :] = np.where(keep, old.lo, sub.lo), np.where(keep, old.hi, sub.hi)
     return np.where(known, sign, 0).astype(np.int8)
 
 

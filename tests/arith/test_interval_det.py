@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fractions import Fraction
+
 import numpy as np
 import pytest
 
@@ -54,3 +56,46 @@ def test_point_det_sign_on_robot_matrices(robot: str) -> None:
 def test_det_sign_rejects_non_square() -> None:
     with pytest.raises(ValueError, match=r"\(K, d, d\)"):
         interval_det.det_sign(Interval(np.zeros((2, 3, 4)), np.zeros((2, 3, 4))))
+
+
+def _exact_det(M: np.ndarray) -> Fraction:
+    """det of a float matrix in exact rational arithmetic (fraction-free of rounding)."""
+    a = [[Fraction(float(v)) for v in row] for row in M]
+    n, det = len(a), Fraction(1)
+    for k in range(n):
+        p = next((i for i in range(k, n) if a[i][k] != 0), None)
+        if p is None:
+            return Fraction(0)
+        if p != k:
+            a[k], a[p] = a[p], a[k]
+            det = -det
+        det *= a[k][k]
+        for i in range(k + 1, n):
+            f = a[i][k] / a[k][k]
+            if f:
+                a[i] = [x - f * y for x, y in zip(a[i], a[k])]
+    return det
+
+
+@pytest.mark.parametrize("zeros", [0.3, 0.6])
+def test_det_sign_with_structural_zeros(zeros: float) -> None:
+    """Exact-zero entries (as in the robot's block matrices) leave updates exact: the
+    compiled kernel equals the reference, and each decided sign is the exact one."""
+    rng = np.random.default_rng(int(zeros * 10))
+    M = rng.standard_normal((200, 8, 8))
+    M[rng.random(M.shape) < zeros] = 0.0
+    M[:, np.arange(8), np.arange(8)] += 3.0  # mostly regular
+    A = Interval.point(M)
+    ref = probes.det_sign(A)
+    assert np.array_equal(interval_det.det_sign(A), ref)
+    decided = np.flatnonzero(ref)
+    assert len(decided) > 150
+    for b in decided[:80]:
+        exact = _exact_det(M[b])
+        assert exact != 0 and ref[b] == (1 if exact > 0 else -1)
+    # the same matrices widened: containment still decides the exact sign of the centre
+    W = Interval(M - 1e-9, M + 1e-9)
+    wref = probes.det_sign(W)
+    assert np.array_equal(interval_det.det_sign(W), wref)
+    for b in np.flatnonzero(wref)[:40]:
+        assert wref[b] == (1 if _exact_det(M[b]) > 0 else -1)

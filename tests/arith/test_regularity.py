@@ -229,7 +229,7 @@ def test_spectral_radius_upper_is_an_upper_bound(seed: int, n: int, kind: str) -
 
 
 def test_spectral_radius_special_cases() -> None:
-    assert (reg.spectral_radius_upper(np.zeros((4, 3, 3))) <= 1e-300).all()
+    assert (reg.spectral_radius_upper(np.zeros((4, 3, 3))) <= 1e-280).all()  # a few times rounding.ETA
     G = np.ones((2, 2, 2))
     G[1, 0, 0] = np.inf
     b = reg.spectral_radius_upper(G)

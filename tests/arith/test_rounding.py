@@ -49,10 +49,13 @@ def test_down_up_move_one_or_two_ulps(seed: int) -> None:
         d = rnd.down(x)
         u = rnd.up(x)
         assert (d < x).all() and (u > x).all()
-        # 1-2 ulps; 3 just above the subnormal range, where |x| 2^-52 itself rounds
-        steps = np.where(np.abs(x) < 2.0**-969, 3, 2)
-        assert (d >= np.where(steps == 3, _ulp_neighbours(x, 3, -np.inf), _ulp_neighbours(x, 2, -np.inf))).all()
-        assert (u <= np.where(steps == 3, _ulp_neighbours(x, 3, np.inf), _ulp_neighbours(x, 2, np.inf))).all()
+        # 1-2 ulps where ETA is far below an ulp; below that, by at most twice |x| 2^-52 + ETA
+        big = np.abs(x) >= 2.0**-850
+        assert (d[big] >= _ulp_neighbours(x[big], 2, -np.inf)).all()
+        assert (u[big] <= _ulp_neighbours(x[big], 2, np.inf)).all()
+        small = ~big
+        assert (d[small] >= x[small] - 2 * (np.abs(x[small]) * rnd.EPS + rnd.ETA)).all()
+        assert (u[small] <= x[small] + 2 * (np.abs(x[small]) * rnd.EPS + rnd.ETA)).all()
         assert (rnd.next_down(x) == np.nextafter(x, -np.inf)).all()
         assert (rnd.next_up(x) == np.nextafter(x, np.inf)).all()
 
