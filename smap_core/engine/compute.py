@@ -39,7 +39,7 @@ import numpy as np
 from smap_core.errors import SmapError
 from smap_core.engine.lifetime import bind_to_parent, parent_token
 from smap_core.engine.schedule import run_job
-from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task
+from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task, warm
 
 _WORKER_EVALUATOR: _Evaluator | None = None
 _FAULT_ENV = "SMAP_FAULT_CRASH_TASK"
@@ -70,8 +70,35 @@ def _init_worker(problem: SearchProblem, parent_pid: int | None = None) -> None:
         bind_to_parent(parent_pid)
     # Ctrl-C reaches the whole process group: the main process handles it and stops the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker does not run its parent's handler
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER_EVALUATOR = make_evaluator(problem)
+
+
+START_METHOD_ENV = "SMAP_START_METHOD"
+"""Environment variable naming the pool's start method (``fork`` or ``spawn``)."""
+
+
+def pool_context(problem: SearchProblem):
+    """The multiprocessing context of the process pool, made ready for ``problem``.
+
+    ``fork`` where the platform has it (Linux), after warming this process's evaluator
+    (``search.warm``: the robot loaded, its programs recorded, every compiled kernel loaded
+    from numba's cache): the workers start as copies of a ready process instead of each
+    importing smap and loading its kernels (about 1 s of each worker's start-up on the
+    2-core machine, most of a planar3 map's fixed cost). The pool starts all its workers
+    at its first submit, before its manager thread exists (``ProcessPoolExecutor`` does so
+    for ``fork``), and a worker resets the signal handlers it inherits. ``spawn``
+    elsewhere, or with ``SMAP_START_METHOD=spawn``.
+    """
+    import multiprocessing
+
+    method = os.environ.get(START_METHOD_ENV) or ("fork" if "fork" in multiprocessing.get_all_start_methods() and os.name == "posix" and os.uname().sysname == "Linux" else "spawn")
+    if method not in ("fork", "spawn", "forkserver"):
+        raise SmapError(f"{START_METHOD_ENV} must be fork, spawn or forkserver, got {method!r}")
+    if method == "fork":
+        warm(make_evaluator(problem))
+    return get_context(method)
 
 
 def _maybe_crash(task: int) -> None:
@@ -96,7 +123,7 @@ def _run_job(job):
 
 
 class PoolBackend:
-    """Jobs on a spawn-context process pool; a broken pool is replaced (``drive`` requeues)."""
+    """Jobs on a process pool (``pool_context``); a broken pool is replaced (``drive`` requeues)."""
 
     lost = (BrokenProcessPool,)
 
@@ -105,7 +132,7 @@ class PoolBackend:
         self._start()
 
     def _start(self) -> None:
-        self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(self.problem, parent_token()))
+        self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=pool_context(self.problem), initializer=_init_worker, initargs=(self.problem, parent_token()))
 
     def submit(self, job):
         # The pool spawns its processes here: with SIGINT blocked, they start (and stay) deaf
@@ -519,7 +546,7 @@ def _consume(problem, results: Iterable[TaskResult], sink, progress, t0, *, n_to
 
 
 def pool_results(problem: SearchProblem, tasks: Iterable[int], *, workers: int) -> Iterator[TaskResult]:
-    """Results of ``tasks`` as they finish, from a spawn-context process pool (or in-process).
+    """Results of ``tasks`` as they finish, from a process pool (``pool_context``; or in-process).
 
     A worker that dies (``BrokenProcessPool``: killed, out of memory, crashed) breaks the
     pool; a new pool takes the unfinished tasks. After ``MAX_POOL_RESTARTS`` breakdowns in
@@ -533,7 +560,7 @@ def pool_results(problem: SearchProblem, tasks: Iterable[int], *, workers: int) 
         return
     restarts = 0
     while remaining:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=get_context("spawn"), initializer=_init_worker, initargs=(problem, parent_token()))
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=pool_context(problem), initializer=_init_worker, initargs=(problem, parent_token()))
         finished: set[int] = set()
         broken = False
         try:

@@ -47,6 +47,7 @@ _PR_SET_PDEATHSIG = 1
 _PR_SET_NAME = 15
 
 _BOUND: list[int] = []
+"""The pids of the processes bound so far (forked children inherit the list)."""
 
 
 def parent_token() -> int:
@@ -82,13 +83,15 @@ def bind_to_parent(parent_pid: int, *, pdeathsig: bool = True, poll_s: float = P
     """Make this process exit when process ``parent_pid`` (its parent) dies.
 
     Call it in the child, early (a pool ``initializer``); ``parent_pid`` is
-    ``parent_token()`` evaluated in the parent. Idempotent: a second call does nothing.
+    ``parent_token()`` evaluated in the parent. Idempotent: a second call in the same
+    process does nothing (a forked child, which inherits none of its parent's threads,
+    binds itself anew).
     ``pdeathsig``: also arm Linux's parent-death signal (see the module docstring for when
     that is safe).
     """
-    if _BOUND:
+    if os.getpid() in _BOUND:  # this process, not a parent it was forked from
         return
-    _BOUND.append(parent_pid)
+    _BOUND.append(os.getpid())
     if pdeathsig:
         _set_pdeathsig()
     if os.getppid() != parent_pid:  # the parent died before we got here

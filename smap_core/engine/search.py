@@ -230,6 +230,21 @@ class _Evaluator:
         return regular, leaf, status
 
 
+def warm(ev: _Evaluator) -> None:
+    """Load what ``ev`` runs, once, on one small box at the centre of the search box: the
+    criterion's programs and compiled kernels, the float ``det J*`` and the proof of a sign
+    (a process that forks its workers after this hands them all of it)."""
+    p = ev.problem
+    c = (0.5 * (p.lower + p.upper))[None]
+    w = np.where(p.searched, 1e-3 * (p.upper - p.lower), 0.0)
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        ev.criterion(ev.robot.model, c - w, c + w)
+        if ev.robot.singularity == "det":
+            ev.robot.det_generalized_jacobian(c)
+            probes.point_det_sign(ev.robot.model, c)
+
+
 def make_evaluator(problem: SearchProblem) -> _Evaluator:
     """The search's evaluator for ``problem`` (it applies pruning first when ``problem.cloud`` is set)."""
     return _Evaluator(problem)

@@ -37,7 +37,9 @@ def _workers(proc: psutil.Process) -> list[psutil.Process]:
     out = []
     for k in kids:
         try:
-            if "--multiprocessing-fork" in k.cmdline():
+            cmd = k.cmdline()
+            # spawned workers carry --multiprocessing-fork; forked ones their parent's command line
+            if "--multiprocessing-fork" in cmd or cmd == psutil.Process(k.ppid()).cmdline():
                 out.append(k)
         except psutil.Error:
             pass
@@ -131,7 +133,7 @@ _JOB_DRIVER = textwrap.dedent("""
 def test_explorer_job_and_its_pool_die_with_the_explorer(tmp_path: Path) -> None:
     popen = subprocess.Popen([sys.executable, "-c", _JOB_DRIVER], cwd=tmp_path, env=_env(), start_new_session=True,
                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    # the job process itself and the pool's two workers are all spawned processes
+    # the job process itself (spawned) and the pool's two workers
     _kill_and_check(popen, signal.SIGKILL, 3)
 
 
