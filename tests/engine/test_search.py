@@ -190,3 +190,30 @@ def test_skipping_the_prepass_changes_nothing_but_time(monkeypatch):
     for a, b in ((skipped.lower, with_prepass.lower), (skipped.upper, with_prepass.upper), (skipped.status, with_prepass.status)):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(skipped.stats["boxes_per_level"], with_prepass.stats["boxes_per_level"])
+
+
+@pytest.mark.parametrize("robot", ["planar3", "spatial6"])
+def test_cascade_proves_exactly_what_pj_or_pa_proves(robot):
+    """``pc2`` is ``pj2`` then ``pa2`` on what ``pj2`` leaves: it proves a box exactly when
+    one of the two (each sound alone) does, on boxes of the widths the search meets."""
+    from smap_core.robot.robot import load_robot
+
+    r = load_robot(robot)
+    rng = np.random.default_rng(7)
+    lo_s, hi_s = (np.array([-1.5, -0.6, -0.7]), np.array([1.5, -0.2, 0.7])) if robot == "planar3" else (
+        np.array([0.0, -1.5, -0.42, 0.0, 0.3, 0.0]), np.array([0.7, -0.6, -0.31, 0.15, 1.5, 0.0]))
+    searched = hi_s > lo_s
+    c = lo_s + (hi_s - lo_s) * rng.random((600, len(lo_s)))
+    w = np.where(searched, rng.choice([0.01, 0.025, 0.05, 0.1, 0.2], size=(600, 1)), 0.0)
+    lo, hi = c - w / 2, c + w / 2
+    pc, pj, pa = (certificates.CRITERIA[k](r.model, lo, hi) for k in ("pc2", "pj2", "pa2"))
+    np.testing.assert_array_equal(pc, pj | pa)
+    assert 50 < pc.sum() < 600  # the boxes are a mix the criteria prove and fail
+
+
+def test_cascade_map_is_never_larger_than_pa():
+    a = compute_map("spatial6-small", criterion="pa2", workers=1)
+    b = compute_map("spatial6-small", criterion="pc2", workers=1)
+    assert b.criterion == "pc2"
+    vol = lambda m: float(np.prod((m.upper - m.lower)[:, m.searched], axis=1).sum())  # noqa: E731
+    assert vol(b) <= vol(a) * (1 + 1e-12) and len(b.lower) > 0
