@@ -224,6 +224,7 @@ def build_problem(
     prepass: bool = True,
     task_size: int | None = None,
     unit_budget: int | None = None,
+    attempt_width: float | None = None,
 ) -> tuple[SearchProblem, dict]:
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
     from smap_core.engine.certificates import DEFAULT_CRITERION
@@ -238,6 +239,7 @@ def build_problem(
         epsilon = sc.epsilon if epsilon is None else epsilon
         initial_splits = sc.initial_splits if initial_splits is None else initial_splits
         search_last = sc.search_last if search_last is None else search_last
+        attempt_width = sc.attempt_width if attempt_width is None else attempt_width
     if robot is None:
         raise SmapError("give a scenario or a robot (with --lower/--upper/--epsilon/--splits)")
     rob = load_robot(robot)
@@ -277,6 +279,7 @@ def build_problem(
         task_size=int(task_size),
         prepass=prepass,
         unit_budget=int(UNIT_BUDGET if unit_budget is None else unit_budget),
+        attempt_width=float("inf") if attempt_width is None else float(attempt_width),
     )
     frame = {"robot": rob, "search_lower": map_lo, "search_upper": map_hi, "searched": searched, "search_last": search_last}
     return problem, frame
@@ -301,6 +304,7 @@ def identity(problem: SearchProblem, frame: dict, scenario: str | None, prune: P
         "task_size": int(problem.task_size),
         "prepass": bool(problem.prepass),
         "unit_budget": int(problem.unit_budget),
+        "attempt_width": float(problem.attempt_width) if np.isfinite(problem.attempt_width) else None,
         "prune": None if prune is None else asdict(prune),
         "engine_digest": engine_digest(),
     }
@@ -359,6 +363,7 @@ def compute_map(
     dask_local: int | None = None,
     task_size: int | None = None,
     unit_budget: int | None = None,
+    attempt_width: float | None = None,
     max_boxes: float | None = None,
     progress_interval: float = PROGRESS_INTERVAL_S,
 ):
@@ -376,7 +381,9 @@ def compute_map(
     ``dask_local`` (workers of a local Dask cluster) instead of the process pool;
     ``task_size`` (initial boxes per task; default ``2^N / 16``, at most 64);
     ``unit_budget`` (boxes a work unit evaluates before its open frontier becomes new
-    units; the map does not depend on it); ``max_boxes`` (refuse, before anything is
+    units; the map does not depend on it); ``attempt_width`` (the criterion is tried only
+    on boxes at most this wide: ``SearchProblem.attempt_width``; a scenario may set it);
+    ``max_boxes`` (refuse, before anything is
     written, a run whose estimated boxes evaluated pass it: the CLI passes
     ``schedule.MAX_BOXES`` unless ``--force``); ``progress`` is called at least every
     ``progress_interval`` seconds.
@@ -384,7 +391,7 @@ def compute_map(
     problem, frame = build_problem(
         scenario, robot=robot, lower=lower, upper=upper, epsilon=epsilon, initial_splits=initial_splits,
         search_last=search_last, criterion=criterion, batch_size=batch_size, prepass=prepass, task_size=task_size,
-        unit_budget=unit_budget,
+        unit_budget=unit_budget, attempt_width=attempt_width,
     )
     from smap_core.engine.schedule import estimate_boxes
 
@@ -686,6 +693,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
         "certified_fraction": float(regular / total_volume),
         "scenario": scenario or "",
         "task_size": int(problem.task_size),
+        **({"attempt_width": float(problem.attempt_width)} if np.isfinite(problem.attempt_width) else {}),
         "boxes_heuristic": int(np.count_nonzero(status == 1)),
         "certified_for": CERTIFIED_FOR,
     }

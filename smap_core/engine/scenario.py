@@ -69,6 +69,8 @@ class Scenario:
     epsilon: float
     initial_splits: int
     search_last: bool
+    attempt_width: float = float("inf")
+    """Widest box the criterion is tried on (``SearchProblem.attempt_width``); default: all."""
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -91,7 +93,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         robot_ref = str((path.parent / robot_ref).resolve())  # a spec beside the scenario
     what = f"scenario {path.name}"
     warn_unknown_keys(data, {"scenario", "search", "planner"}, "", what)
-    warn_unknown_keys(head, {"name", "description", "robot", "epsilon", "initial_splits", "search_last"}, "scenario", what)
+    warn_unknown_keys(head, {"name", "description", "robot", "epsilon", "initial_splits", "search_last", "attempt_width"}, "scenario", what)
     if not robot_ref:
         raise SmapError(f"{what}: [scenario] needs robot = a preset name or a spec file")
     robot = load_robot(robot_ref)
@@ -99,6 +101,9 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     epsilon = parse_angle(head.get("epsilon"), f"{what}: epsilon")
     if not epsilon > 0:
         raise SmapError(f"{what}: epsilon must be positive (rad), got {epsilon:g}")
+    attempt = parse_angle(head["attempt_width"], f"{what}: attempt_width") if "attempt_width" in head else float("inf")
+    if not attempt >= epsilon:
+        raise SmapError(f"{what}: attempt_width must be at least epsilon ({epsilon:g} rad), got {attempt:g}")
     splits = head.get("initial_splits", 0)
     if isinstance(splits, bool) or not isinstance(splits, int) or not 0 <= splits <= 24:
         raise SmapError(f"{what}: initial_splits must be an integer in [0, 24], got {splits!r}")
@@ -110,6 +115,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         epsilon=epsilon,
         initial_splits=splits,
         search_last=_flag(head, "search_last", what),
+        attempt_width=attempt,
     )
 
 

@@ -57,12 +57,20 @@ class SearchProblem:
     """Boxes whose searched-volume is below this and contain a cloud point get status 1."""
     unit_budget: int = 8192
     """Boxes a work unit evaluates before its open frontier is split into new units."""
+    attempt_width: float = float("inf")
+    """The criterion is tried only on boxes whose widest searched side is at most this;
+    wider ones are bisected untried. Always sound (a box is never called free untried); the
+    map can only differ where a wider box would have been proven free. For searches whose
+    criterion never proves wide boxes (the whole robot's joint space at epsilon 0.2), it
+    spares the attempts that fail anyway. At least ``epsilon``."""
 
     def __post_init__(self) -> None:
         if self.criterion not in cert.CRITERIA:
             raise SmapError(f"unknown criterion {self.criterion!r}: choose one of {', '.join(cert.CRITERIA)}")
         if not (np.isfinite(self.epsilon) and self.epsilon > 0):
             raise SmapError(f"epsilon must be a positive number of radians, got {self.epsilon!r}")
+        if not (self.attempt_width >= self.epsilon):
+            raise SmapError(f"attempt width must be at least epsilon ({self.epsilon:g} rad), got {self.attempt_width!r}")
         if int(self.unit_budget) < 1:
             raise SmapError(f"unit budget must be at least 1 box, got {self.unit_budget}")
         if not 0 <= self.initial_splits <= 24:
@@ -220,7 +228,7 @@ class _Evaluator:
             elif rest.size:
                 singular[rest], _, _ = probes.sign_change_candidates(lo[rest], hi[rest], self.robot.det_generalized_jacobian)
         regular = np.zeros(B, dtype=bool)
-        todo = np.flatnonzero(~singular & ~heuristic)
+        todo = np.flatnonzero(~singular & ~heuristic & (width <= p.attempt_width))
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             for s in range(0, len(todo), p.batch_size):

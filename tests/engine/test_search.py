@@ -113,6 +113,8 @@ def test_full_subtrees_merge_into_their_enclosing_box(fake_criterion):
         (dict(lower=[0.5, -1.0, -0.4, 0.0, 0.5, 0.0]), "inverted"),
         (dict(lower=[np.nan, -1.0, -0.4, 0.0, 0.5, 0.0]), "NaN"),
         (dict(criterion="nope"), "unknown criterion"),
+        (dict(attempt_width=0.01), "attempt width must be at least epsilon"),
+        (dict(attempt_width=np.nan), "attempt width must be at least epsilon"),
     ],
 )
 def test_compute_map_bad_input(kwargs, match):
@@ -217,3 +219,45 @@ def test_cascade_map_is_never_larger_than_pa():
     assert b.criterion == "pc2"
     vol = lambda m: float(np.prod((m.upper - m.lower)[:, m.searched], axis=1).sum())  # noqa: E731
     assert vol(b) <= vol(a) * (1 + 1e-12) and len(b.lower) > 0
+
+
+def test_attempt_width_tries_only_narrow_boxes_and_stores_the_same_sheet(fake_criterion):
+    """With ``attempt_width`` the criterion sees no wider box; wider ones are bisected, so
+    the stored boxes still cover the plane, and the map is the one of the full search
+    wherever the criterion would fail on wide boxes anyway."""
+    seen = []
+
+    def plane(model, lo, hi):
+        seen.append(np.max((hi - lo)[:, :5], axis=1))
+        return (hi[:, 0] < 0.137) | (lo[:, 0] > 0.137)
+
+    certificates.CRITERIA["_plane_seen"] = plane
+    try:
+        full = _problem(criterion="_plane_seen")
+        narrow = _problem(criterion="_plane_seen", attempt_width=0.03)
+        a = [search_task(full, t) for t in range(full.n_tasks)]
+        assert max(np.max(w) for w in seen) > 0.03
+        seen.clear()
+        b = [search_task(narrow, t) for t in range(narrow.n_tasks)]
+        assert max(np.max(w) for w in seen) <= 0.03
+        lo_a, lo_b = np.concatenate([r.lower for r in a]), np.concatenate([r.lower for r in b])
+        hi_a, hi_b = np.concatenate([r.upper for r in a]), np.concatenate([r.upper for r in b])
+        vol = lambda lo, hi: np.prod((hi - lo)[:, :5], axis=1).sum()  # noqa: E731
+        assert vol(lo_b, hi_b) == pytest.approx(vol(lo_a, hi_a), rel=1e-12)  # the plane's boxes, whatever was tried
+        assert sum(int(r.evaluated.sum()) for r in b) > sum(int(r.evaluated.sum()) for r in a)  # wide free boxes now bisected
+    finally:
+        del certificates.CRITERIA["_plane_seen"]
+
+
+def test_scenario_attempt_width_is_read_and_checked(tmp_path):
+    from smap_core.engine.scenario import load_scenario
+
+    assert load_scenario("spatial6-full").attempt_width == pytest.approx(0.2)
+    assert load_scenario("spatial6").attempt_width == np.inf
+    from smap_core.engine.scenario import SCENARIOS_DIR
+
+    text = (SCENARIOS_DIR / "spatial6-small.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("[scenario]", "[scenario]\nattempt_width = 0.001", 1))
+    with pytest.raises(SmapError, match="attempt_width must be at least epsilon"):
+        load_scenario(bad)
