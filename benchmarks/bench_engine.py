@@ -3,6 +3,10 @@
 Run:  python benchmarks/bench_engine.py [--scenarios planar3,spatial6] [--criteria ia,tm,cf,pa2,pj2]
                                        [--workers 2] [--fine-tasks 8] [--timeout 900]
       python benchmarks/bench_engine.py --baseline 419a185 --scenarios planar3,spatial6 --criteria pa2,pj2 --repeat 2
+      python benchmarks/bench_engine.py --baseline 419a185 --scenarios planar3,spatial6 --criteria default --repeat 2
+
+``--criteria default`` runs each engine with its own default criterion (``pa2`` at 419a185,
+``pc2`` now), the map a user gets from ``smap compute``.
 
 Each (scenario, criterion) is one ``compute_map`` call on the process pool, in a fresh
 interpreter. A run that exceeds ``--timeout`` seconds is stopped (with its pool workers)
@@ -52,6 +56,7 @@ try:
 except ImportError:  # the flat layout of older commits
     from smap_core.compute import compute_map
 scenario, criterion, workers, warm = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
+criterion = None if criterion == "default" else criterion  # each engine's own default
 if warm:  # a coarser map, on full batches: compiles every kernel the run needs (numba's disk cache)
     import tomllib
     eps = tomllib.load(open(f"assets/scenarios/{scenario}.toml", "rb"))["scenario"]["epsilon"]
@@ -63,7 +68,7 @@ seconds = time.perf_counter() - t0
 s = smap.searched
 box = np.prod(np.where(s, smap.upper - smap.lower, 1.0), axis=1).sum()
 volume = float(box / np.prod(np.where(s, smap.search_upper - smap.search_lower, 1.0)))
-print("RESULT " + json.dumps(dict(seconds=seconds, evaluated=int(smap.stats["boxes_evaluated"]), stored=len(smap),
+print("RESULT " + json.dumps(dict(seconds=seconds, criterion=smap.criterion, evaluated=int(smap.stats["boxes_evaluated"]), stored=len(smap),
       proven=int((smap.status == 2).sum()), volume=volume, certified=float(smap.stats["certified_fraction"]))))
 """
 
@@ -179,6 +184,8 @@ def compare(args: argparse.Namespace) -> None:
         cpu = lambda r: f"{r['cpu']:.1f}" if r else ""  # noqa: E731
         cpu_ratio = f"{b['cpu'] / c['cpu']:.2f}x" if b and c and c["cpu"] > 0 else ""
         stored = f"{b['stored']:,} / {c['stored']:,}" if b and c else ""
+        if criterion == "default" and b and c:
+            criterion = f"default ({b.get('criterion', '?')} / {c.get('criterion', '?')})"
         cells = [scenario, criterion, fmt_s(b), fmt_s(c), ratio, cpu(b), cpu(c), cpu_ratio, rate(b), rate(c), vol(b), vol(c), stored]
         print("| " + " | ".join(cells) + " |")
     print("\nall runs (seconds):")

@@ -45,7 +45,8 @@ def _check(smap, robot_name: str, segments: int, seed: int) -> int:
         points += _singular_points(ref, a, b)
     assert points, "no singular configuration found on the segments: the test proves nothing"
     q = np.array(points)
-    inside = np.any(np.all((smap.lower[None] <= q[:, None]) & (q[:, None] <= smap.upper[None]), axis=-1), axis=1)
+    # one point at a time against every box (plain comparisons, not the map's own index)
+    inside = np.array([bool(np.any(np.all((smap.lower <= p) & (p <= smap.upper), axis=1))) for p in q])
     assert inside.all(), f"{(~inside).sum()} of {len(q)} singular configurations lie outside the map, e.g. {q[~inside][0]}"
     assert robot.n == q.shape[1]
     return len(q)
@@ -93,14 +94,15 @@ def test_proven_singular_boxes_contain_a_sign_change(which, request):
 DATA = __import__("pathlib").Path(__file__).resolve().parents[2] / "data"
 
 
-@pytest.mark.parametrize("name, segments", [("planar3", 60), ("spatial6", 40)])
+@pytest.mark.parametrize("name, segments", [("planar3", 60), ("spatial6", 40), ("spatial6-full", 25)])
 def test_shipped_maps_enclose_pinocchio_singularities(name, segments):
-    """The maps in data/ are the product: check them like a computed one."""
+    """The maps in data/ are the product: check them like a computed one (spatial6-full:
+    a sample of segments across the whole robot's joint space)."""
     path = DATA / f"{name}.h5"
     assert path.is_file(), f"{path} is missing: data/README.md says how to make it"
     smap = smap_core.load_map(path)
     assert smap.robot_digest == smap_core.load_robot(smap.robot).digest
-    assert _check(smap, name, segments=segments, seed=5) >= 5
+    assert _check(smap, smap.robot, segments=segments, seed=5) >= 5
 
 
 @pytest.fixture(scope="module")
