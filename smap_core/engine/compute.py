@@ -39,7 +39,7 @@ import numpy as np
 from smap_core.errors import SmapError
 from smap_core.engine.lifetime import bind_to_parent, parent_token
 from smap_core.engine.schedule import run_job
-from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task
+from smap_core.engine.search import SearchProblem, TaskResult, _Evaluator, _volume, make_evaluator, search_task, warm
 
 _WORKER_EVALUATOR: _Evaluator | None = None
 _FAULT_ENV = "SMAP_FAULT_CRASH_TASK"
@@ -70,8 +70,35 @@ def _init_worker(problem: SearchProblem, parent_pid: int | None = None) -> None:
         bind_to_parent(parent_pid)
     # Ctrl-C reaches the whole process group: the main process handles it and stops the pool.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a forked worker does not run its parent's handler
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _WORKER_EVALUATOR = make_evaluator(problem)
+
+
+START_METHOD_ENV = "SMAP_START_METHOD"
+"""Environment variable naming the pool's start method (``fork`` or ``spawn``)."""
+
+
+def pool_context(problem: SearchProblem):
+    """The multiprocessing context of the process pool, made ready for ``problem``.
+
+    ``fork`` where the platform has it (Linux), after warming this process's evaluator
+    (``search.warm``: the robot loaded, its programs recorded, every compiled kernel loaded
+    from numba's cache): the workers start as copies of a ready process instead of each
+    importing smap and loading its kernels (about 1 s of each worker's start-up on the
+    2-core machine, most of a planar3 map's fixed cost). The pool starts all its workers
+    at its first submit, before its manager thread exists (``ProcessPoolExecutor`` does so
+    for ``fork``), and a worker resets the signal handlers it inherits. ``spawn``
+    elsewhere, or with ``SMAP_START_METHOD=spawn``.
+    """
+    import multiprocessing
+
+    method = os.environ.get(START_METHOD_ENV) or ("fork" if "fork" in multiprocessing.get_all_start_methods() and os.name == "posix" and os.uname().sysname == "Linux" else "spawn")
+    if method not in ("fork", "spawn", "forkserver"):
+        raise SmapError(f"{START_METHOD_ENV} must be fork, spawn or forkserver, got {method!r}")
+    if method == "fork":
+        warm(make_evaluator(problem))
+    return get_context(method)
 
 
 def _maybe_crash(task: int) -> None:
@@ -96,7 +123,7 @@ def _run_job(job):
 
 
 class PoolBackend:
-    """Jobs on a spawn-context process pool; a broken pool is replaced (``drive`` requeues)."""
+    """Jobs on a process pool (``pool_context``); a broken pool is replaced (``drive`` requeues)."""
 
     lost = (BrokenProcessPool,)
 
@@ -105,7 +132,7 @@ class PoolBackend:
         self._start()
 
     def _start(self) -> None:
-        self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=get_context("spawn"), initializer=_init_worker, initargs=(self.problem, parent_token()))
+        self.pool = ProcessPoolExecutor(max_workers=self.slots, mp_context=pool_context(self.problem), initializer=_init_worker, initargs=(self.problem, parent_token()))
 
     def submit(self, job):
         # The pool spawns its processes here: with SIGINT blocked, they start (and stay) deaf
@@ -197,6 +224,7 @@ def build_problem(
     prepass: bool = True,
     task_size: int | None = None,
     unit_budget: int | None = None,
+    attempt_width: float | None = None,
 ) -> tuple[SearchProblem, dict]:
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
     from smap_core.engine.certificates import DEFAULT_CRITERION
@@ -211,6 +239,7 @@ def build_problem(
         epsilon = sc.epsilon if epsilon is None else epsilon
         initial_splits = sc.initial_splits if initial_splits is None else initial_splits
         search_last = sc.search_last if search_last is None else search_last
+        attempt_width = sc.attempt_width if attempt_width is None else attempt_width
     if robot is None:
         raise SmapError("give a scenario or a robot (with --lower/--upper/--epsilon/--splits)")
     rob = load_robot(robot)
@@ -250,6 +279,7 @@ def build_problem(
         task_size=int(task_size),
         prepass=prepass,
         unit_budget=int(UNIT_BUDGET if unit_budget is None else unit_budget),
+        attempt_width=float("inf") if attempt_width is None else float(attempt_width),
     )
     frame = {"robot": rob, "search_lower": map_lo, "search_upper": map_hi, "searched": searched, "search_last": search_last}
     return problem, frame
@@ -274,6 +304,7 @@ def identity(problem: SearchProblem, frame: dict, scenario: str | None, prune: P
         "task_size": int(problem.task_size),
         "prepass": bool(problem.prepass),
         "unit_budget": int(problem.unit_budget),
+        "attempt_width": float(problem.attempt_width) if np.isfinite(problem.attempt_width) else None,
         "prune": None if prune is None else asdict(prune),
         "engine_digest": engine_digest(),
     }
@@ -332,6 +363,7 @@ def compute_map(
     dask_local: int | None = None,
     task_size: int | None = None,
     unit_budget: int | None = None,
+    attempt_width: float | None = None,
     max_boxes: float | None = None,
     progress_interval: float = PROGRESS_INTERVAL_S,
 ):
@@ -349,7 +381,9 @@ def compute_map(
     ``dask_local`` (workers of a local Dask cluster) instead of the process pool;
     ``task_size`` (initial boxes per task; default ``2^N / 16``, at most 64);
     ``unit_budget`` (boxes a work unit evaluates before its open frontier becomes new
-    units; the map does not depend on it); ``max_boxes`` (refuse, before anything is
+    units; the map does not depend on it); ``attempt_width`` (the criterion is tried only
+    on boxes at most this wide: ``SearchProblem.attempt_width``; a scenario may set it);
+    ``max_boxes`` (refuse, before anything is
     written, a run whose estimated boxes evaluated pass it: the CLI passes
     ``schedule.MAX_BOXES`` unless ``--force``); ``progress`` is called at least every
     ``progress_interval`` seconds.
@@ -357,7 +391,7 @@ def compute_map(
     problem, frame = build_problem(
         scenario, robot=robot, lower=lower, upper=upper, epsilon=epsilon, initial_splits=initial_splits,
         search_last=search_last, criterion=criterion, batch_size=batch_size, prepass=prepass, task_size=task_size,
-        unit_budget=unit_budget,
+        unit_budget=unit_budget, attempt_width=attempt_width,
     )
     from smap_core.engine.schedule import estimate_boxes
 
@@ -519,7 +553,7 @@ def _consume(problem, results: Iterable[TaskResult], sink, progress, t0, *, n_to
 
 
 def pool_results(problem: SearchProblem, tasks: Iterable[int], *, workers: int) -> Iterator[TaskResult]:
-    """Results of ``tasks`` as they finish, from a spawn-context process pool (or in-process).
+    """Results of ``tasks`` as they finish, from a process pool (``pool_context``; or in-process).
 
     A worker that dies (``BrokenProcessPool``: killed, out of memory, crashed) breaks the
     pool; a new pool takes the unfinished tasks. After ``MAX_POOL_RESTARTS`` breakdowns in
@@ -533,7 +567,7 @@ def pool_results(problem: SearchProblem, tasks: Iterable[int], *, workers: int) 
         return
     restarts = 0
     while remaining:
-        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=get_context("spawn"), initializer=_init_worker, initargs=(problem, parent_token()))
+        pool = ProcessPoolExecutor(max_workers=min(workers, len(remaining)), mp_context=pool_context(problem), initializer=_init_worker, initargs=(problem, parent_token()))
         finished: set[int] = set()
         broken = False
         try:
@@ -659,6 +693,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
         "certified_fraction": float(regular / total_volume),
         "scenario": scenario or "",
         "task_size": int(problem.task_size),
+        **({"attempt_width": float(problem.attempt_width)} if np.isfinite(problem.attempt_width) else {}),
         "boxes_heuristic": int(np.count_nonzero(status == 1)),
         "certified_for": CERTIFIED_FOR,
     }

@@ -113,6 +113,8 @@ def test_full_subtrees_merge_into_their_enclosing_box(fake_criterion):
         (dict(lower=[0.5, -1.0, -0.4, 0.0, 0.5, 0.0]), "inverted"),
         (dict(lower=[np.nan, -1.0, -0.4, 0.0, 0.5, 0.0]), "NaN"),
         (dict(criterion="nope"), "unknown criterion"),
+        (dict(attempt_width=0.01), "attempt width must be at least epsilon"),
+        (dict(attempt_width=np.nan), "attempt width must be at least epsilon"),
     ],
 )
 def test_compute_map_bad_input(kwargs, match):
@@ -190,3 +192,72 @@ def test_skipping_the_prepass_changes_nothing_but_time(monkeypatch):
     for a, b in ((skipped.lower, with_prepass.lower), (skipped.upper, with_prepass.upper), (skipped.status, with_prepass.status)):
         np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(skipped.stats["boxes_per_level"], with_prepass.stats["boxes_per_level"])
+
+
+@pytest.mark.parametrize("robot", ["planar3", "spatial6"])
+def test_cascade_proves_exactly_what_pj_or_pa_proves(robot):
+    """``pc2`` is ``pj2`` then ``pa2`` on what ``pj2`` leaves: it proves a box exactly when
+    one of the two (each sound alone) does, on boxes of the widths the search meets."""
+    from smap_core.robot.robot import load_robot
+
+    r = load_robot(robot)
+    rng = np.random.default_rng(7)
+    lo_s, hi_s = (np.array([-1.5, -0.6, -0.7]), np.array([1.5, -0.2, 0.7])) if robot == "planar3" else (
+        np.array([0.0, -1.5, -0.42, 0.0, 0.3, 0.0]), np.array([0.7, -0.6, -0.31, 0.15, 1.5, 0.0]))
+    searched = hi_s > lo_s
+    c = lo_s + (hi_s - lo_s) * rng.random((600, len(lo_s)))
+    w = np.where(searched, rng.choice([0.01, 0.025, 0.05, 0.1, 0.2], size=(600, 1)), 0.0)
+    lo, hi = c - w / 2, c + w / 2
+    pc, pj, pa = (certificates.CRITERIA[k](r.model, lo, hi) for k in ("pc2", "pj2", "pa2"))
+    np.testing.assert_array_equal(pc, pj | pa)
+    assert 50 < pc.sum() < 600  # the boxes are a mix the criteria prove and fail
+
+
+def test_cascade_map_is_never_larger_than_pa():
+    a = compute_map("spatial6-small", criterion="pa2", workers=1)
+    b = compute_map("spatial6-small", criterion="pc2", workers=1)
+    assert b.criterion == "pc2"
+    vol = lambda m: float(np.prod((m.upper - m.lower)[:, m.searched], axis=1).sum())  # noqa: E731
+    assert vol(b) <= vol(a) * (1 + 1e-12) and len(b.lower) > 0
+
+
+def test_attempt_width_tries_only_narrow_boxes_and_stores_the_same_sheet(fake_criterion):
+    """With ``attempt_width`` the criterion sees no wider box; wider ones are bisected, so
+    the stored boxes still cover the plane, and the map is the one of the full search
+    wherever the criterion would fail on wide boxes anyway."""
+    seen = []
+
+    def plane(model, lo, hi):
+        seen.append(np.max((hi - lo)[:, :5], axis=1))
+        return (hi[:, 0] < 0.137) | (lo[:, 0] > 0.137)
+
+    certificates.CRITERIA["_plane_seen"] = plane
+    try:
+        full = _problem(criterion="_plane_seen")
+        narrow = _problem(criterion="_plane_seen", attempt_width=0.03)
+        a = [search_task(full, t) for t in range(full.n_tasks)]
+        assert max(np.max(w) for w in seen) > 0.03
+        seen.clear()
+        b = [search_task(narrow, t) for t in range(narrow.n_tasks)]
+        assert max(np.max(w) for w in seen) <= 0.03
+        lo_a, lo_b = np.concatenate([r.lower for r in a]), np.concatenate([r.lower for r in b])
+        hi_a, hi_b = np.concatenate([r.upper for r in a]), np.concatenate([r.upper for r in b])
+        vol = lambda lo, hi: np.prod((hi - lo)[:, :5], axis=1).sum()  # noqa: E731
+        assert vol(lo_b, hi_b) == pytest.approx(vol(lo_a, hi_a), rel=1e-12)  # the plane's boxes, whatever was tried
+        assert sum(int(r.evaluated.sum()) for r in b) > sum(int(r.evaluated.sum()) for r in a)  # wide free boxes now bisected
+    finally:
+        del certificates.CRITERIA["_plane_seen"]
+
+
+def test_scenario_attempt_width_is_read_and_checked(tmp_path):
+    from smap_core.engine.scenario import load_scenario
+
+    assert load_scenario("spatial6-full").attempt_width == pytest.approx(0.2)
+    assert load_scenario("spatial6").attempt_width == np.inf
+    from smap_core.engine.scenario import SCENARIOS_DIR
+
+    text = (SCENARIOS_DIR / "spatial6-small.toml").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text.replace("[scenario]", "[scenario]\nattempt_width = 0.001", 1))
+    with pytest.raises(SmapError, match="attempt_width must be at least epsilon"):
+        load_scenario(bad)
