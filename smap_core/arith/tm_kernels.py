@@ -412,7 +412,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
 def _float_matmul_entry(C, RL, RH, S, t, rows, F, frow, fcol, left, d, m, n, order, k, err, rem, fv):
     """Slot ``t`` = sum_l F[box, frow, l] slot rows[l] (``left``), else sum_l slot rows[l] F[box, l, fcol];
     remainder symmetric: ``gamma_d sum_l |f_l| norm_l + P d eta + sum_l |f_l| |I_l|``.
-    ``F (K, d, d)`` per box of the block; ``err``, ``rem``, ``fv (K,)`` scratch."""
+    ``F`` per box of the block (``(K, ., d)``, ``d`` the inner dimension here); ``err``, ``rem``, ``fv (K,)`` scratch."""
     P = C.shape[1]
     for v in range(P):
         for r in range(m):
@@ -517,23 +517,26 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_h
 def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, piv_lo, piv_hi):  # pragma: no cover - compiled
     """``X = Pm A Qm`` and Gaussian elimination without pivoting on ``X``, per box.
 
-    ``A_coef (B, d, d, P)``, ``A_lo/A_hi (B, d, d)``: Taylor models of ``A``; ``Pm``,
-    ``Qm (B, d, d)`` float. Writes the range bound of pivot ``r`` to ``piv_lo/piv_hi
-    (B, d)`` (as the numpy path: ``pivot = X[0, 0]``, ``factor = X[1:, 0] / pivot``,
-    ``X = X[1:, 1:] - factor X[0, 1:]``); after the first pivot whose bound contains 0
-    the remaining ones are ``[-inf, inf]`` (a block stops once all its boxes failed).
+    ``A_coef (B, d, e, P)``, ``A_lo/A_hi (B, d, e)``: Taylor models of ``A`` (square,
+    ``e == d``, or wide, ``e > d``: a redundant arm's ``J*``); ``Pm (B, d, d)``, ``Qm
+    (B, e, d)`` float, so ``X`` is ``d x d``. Writes the range bound of pivot ``r`` to
+    ``piv_lo/piv_hi (B, d)`` (as the numpy path: ``pivot = X[0, 0]``, ``factor = X[1:, 0]
+    / pivot``, ``X = X[1:, 1:] - factor X[0, 1:]``); after the first pivot whose bound
+    contains 0 the remaining ones are ``[-inf, inf]`` (a block stops once all its boxes
+    failed). ``k[G_DOT]``, ``k[DOT_ETA]`` must be those of inner dimension ``max(d, e)``
+    (they bound both products, ``Pm A`` of inner dimension ``d`` and ``Y Qm`` of ``e``).
     """
-    B, d, _, P = A_coef.shape
+    B, d, e, P = A_coef.shape
     K = BLOCK
-    base_a = 0  # A, then X = Y Qm in the same slots
-    base_y = d * d
-    tmp = 2 * d * d
+    base_a = 0  # A (d x e), then X = Y Qm (d x d) in the first of the same slots
+    base_y = d * e
+    tmp = 2 * d * e
     n_slots = tmp + 8
     C = np.empty((n_slots, P, K))
     RL = np.empty((n_slots, K))
     RH = np.empty((n_slots, K))
     S = np.empty((n_slots, 4, K))
-    rows = np.empty(d, dtype=np.int64)
+    rows = np.empty(e, dtype=np.int64)
     err = np.empty(K)
     rem = np.empty(K)
     fv = np.empty(K)
@@ -542,7 +545,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, 
     R = np.empty(K)
     alive = np.empty(K, dtype=np.bool_)
     Pb = np.empty((K, d, d))
-    Qb = np.empty((K, d, d))
+    Qb = np.empty((K, e, d))
     recip = tmp
     fac = tmp + 1
     prod = tmp + 2
@@ -556,26 +559,28 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, 
                 piv_hi[start + r, p] = np.inf
                 for q in range(d):
                     Pb[r, p, q] = Pm[start + r, p, q]
+            for p in range(e):
+                for q in range(d):
                     Qb[r, p, q] = Qm[start + r, p, q]
         for i in range(d):
-            for j in range(d):
-                s = base_a + i * d + j
+            for j in range(e):
+                s = base_a + i * e + j
                 for r in range(m):
                     for v in range(P):
                         C[s, v, r] = A_coef[start + r, i, j, v]
                     RL[s, r] = A_lo[start + r, i, j]
                     RH[s, r] = A_hi[start + r, i, j]
                 _summary(C, S, s, m, n, order, k)
-        for i in range(d):  # Y = Pm @ A
-            for j in range(d):
+        for i in range(d):  # Y = Pm @ A (d x e)
+            for j in range(e):
                 for l in range(d):
-                    rows[l] = base_a + l * d + j
-                _float_matmul_entry(C, RL, RH, S, base_y + i * d + j, rows, Pb, i, 0, True, d, m, n, order, k, err, rem, fv)
-        for i in range(d):  # X = Y @ Qm, into A's slots
-            for l in range(d):
-                rows[l] = base_y + i * d + l
+                    rows[l] = base_a + l * e + j
+                _float_matmul_entry(C, RL, RH, S, base_y + i * e + j, rows, Pb, i, 0, True, d, m, n, order, k, err, rem, fv)
+        for i in range(d):  # X = Y @ Qm (d x d), into A's first slots (A is no longer read)
+            for l in range(e):
+                rows[l] = base_y + i * e + l
             for j in range(d):
-                _float_matmul_entry(C, RL, RH, S, base_a + i * d + j, rows, Qb, 0, j, False, d, m, n, order, k, err, rem, fv)
+                _float_matmul_entry(C, RL, RH, S, base_a + i * d + j, rows, Qb, 0, j, False, e, m, n, order, k, err, rem, fv)
         for p in range(d):
             pv = base_a + p * d + p
             n_alive = 0

@@ -12,7 +12,7 @@ from smap_core.errors import SmapError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from smap_core.engine.certificates import CRITERIA, DEFAULT_CRITERION
+    from smap_core.engine.certificates import CRITERIA, DEFAULT_CRITERION, DEFAULT_RANK_CRITERION
 
     p = sub.add_parser("compute", help="compute a certified S-Map and write it to an HDF5 file")
     p.add_argument("scenario", nargs="?", help="scenario name (planar3, spatial6, spatial6-fine, spatial6-small) or TOML file")
@@ -22,15 +22,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--epsilon", type=float, help="precision: boxes whose widest side is at most this are not bisected [rad]")
     p.add_argument("--splits", type=int, help="N: the search box is first split into 2^N boxes")
     p.add_argument("--search-last", action="store_true", default=None, help="also search the last joint (default: held; the map holds for all its values)")
-    p.add_argument("--criterion", choices=sorted(CRITERIA), default=DEFAULT_CRITERION, help=f"regularity criterion (default {DEFAULT_CRITERION})")
+    p.add_argument("--criterion", choices=sorted(CRITERIA),
+                   help=f"regularity criterion (default {DEFAULT_CRITERION}; for a redundant arm, rank J* < 6, {DEFAULT_RANK_CRITERION})")
     p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
-    p.add_argument("--no-prepass", action="store_true", help="skip the float sign-change pre-pass (no 'proven singular' statuses)")
+    p.add_argument("--no-prepass", action="store_true", help="skip the float sign-change pre-pass (no 'proven singular' statuses; rank maps have none anyway)")
     p.add_argument("--out", "-o", help="output map file (default: SCENARIO.h5); never overwrites a file that is not a map")
     p.add_argument("--force", action="store_true", help="I know: replace an existing map file at --out, and run even where the engine estimates over 1e9 boxes evaluated")
     g = p.add_argument_group("heuristic pruning (paper III-D; adds boxes of status 1, the free space stays proven free)")
     g.add_argument("--prune", action="store_true", help="declare small boxes containing a near-singular cloud point singular without bisecting them")
     g.add_argument("--prune-starts", type=int, default=100_000, help="random configurations drawn for the point cloud (default 100000)")
-    g.add_argument("--prune-keep", type=float, default=0.1, help="fraction of the starts with the lowest |det J*| that is descended (default 0.1)")
+    g.add_argument("--prune-keep", type=float, default=0.1, help="fraction of the starts with the lowest |det J*| that is descended (default 0.1; square J* only)")
     g.add_argument("--prune-levels", type=int, default=2, help="boxes at most this many bisections above epsilon may be pruned (default 2)")
     g.add_argument("--prune-volume", type=float, help="explicit volume threshold [rad^d], overrides --prune-levels")
     g.add_argument("--prune-seed", type=int, default=0, help="seed of the random starts (default 0)")

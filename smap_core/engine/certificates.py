@@ -55,11 +55,12 @@ from smap_core.arith import tm_kernels
 from smap_core.robot import dynamics, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import var_axes as _var_axes
+from smap_core.errors import SmapError
 from smap_core.robot.model import ChainModel
-from smap_core.arith.regularity import approximate_inverse, rex_rohn_regular, spectral_radius_upper, verified_inverse
+from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pr1", "pr2", "pr3", "fr"]
 
 
 def ia(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -101,12 +102,10 @@ def cf(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 def _svd_preconditioned(T):
-    """``S^-1 U^T T V`` with ``T(c) = U S V^T`` at the constant part (float factors, rigorous product)."""
-    U, S, Vt = np.linalg.svd(T.coeffs[0])
-    good = np.all(np.isfinite(S), axis=-1) & (S[..., -1] > 0)
-    S = np.where(good[..., None], S, 1.0)
-    P = np.where(good[..., None, None], np.swapaxes(U, -1, -2) / S[..., :, None], 0.0)
-    Q = np.where(good[..., None, None], np.swapaxes(Vt, -1, -2), 0.0)
+    """``S^-1 U^T T V_m`` with ``T(c) = U S V^T`` at the constant part (float factors,
+    rigorous product); ``V_m`` the first ``m`` right singular vectors, so the result is
+    ``m x m`` for a ``m x n`` (``n >= m``) ``T``."""
+    P, Q, good = _svd_factors(T.coeffs[0])
     return (P @ T) @ Q, good
 
 
@@ -126,12 +125,15 @@ def _pivots_exclude_zero(X) -> np.ndarray:
 
 
 def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``P = S^-1 U^T``, ``Q = V`` of ``A0 = U S V^T`` (float), and where they are usable."""
+    """``P = S^-1 U^T (m, m)``, ``Q = V[:, :m] (n, m)`` of ``A0 = U S V^T`` (float,
+    ``A0`` of shape ``(B, m, n)``, ``n >= m``), and where they are usable. For a square
+    ``A0`` ``Q = V``; for a wide one ``Q`` spans the row space of ``A0`` (``A0 Q = U S``)."""
+    m = A0.shape[-2]
     U, S, Vt = np.linalg.svd(A0)
     good = np.all(np.isfinite(S), axis=-1) & (S[..., -1] > 0)
     S = np.where(good[..., None], S, 1.0)
     P = np.where(good[..., None, None], np.swapaxes(U, -1, -2) / S[..., :, None], 0.0)
-    Q = np.where(good[..., None, None], np.swapaxes(Vt, -1, -2), 0.0)
+    Q = np.where(good[..., None, None], np.swapaxes(Vt[..., :m, :], -1, -2), 0.0)
     return np.ascontiguousarray(P), np.ascontiguousarray(Q), good
 
 
@@ -150,12 +152,12 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
     space = TMSpace(len(axes), order)
     fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
     coef, rlo, rhi = fn(model, space, lo, hi, axes)
-    B, d = coef.shape[0], coef.shape[1]
+    B, d, e = coef.shape[:3]
     P, Q, good = _svd_factors(coef[..., 0])
     plo, phi = np.empty((B, d)), np.empty((B, d))
     tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, space.quad_i, space.quad_j,
                                       np.ascontiguousarray(space.power_index[:, min(order, 2)]),
-                                      tm_tape.kernel_constants(space, d), plo, phi)
+                                      tm_tape.kernel_constants(space, max(d, e)), plo, phi)
     return plo, phi, good
 
 
@@ -172,6 +174,43 @@ def pa(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
     X, good = _svd_preconditioned(dynamics.a_matrix(model, Q))
     return good & _pivots_exclude_zero(X)
+
+
+def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
+    """Ours, the rank test of a redundant arm: ``rank J* = m`` on the whole box.
+
+    ``J*`` is ``m x n`` (``n >= m``). At the box centre ``J*(c) = U S V^T`` (float); with
+    ``P = S^-1 U^T`` (``m x m``) and ``Q = V[:, :m]`` (``n x m``, the row space of
+    ``J*(c)``), ``X(q) = P J*(q) Q`` is an ``m x m`` Taylor model with ``X(c) ~ I``. If the
+    Gaussian-elimination pivots of ``X`` in Taylor-model arithmetic all exclude 0 (as
+    ``pj``), ``det X != 0`` on the box, and ``m = rank X <= rank J*(q)`` for every ``q``
+    in it. Any float ``P``, ``Q`` keep the proof valid; the SVD only makes it tight. On a
+    square ``J*`` this is ``pj``.
+    """
+    axes = _var_axes(lo, hi)
+    if COMPILED and order <= 2 and axes and len(lo):
+        plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="J")
+        return good & np.all((plo > 0) | (phi < 0), axis=1)
+    Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
+    X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q))
+    return good & _pivots_exclude_zero(X)
+
+
+def fr(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Shary's full-rank test (ref. [36] of the paper) on interval ``J*`` (``m x n``, ``n >= m``).
+
+    The interval ``J*`` as in ``ia`` (eq. 14: interval ``J_m, J_b, M_b, M_bm``, verified
+    enclosure of ``M_b^-1``), then ``smap_core.arith.regularity.full_rank``: with
+    ``R ~ mid(J*)^+`` (``n x m``), ``rho(mag(I - J* R)) < 1`` proves every member of rank
+    ``m``. On a square ``J*`` it is the preconditioned regularity test.
+    """
+    Q = Interval(lo, hi)
+    sm = interval_tape.system_matrices(model, Q)  # dynamics.system_matrices, replayed compiled
+    inv = verified_inverse(sm.M_b)
+    ok = inv.regular
+    Minv = Interval._make(np.where(ok[:, None, None], inv.inverse.lo, 0.0), np.where(ok[:, None, None], inv.inverse.hi, 0.0))
+    J_star = sm.J_m - (sm.J_b @ Minv) @ sm.M_bm
+    return ok & full_rank(J_star)
 
 
 def pj(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
@@ -195,8 +234,36 @@ CRITERIA: dict[str, Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray]] 
     "pj1": lambda model, lo, hi: pj(model, lo, hi, order=1),
     "pj2": lambda model, lo, hi: pj(model, lo, hi, order=2),
     "pj3": lambda model, lo, hi: pj(model, lo, hi, order=3),
+    "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
+    "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
+    "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
+    "fr": fr,
 }
 DEFAULT_CRITERION = "pa2"
+"""The default for a square J* (``det J* = 0``)."""
+DEFAULT_RANK_CRITERION = "pr2"
+"""The default for a redundant arm (``rank J* < m``)."""
+
+RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "fr"})
+"""Criteria that prove ``rank J* = m`` (any ``n >= m``); the others prove ``det != 0`` of
+a square matrix and need ``n == m``."""
+
+
+def default_criterion(singularity: str) -> str:
+    """The default criterion of a robot whose singularity notion is ``"det"`` or ``"rank"``."""
+    return DEFAULT_RANK_CRITERION if singularity == "rank" else DEFAULT_CRITERION
+
+
+def check_criterion(criterion: str, n: int, task_dim: int, robot: str) -> None:
+    """``SmapError`` (one line) where ``criterion`` cannot decide this robot's singularities."""
+    if criterion not in CRITERIA:
+        raise SmapError(f"unknown criterion {criterion!r}: choose one of {', '.join(CRITERIA)}")
+    if n < task_dim:
+        raise SmapError(f"robot {robot!r} has {n} free joints for a {task_dim}-dimensional task: J* never has full rank "
+                        f"(every configuration is singular); free at least {task_dim} joints")
+    if n > task_dim and criterion not in RANK_CRITERIA:
+        raise SmapError(f"criterion {criterion!r} tests det J*, but robot {robot!r} is redundant (J* is {task_dim}x{n}, "
+                        f"singular where rank J* < {task_dim}): choose one of {', '.join(sorted(RANK_CRITERIA))}")
 
 SKIP_PREPASS = frozenset({"ia"})
 """Criteria the search runs without the float sign-change pre-pass. The pre-pass only

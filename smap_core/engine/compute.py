@@ -199,7 +199,7 @@ def build_problem(
     unit_budget: int | None = None,
 ) -> tuple[SearchProblem, dict]:
     """Resolve a scenario and/or explicit options into a ``SearchProblem`` and the map's frame."""
-    from smap_core.engine.certificates import DEFAULT_CRITERION
+    from smap_core.engine.certificates import check_criterion, default_criterion
     from smap_core.robot.robot import load_robot
     from smap_core.engine.scenario import check_box, load_scenario
 
@@ -215,6 +215,8 @@ def build_problem(
         raise SmapError("give a scenario or a robot (with --lower/--upper/--epsilon/--splits)")
     rob = load_robot(robot)
     n = rob.n
+    criterion = criterion or default_criterion(rob.singularity)
+    check_criterion(criterion, n, rob.task_dim, rob.name)
     lower = rob.lower if lower is None else rob.check_q(lower, "lower")
     upper = rob.upper if upper is None else rob.check_q(upper, "upper")
     if lower.shape != (n,) or upper.shape != (n,):
@@ -245,7 +247,7 @@ def build_problem(
         searched=searched,
         epsilon=float(epsilon),
         initial_splits=int(initial_splits),
-        criterion=criterion or DEFAULT_CRITERION,
+        criterion=criterion,
         batch_size=batch_size,
         task_size=int(task_size),
         prepass=prepass,
@@ -372,6 +374,8 @@ def compute_map(
     if dask_local is not None and int(dask_local) < 1:
         raise SmapError(f"dask_local must be at least 1 worker, got {dask_local}")
     prune_opts = (PruneOptions() if prune is True else prune) or None
+    if prune_opts is not None and frame["robot"].singularity == "rank":
+        raise SmapError(f"heuristic pruning descends |det J*|, which a redundant arm's {frame['robot'].task_dim}x{frame['robot'].n} J* does not have: run without --prune")
     ident = identity(problem, frame, scenario, prune_opts)
     t0 = time.perf_counter()
     extra: dict[str, Any] = {}
@@ -675,6 +679,7 @@ def assemble_segments(problem: SearchProblem, frame: dict, segments: Callable[..
         robot_digest=rob.digest,
         robot_spec=capture_robot_spec(rob),  # the spec's content, so the map outlives its files
         criterion=problem.criterion,
+        singularity=rob.singularity,
         epsilon=problem.epsilon,
         initial_splits=problem.initial_splits,
         stats=stats,

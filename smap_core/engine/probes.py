@@ -4,10 +4,17 @@
   ``det J*`` at the centre and corners (or face centres) of each box. A heuristic filter:
   a sign change means no certificate can succeed, so the search skips it; nothing
   certified rests on these float values.
+* Its twin for a redundant arm (``rank_sign_change``): ``det J*`` of a wide ``J*`` does
+  not exist; the rank test ``pr`` proves ``det(P J*(q) Q) != 0`` on the box with ``Q =
+  V[:, :m]`` of the SVD of ``J*`` at the centre, so a sign change of the float ``det(J*(q)
+  Q)`` between sample points means ``pr`` cannot succeed there. Again a filter only: a
+  wrong float sign costs a bisection, never a certificate.
 * ``proven_singular`` is the two-sided part: a sign change of ``det J*`` between two
   points of a box, each sign proven by interval Gaussian elimination at the point, proves
   that the box contains a singular configuration (``det J*`` is continuous, the box is
-  connected).
+  connected). There is no such proof for ``rank J* < m``: where ``J*`` is wide a sign
+  change of ``det(J* Q)`` says nothing about the rank of ``J*`` (its rank-deficient set has
+  codimension ``n - m + 1 >= 2``, no sign to change), so rank maps have no status 2.
 """
 
 from __future__ import annotations
@@ -113,6 +120,26 @@ def sign_change_candidates(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.
     i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
     mask = (det[rows, i_max] > 0) & (det[rows, i_min] < 0)
     return mask, pts[mask, i_max[mask]], pts[mask, i_min[mask]]
+
+
+def rank_probe_values(jac_fn: Callable[[np.ndarray], np.ndarray], centres: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Float ``det(J*(p) Q_b)`` at the points ``pts (B, S, n)`` of each box ``b``, ``Q_b =
+    V[:, :m]`` of the SVD of ``J*`` at ``centres (B, n)`` (``jac_fn``: float ``J*``,
+    ``(K, n) -> (K, m, n)``). Shape: (B, S)."""
+    B, S, n = pts.shape
+    Jc = jac_fn(centres)
+    m = Jc.shape[-2]
+    Q = np.swapaxes(np.linalg.svd(Jc)[2][:, :m, :], -1, -2)  # (B, n, m)
+    J = jac_fn(pts.reshape(-1, n)).reshape(B, S, m, n)
+    return np.linalg.det(J @ Q[:, None])
+
+
+def rank_sign_change(lo: np.ndarray, hi: np.ndarray, jac_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    """Where ``rank_probe_values`` at ``sample_points`` changes sign: boxes the rank test
+    ``pr`` cannot certify (a heuristic filter). Shape: (B,)."""
+    pts = sample_points(lo, hi)
+    val = rank_probe_values(jac_fn, 0.5 * (lo + hi), pts)
+    return (val.max(axis=1) > 0) & (val.min(axis=1) < 0)
 
 
 def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:

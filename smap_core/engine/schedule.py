@@ -221,7 +221,12 @@ def estimate_boxes(problem: SearchProblem, samples: int = 4096, seed: int = 0) -
     axes = [int(i) for i in np.flatnonzero(s)]
     pts = np.concatenate([corner_points(clo, chi, axes), 0.5 * (clo + chi)[:, None]], axis=1)
     with np.errstate(all="ignore"):
-        det = robot.det_generalized_jacobian(pts.reshape(-1, len(lo))).reshape(pts.shape[:2])
+        if robot.singularity == "rank":  # a wide J*: the pre-pass's det(J* Q) (probes.rank_probe_values)
+            from smap_core.engine.probes import rank_probe_values
+
+            det = rank_probe_values(robot.generalized_jacobian, 0.5 * (clo + chi), pts)
+        else:
+            det = robot.det_generalized_jacobian(pts.reshape(-1, len(lo))).reshape(pts.shape[:2])
     f = float(np.mean((det.max(axis=1) > 0) & (det.min(axis=1) < 0)))
     cells = 2.0**k
     return {"cells": cells, "sign_fraction": f, "boxes": EVAL_PER_SIGN_CELL * f * cells, "volume": float(_volume(lo, hi, s))}

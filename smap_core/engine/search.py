@@ -13,8 +13,9 @@ map is the same, box for box, for any number of workers or backend.
 
 Statuses of stored boxes: 0 undecided at epsilon, 1 declared singular by a heuristic
 (pruning, ``smap_core.engine.pruning``), 2 proven to contain a singular configuration (a sign
-change of ``det J*`` with both signs proven, ``probes.proven_singular``). The float
-pre-pass runs first: a box proven singular needs no certification attempt.
+change of ``det J*`` with both signs proven, ``probes.proven_singular``; square ``J*``
+only: a redundant arm's rank maps have no status 2). The float pre-pass runs first: a box
+where it sees a sign change gets no certification attempt.
 """
 
 from __future__ import annotations
@@ -149,12 +150,15 @@ class _Evaluator:
         self.problem = problem
         self.robot = load_robot(problem.robot)
         self.criterion = cert.CRITERIA[problem.criterion]
+        self.rank = self.robot.singularity == "rank"
         self.sign_prepass = problem.prepass and problem.criterion not in cert.SKIP_PREPASS
+        # A redundant arm: the sign change of det(J* Q) (probes.rank_sign_change), no corners kept.
+        self.rank_prepass = self.sign_prepass and self.rank
 
     def corner_axes(self, lo: np.ndarray, hi: np.ndarray) -> list[int] | None:
         """The varying coordinates when boxes are sampled at their corners, else None."""
         axes = var_axes(lo, hi)
-        return axes if self.sign_prepass and len(axes) <= probes.CORNER_MAX_AXES else None
+        return axes if self.sign_prepass and not self.rank and len(axes) <= probes.CORNER_MAX_AXES else None
 
     def corner_dets(self, lo: np.ndarray, hi: np.ndarray, axes: list[int]) -> np.ndarray:
         """Float ``det J*`` at the ``2^v`` corners of each box. Shape: (B, 2^v)."""
@@ -214,7 +218,9 @@ class _Evaluator:
             # bisected or stored as not proven regular, which is always sound). Whether the
             # stored box provably contains a singularity is decided once, after merging.
             rest = np.flatnonzero(~heuristic)
-            if rest.size and corner_dets is not None:
+            if rest.size and self.rank_prepass:
+                singular[rest] = probes.rank_sign_change(lo[rest], hi[rest], self.robot.generalized_jacobian)
+            elif rest.size and corner_dets is not None:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
             elif rest.size:
@@ -461,7 +467,7 @@ def merge_leaves(lower, upper, status, initial, depth, code) -> tuple[np.ndarray
 def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray) -> np.ndarray:
     """Status 2 where an undecided stored box provably contains a singular configuration."""
     status = status.copy()
-    if problem.prepass and len(lower):
+    if problem.prepass and not ev.rank and len(lower):  # no proof of rank loss: rank maps have no status 2
         undecided = np.flatnonzero(status == UNDECIDED)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)

@@ -195,7 +195,7 @@ def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
     assert np.all(np.isfinite(rhi - rlo)) and np.median(rhi - rlo) < 1e-2  # and the remainders are small on small boxes
 
 
-@pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
+@pytest.mark.parametrize("robot_name", ["planar3", "spatial6", "spatial7"])
 def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str) -> None:
     """J* (eq. 8, with the Taylor-model reciprocal of inverse3's determinant) from the tape."""
     robot = load_robot(robot_name)
@@ -283,29 +283,31 @@ def _mp_pivots(X: mpmath.matrix) -> list:
     return piv
 
 
-@pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
-@pytest.mark.parametrize("matrix", ["A", "J"])
-def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str) -> None:
+@pytest.mark.parametrize("robot_name,matrix,order", [("planar3", "A", 2), ("planar3", "J", 2), ("spatial6", "A", 2),
+                                                      ("spatial6", "J", 2), ("spatial7", "J", 2), ("spatial7", "J", 1)])
+def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -> None:
+    """Square ``A``/``J*`` and the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6))."""
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(21)
     lo, hi = _boxes(robot, rng, 4, 0.02)
     axes = var_axes(lo, hi)
-    space = TMSpace(len(axes), 2)
-    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=2, matrix=matrix)
+    space = TMSpace(len(axes), order)
+    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix)
     fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
     coef, _, _ = fn(model, space, lo, hi, axes)
     Pm, Qm, _ = cert._svd_factors(coef[..., 0])
     gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
     prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
-    d = coef.shape[1]
+    d, cols = coef.shape[1], coef.shape[2]
+    assert Pm.shape[1:] == (d, d) and Qm.shape[1:] == (cols, d)
     finite = 0
     for box in range(len(lo)):
         assert good[box]
         for x in _points(len(axes), rng, 1)[-3:]:
-            A = mpmath.matrix(d, d)
+            A = mpmath.matrix(d, cols)
             for e, v in enumerate(_mp_program(prog, _exact_q(lo[box], hi[box], axes, x))):
-                A[e // d, e % d] = v
+                A[e // cols, e % cols] = v
             X = mpmath.matrix(Pm[box].tolist()) * A * mpmath.matrix(Qm[box].tolist())
             for k, p in enumerate(_mp_pivots(X)):
                 assert _inside(p, plo[box, k], phi[box, k]), (robot_name, box, k)
