@@ -1,4 +1,5 @@
-"""``smap info ROBOT|MAP.h5``: describe a robot (joints, limits, masses, det J*) or a map."""
+"""``smap info ROBOT|MAP.h5``: describe a robot (joints, limits, masses, det J* or, for a
+redundant arm, the smallest singular value of J*) or a map."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from smap_core.cli.common import parse_vector
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="describe a robot (preset or spec) or a map file")
     p.add_argument("target", help="robot preset name, robot spec TOML, or a map file (.h5)")
-    p.add_argument("--q", help="configuration for det J*, comma-separated (default: neutral)")
+    p.add_argument("--q", help="configuration for det J* (sigma_min J* for a redundant arm), comma-separated (default: neutral)")
     p.set_defaults(func=run)
 
 
@@ -39,8 +40,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"joints      {'name':<{w}} lower [rad]  upper [rad]  body mass [kg]")
     for i, name in enumerate(robot.joint_names):
         print(f"  {i + 1}  {name:<{w}} {robot.lower[i]:>11.4f}  {robot.upper[i]:>11.4f}  {m.masses[i + 1]:>14.3f}")
-    det = float(robot.det_generalized_jacobian(q))
     print(f"q           [{', '.join(f'{v:.4f}' for v in q)}]")
-    print(f"det J*      {det:.6e}   (manipulability {abs(det):.6e})")
+    if robot.singularity == "det":
+        det = float(robot.det_generalized_jacobian(q))
+        print(f"det J*      {det:.6e}   (manipulability {abs(det):.6e})")
+    else:
+        print(f"singular    where rank J* < {robot.task_dim} (a redundant arm)")
+        print(f"sigma_min   {float(robot.sigma_min(q)):.6e}   (manipulability sqrt(det J* J*^T) {float(robot.manipulability(q)):.6e})")
     print(f"det M_b     {float(np.linalg.det(robot.system_matrices(q).M_b)):.6e}")
     return 0

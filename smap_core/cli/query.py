@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
     d_exact, h = smap.distance_and_gradient(q, "exact")
     d_sphere = float(smap.distance(q, "sphere"))
     i = int(smap.nearest(q))
-    det = float(robot.det_generalized_jacobian(q)) if robot is not None else float("nan")
+    rank = robot is not None and robot.singularity == "rank"
+    det = float(robot.sigma_min(q) if rank else robot.det_generalized_jacobian(q)) if robot is not None else float("nan")
     lines = [f"map          {args.map}: {len(smap)} boxes over {', '.join(smap.joints)}",
              f"q            [{', '.join(f'{v:.6g}' for v in q)}]"]
     lines.append(clearance_line(smap, c, q))
@@ -82,7 +83,10 @@ def run(args: argparse.Namespace) -> int:
         if robot is None:
             lines.append(f"det J*       unavailable: {why}")
         else:
-            lines.append(f"det J*       {det:.6e}   (manipulability {abs(det):.6e})")
+            if rank:
+                lines.append(f"sigma_min J* {det:.6e}   (manipulability {float(robot.manipulability(q)):.6e})")
+            else:
+                lines.append(f"det J*       {det:.6e}   (manipulability {abs(det):.6e})")
             if why:
                 lines.append(f"robot        {why}")
     print("\n".join(lines))

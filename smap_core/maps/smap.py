@@ -205,6 +205,7 @@ class SMap:
             f"map         {len(self)} boxes: {counts[0]} undecided, {counts[1]} heuristic, {counts[2]} proven singular",
             f"robot       {self.robot} (digest {self.robot_digest[:16] or '-'})",
             f"criterion   {self.criterion}, epsilon {self.epsilon:g} rad, 2^{self.initial_splits} initial boxes",
+            f"encloses    {SINGULARITY[self.singularity]}" + (" (no proof of rank loss: no status 2)" if self.singularity == "rank" else ""),
             f"created     {self.created}, smap {self.software_version}",
             f"volume      {vol / vol_box if vol_box else float('nan'):.4%} of the search box (sum of box volumes)",
             "coordinates name             search lower  search upper",
@@ -468,9 +469,13 @@ def _write(f: Any, smap: SMap) -> None:
     f.create_dataset("searched", data=smap.searched.astype(np.uint8))
     rows = max(1, min(ROWS_PER_CHUNK, m))
     opts = dict(compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=False)
-    f.create_dataset("boxes_lower", data=smap.lower, chunks=(rows, 1), **opts)
-    f.create_dataset("boxes_upper", data=smap.upper, chunks=(rows, 1), **opts)
-    f.create_dataset("boxes_status", data=smap.status, chunks=(rows,), **opts)
+    if m:
+        f.create_dataset("boxes_lower", data=smap.lower, chunks=(rows, 1), **opts)
+        f.create_dataset("boxes_upper", data=smap.upper, chunks=(rows, 1), **opts)
+        f.create_dataset("boxes_status", data=smap.status, chunks=(rows,), **opts)
+    else:  # no box (the whole search box certified free): HDF5 refuses chunks larger than the data
+        for name, data in (("boxes_lower", smap.lower), ("boxes_upper", smap.upper), ("boxes_status", smap.status)):
+            f.create_dataset(name, data=data)
     # coarse index: the bounding box of each chunk of rows (docs/map-format.md)
     g = f.create_group("index")
     g.attrs["rows_per_chunk"] = np.int64(rows)

@@ -109,6 +109,22 @@ def test_region_outside_the_joint_limits_is_refused(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("criterion", ["ia", "tm", "cf", "pa2", "pj1"])
+def test_det_criterion_on_a_redundant_arm_is_refused(tmp_path, criterion):
+    res = smap("compute", "spatial7-small", "--criterion", criterion, "--workers", "1", "-o", str(tmp_path / "x.h5"))
+    one_line_error(res, f"criterion '{criterion}' tests det J*", "spatial7", "rank J* < 6", "pr2")
+    assert not any(tmp_path.iterdir())
+
+
+def test_fewer_free_joints_than_task_coordinates_is_refused(tmp_path):
+    spec = (PRESETS_DIR / "spatial6.toml").read_text()
+    path = tmp_path / "five.toml"
+    path.write_text(spec.replace('"panda_joint6", "panda_joint7"]', '"panda_joint6"]').replace("panda_joint3 = 0.0", "panda_joint3 = 0.0\npanda_joint7 = 0.0"))
+    res = smap("compute", "--robot", str(path), "--epsilon", "0.1", "--splits", "2", "-o", str(tmp_path / "x.h5"))
+    one_line_error(res, "has 5 free joints for a 6-dimensional task", "never has full rank")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["five.toml"]
+
+
 # --------------------------------------------------------------------------- compute --out
 
 SMALL = ("compute", "spatial6-small", "--workers", "1", "--quiet")

@@ -177,3 +177,21 @@ def test_file_size_per_200k_boxes_in_6d(tmp_path) -> None:
     m.save(path)
     per_200k = os.path.getsize(path) / len(m) * 200_000
     assert per_200k <= 2.5e6, f"{per_200k / 1e6:.2f} MB per 200k boxes"
+
+
+def test_empty_rank_map_round_trip(tmp_path) -> None:
+    """A search box certified free everywhere: no box. It saves, loads and answers queries."""
+    n = 7
+    m = SMap(np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8), joints=[f"panda_joint{i + 1}" for i in range(n)],
+             search_lower=np.zeros(n), search_upper=np.ones(n), robot="spatial7", robot_digest="cd" * 32,
+             criterion="pr2", epsilon=0.1, initial_splits=2, singularity="rank")
+    path = tmp_path / "empty.h5"
+    m.save(path)
+    r = load_map(path)
+    assert len(r) == 0 and r.n == n and r.singularity == "rank"
+    assert "rank J* < 6" in r.summary() and "0 boxes" in r.summary()
+    q = np.full((3, n), 0.5)
+    assert np.all(np.isinf(r.distance(q)))
+    assert not np.any(r.contains(q))
+    part = SMap.read_region(path, np.zeros(n), np.ones(n))
+    assert len(part) == 0

@@ -1,0 +1,129 @@
+"""Independent soundness check of rank maps (a redundant arm, J* 6x7, singular where rank J* < 6).
+
+The reference is pinocchio's J* (``tests/pin_reference.py``), not smap_core's dynamics:
+
+* rank-deficient configurations, found by least-squares minimisation of ``sigma_min``
+  (``|u^T J*|`` with ``u`` the left singular vector of the smallest singular value,
+  bounded to the region, scipy's ``least_squares``) from random starts in the region, refined until ``sigma_min < 1e-12 sigma_max``, must all lie
+  in the map's boxes (the last joint at any value: the map holds for all of it);
+* the certified-free part (points of the region in no box), sampled densely: pinocchio's
+  ``sigma_min`` never comes near 0 there.
+
+Plus the engine around it: the map records the notion ``"rank"``, has no status 2 (no
+proof of rank loss), is the same for any number of workers, and every rank criterion
+(``pr1``, ``pr2``, ``fr``) gives a map that holds the same points.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import assert_same_map
+from pin_reference import PinocchioRobot
+from scipy.optimize import least_squares
+
+from smap_core.engine.compute import compute_map
+from smap_core.maps.smap import SINGULARITY
+
+
+@pytest.fixture(scope="module")
+def ref():
+    return PinocchioRobot("spatial7")
+
+
+@pytest.fixture(scope="module")
+def rank_map():
+    return compute_map("spatial7-small", workers=1)
+
+
+def _in_map(smap, q: np.ndarray) -> np.ndarray:
+    return np.any(np.all((smap.lower[None] <= q[:, None]) & (q[:, None] <= smap.upper[None]), axis=-1), axis=1)
+
+
+def _rank_deficient(ref: PinocchioRobot, lo: np.ndarray, hi: np.ndarray, starts: int, seed: int) -> np.ndarray:
+    """Configurations (q7 held at 0) of the box where pinocchio's sigma_min < 1e-12 sigma_max."""
+    rng = np.random.default_rng(seed)
+    k = len(lo) - 1
+
+    def residual(x):
+        J = ref.generalized_jacobian(np.append(x, 0.0))
+        return np.linalg.svd(J)[0][:, -1] @ J  # its norm is sigma_min
+
+    found = []
+    for _ in range(starts):
+        x0 = rng.uniform(lo[:k], hi[:k])
+        x = least_squares(residual, x0, bounds=(lo[:k], hi[:k]), xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+        s = np.linalg.svd(ref.generalized_jacobian(np.append(x, 0.0)), compute_uv=False)
+        if s[-1] < 1e-12 * s[0] and np.all(x >= lo[:k]) and np.all(x <= hi[:k]):
+            found.append(x)
+    return np.array(found).reshape(-1, k)
+
+
+def test_map_records_the_rank_notion(rank_map):
+    assert rank_map.singularity == "rank" and SINGULARITY[rank_map.singularity] == "rank J* < 6"
+    assert rank_map.criterion == "pr2"
+    assert not np.any(rank_map.status == 2)  # no proof of rank loss: no "proven singular"
+    assert 0 < len(rank_map) and 0.2 < rank_map.stats["certified_fraction"] < 0.9  # both verdicts occur
+    assert rank_map.searched.tolist() == [True] * 6 + [False]
+
+
+def test_rank_deficient_configurations_lie_in_the_map(rank_map, ref):
+    lo, hi = rank_map.search_lower, rank_map.search_upper
+    x = _rank_deficient(ref, lo, hi, starts=12, seed=0)
+    assert len(x) >= 3, "no rank-deficient configuration found in the region: the test proves nothing"
+    for q7 in (0.0, lo[-1], 1.3, hi[-1]):  # the map holds for every value of the last joint
+        q = np.column_stack([x, np.full(len(x), q7)])
+        inside = _in_map(rank_map, q)
+        assert inside.all(), f"{(~inside).sum()} of {len(q)} rank-deficient configurations outside the map, e.g. {q[~inside][0]}"
+
+
+def test_certified_free_part_has_full_rank(rank_map, ref):
+    lo, hi = rank_map.search_lower.copy(), rank_map.search_upper.copy()
+    rng = np.random.default_rng(1)
+    q = rng.uniform(lo, hi, (3000, len(lo)))
+    q[: len(q) // 2, -1] = 0.0  # the evaluated slice, and the rest at any value of the last joint
+    free = q[~_in_map(rank_map, q)]
+    assert len(free) > 500
+    s = np.array([np.linalg.svd(ref.generalized_jacobian(x), compute_uv=False) for x in free])
+    assert np.min(s[:, -1] / s[:, 0]) > 1e-5, np.min(s[:, -1])
+
+
+@pytest.mark.slow
+def test_same_rank_map_for_any_number_of_workers(rank_map):
+    assert_same_map(rank_map, compute_map("spatial7-small", workers=2))
+
+
+def test_prepass_changes_time_not_soundness(rank_map, ref):
+    """The rank pre-pass only skips boxes: without it, the map still holds every point found."""
+    other = compute_map("spatial7-small", workers=1, prepass=False)
+    assert other.stats["certified_fraction"] >= rank_map.stats["certified_fraction"] - 1e-12
+    x = _rank_deficient(ref, other.search_lower, other.search_upper, starts=6, seed=2)
+    assert len(x) and _in_map(other, np.column_stack([x, np.zeros(len(x))])).all()
+
+
+@pytest.mark.parametrize("criterion", ["pr1", "fr"])
+def test_other_rank_criteria_hold_the_same_points(criterion, rank_map, ref):
+    other = compute_map("spatial7-small", workers=1, criterion=criterion)
+    assert other.criterion == criterion and other.singularity == "rank"
+    x = _rank_deficient(ref, other.search_lower, other.search_upper, starts=6, seed=3)
+    assert len(x) and _in_map(other, np.column_stack([x, np.zeros(len(x))])).all()
+
+
+@pytest.mark.slow
+def test_shipped_spatial7_map_holds_rank_deficient_configurations(ref):
+    """The shipped map of the whole spatial7 region (data/spatial7.h5), the same two checks."""
+    from smap_core.maps.smap import load_map
+    from smap_core.resources import shipped
+
+    smap = load_map(shipped("data") / "spatial7.h5")
+    assert smap.singularity == "rank" and smap.robot == "spatial7"
+    lo, hi = smap.search_lower.copy(), smap.search_upper.copy()
+    lo[-1] = hi[-1] = 0.0
+    x = _rank_deficient(ref, lo, hi, starts=30, seed=4)
+    assert len(x) >= 10
+    assert _in_map(smap, np.column_stack([x, np.full(len(x), -2.0)])).all()
+    q = np.random.default_rng(5).uniform(smap.search_lower, smap.search_upper, (4000, 7))
+    free = q[~_in_map(smap, q)]
+    assert len(free) > 1000
+    s = np.array([np.linalg.svd(ref.generalized_jacobian(v), compute_uv=False) for v in free])
+    assert np.min(s[:, -1] / s[:, 0]) > 1e-6
