@@ -378,7 +378,7 @@ class SMap:
                    robot=self.robot, robot_digest=self.robot_digest, criterion=self.criterion,
                    epsilon=self.epsilon, initial_splits=self.initial_splits, stats=self.stats,
                    cloud=self.cloud, created=self.created, software_version=self.software_version,
-                   sort=not self._sorted, robot_spec=self.robot_spec)
+                   sort=not self._sorted, robot_spec=self.robot_spec, singularity=self.singularity)
         out._sorted = True
         return out
 

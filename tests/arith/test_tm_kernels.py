@@ -336,6 +336,26 @@ def test_verdicts_match_numpy_path(scenario: str, splits: int, monkeypatch: pyte
         assert np.count_nonzero(fast != ref) <= 0.002 * len(lo), (order, np.count_nonzero(fast & ~ref), np.count_nonzero(ref & ~fast))
 
 
+def test_rank_verdicts_match_numpy_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """``pr`` on the redundant arm's wide J*: the compiled kernel (Q of shape (7, 6)) and the numpy path."""
+    from smap_core.engine import search
+    from smap_core.engine.compute import build_problem
+
+    problem, _ = build_problem("spatial7-small")
+    lo, hi = search.initial_boxes(problem)
+    for _ in range(4):
+        lo, hi = search.bisect(lo, hi, problem.searched)
+    model = load_robot(problem.robot).model
+    for order in (1, 2):
+        fast = cert.pr(model, lo, hi, order=order)
+        monkeypatch.setattr(cert, "COMPILED", False)
+        ref = cert.pr(model, lo, hi, order=order)
+        monkeypatch.setattr(cert, "COMPILED", True)
+        if order == 2:
+            assert ref.sum() > 0 and (~ref).sum() > 0  # both verdicts occur
+        assert np.count_nonzero(fast != ref) <= 0.01 * len(lo), (order, np.count_nonzero(fast & ~ref), np.count_nonzero(ref & ~fast))
+
+
 # ----------------------------------------------------------------- rounding discipline
 def test_kernels_round_only_through_rounding() -> None:
     """The kernels compose rounding's scalar forms; they hold no rounding formula or constant."""

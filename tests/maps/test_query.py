@@ -106,7 +106,7 @@ def query_points(rng: np.random.Generator, smap: SMap, count: int) -> np.ndarray
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 5), m=st.integers(1, 120), dyadic=st.booleans())
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 7), m=st.integers(1, 120), dyadic=st.booleans())
 def test_distance_matches_brute_force(seed: int, k: int, m: int, dyadic: bool) -> None:
     rng = np.random.default_rng(seed)
     smap = random_map(rng, k, m, dyadic)
@@ -214,7 +214,7 @@ def test_empty_map() -> None:
 
 
 @settings(max_examples=25, deadline=None)
-@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 5), m=st.integers(1, 80), dyadic=st.booleans())
+@given(seed=st.integers(0, 2**31 - 1), k=st.integers(1, 7), m=st.integers(1, 80), dyadic=st.booleans())
 def test_segments_match_brute_force(seed: int, k: int, m: int, dyadic: bool) -> None:
     rng = np.random.default_rng(seed)
     smap = random_map(rng, k, m, dyadic)
