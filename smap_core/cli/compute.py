@@ -15,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     from smap_core.engine.certificates import CRITERIA, DEFAULT_CRITERION, DEFAULT_RANK_CRITERION
 
     p = sub.add_parser("compute", help="compute a certified S-Map and write it to an HDF5 file")
-    p.add_argument("scenario", nargs="?", help="scenario name (planar3, spatial6, spatial6-fine, spatial6-small) or TOML file")
+    p.add_argument("scenario", nargs="?", help="scenario name (planar3, spatial6, spatial6-fine, spatial6-small, spatial6-full, spatial7, spatial7-small) or TOML file")
     p.add_argument("--robot", help="robot preset or spec (default: the scenario's)")
     p.add_argument("--lower", help="search box lower bounds, one per free joint, comma-separated")
     p.add_argument("--upper", help="search box upper bounds")

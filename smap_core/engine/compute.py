@@ -339,9 +339,13 @@ def compute_map(
 ):
     """Compute a certified S-Map. Returns an ``SMap`` (not yet saved; ``SMap.save``).
 
-    A scenario name (``planar3``, ``spatial6``, ``spatial6-fine``, ``spatial6-small``) or
-    file gives the defaults; explicit options override them. ``workers`` defaults to all
-    cores; ``workers=1`` runs in this process. The result is the same for any ``workers``.
+    A scenario name (``planar3``, ``spatial6``, ``spatial6-fine``, ``spatial6-small``,
+    ``spatial7``, ...) or file gives the defaults; explicit options override them.
+    ``workers`` defaults to all cores; ``workers=1`` runs in this process. The result is
+    the same for any ``workers``. ``criterion`` defaults to ``pa2`` for a square ``J*`` and
+    to ``pr2`` for a redundant arm (``rank J* < 6``, docs/redundant.md); a determinant
+    criterion on a redundant arm, or a robot with fewer free joints than task coordinates,
+    is refused (``SmapError``).
 
     Keyword-only extras: ``prune`` (True or ``PruneOptions``: heuristic pruning, paper
     III-D); ``checkpoint`` (a folder, e.g. ``checkpoint.default_path(out)``) written every

@@ -120,9 +120,11 @@ def test_shipped_spatial7_map_holds_rank_deficient_configurations(ref):
     lo[-1] = hi[-1] = 0.0
     x = _rank_deficient(ref, lo, hi, starts=30, seed=4)
     assert len(x) >= 10
-    assert _in_map(smap, np.column_stack([x, np.full(len(x), -2.0)])).all()
+    # brute force per point (the map's index is not the reference here); 206k boxes
+    inside = [bool(np.any(np.all((smap.lower <= p) & (p <= smap.upper), axis=1))) for p in np.column_stack([x, np.full(len(x), -2.0)])]
+    assert all(inside)
     q = np.random.default_rng(5).uniform(smap.search_lower, smap.search_upper, (4000, 7))
-    free = q[~_in_map(smap, q)]
+    free = q[~smap.contains(q)]
     assert len(free) > 1000
     s = np.array([np.linalg.svd(ref.generalized_jacobian(v), compute_uv=False) for v in free])
     assert np.min(s[:, -1] / s[:, 0]) > 1e-6
