@@ -44,3 +44,19 @@ def assert_same_map(a, b) -> None:
     np.testing.assert_array_equal(a.status, b.status)
     assert a.stats["boxes_evaluated"] == b.stats["boxes_evaluated"]
     assert a.stats["certified_fraction"] == pytest.approx(b.stats["certified_fraction"], rel=1e-12)
+
+
+@pytest.fixture(scope="session")
+def seven_map():
+    """``(robot, smap)``: spatial7 and a small sampled map of rank J* < 6 (tests/seven_map.py)."""
+    from seven_map import build_seven_map
+
+    return build_seven_map()
+
+
+@pytest.fixture(scope="session")
+def seven_map_path(seven_map, tmp_path_factory):
+    """The map of ``seven_map`` saved to a file."""
+    path = tmp_path_factory.mktemp("seven") / "spatial7-small.h5"
+    seven_map[1].save(path)
+    return path

@@ -19,3 +19,16 @@ def parse_vector(text: str, what: str, size: int | None = None) -> np.ndarray:
     if not np.all(np.isfinite(values)):
         raise SmapError(f"{what} contains NaN or infinite values")
     return values
+
+
+def measure_line(robot, q: np.ndarray) -> str:
+    """The singularity-measure line of ``smap info`` / ``smap query`` at one configuration.
+
+    ``det J*`` and ``|det J*|`` for a square J*; ``sigma_min J*`` and Yoshikawa's
+    manipulability for a redundant arm (``smap_core.maps.measure``), whose J* has no det.
+    """
+    if getattr(robot, "singularity", "det") == "det":
+        det = float(robot.det_generalized_jacobian(q))
+        return f"det J*       {det:.6e}   (manipulability {abs(det):.6e})"
+    return (f"sigma_min J* {float(robot.sigma_min(q)):.6e}   (manipulability sqrt(det J* J*^T) "
+            f"{float(robot.manipulability(q)):.6e})")

@@ -4,7 +4,11 @@
 * ``fig3``: slices; each ``--at "4=-0.4,5=0.1"`` is one slice (joint number = value),
   ``--half-thickness`` (default 0.03 rad).
 * ``fig4``: the planner from ``--q0`` (``--cost``, ``--delta``... as ``smap plan``) on the
-  slice through q0, beside the manipulability baseline, with det J* and the distance.
+  slice through q0, beside the manipulability baseline, with det J* (sigma_min J* for a
+  map of ``rank J* < 6``, a redundant arm) and the distance.
+
+``--x``/``--y`` take any two of the map's coordinates (e.g. two of the six searched
+joints of a 7-joint map); ``--at`` fixes any of the others.
 """
 
 from __future__ import annotations
@@ -31,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--beta-min", type=float, default=0.001)
     p.add_argument("--beta-max", type=float, default=0.25)
     p.add_argument("--mask", help="fig4: joints that may move, numbers from 1")
-    p.add_argument("--threshold", type=float, help="fig4: baseline's |det J*| threshold")
+    p.add_argument("--threshold", type=float, help="fig4: baseline's manipulability threshold "
+                                                         "(|det J*|, or sqrt(det J* J*^T) for a redundant arm)")
     p.add_argument("--robot", help="robot preset or spec (default: the map's robot)")
     p.set_defaults(func=run)
 
@@ -103,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         from smap_core.cli.plan import _mask
         from smap_core.cli.query import map_robot
-        from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
+        from smap_core.maps.measure import CROSSING, crossings
+        from smap_core.maps.planner import plan, plan_manipulability
 
         if args.q0 is None:
             raise SmapError("fig4 needs --q0")
@@ -116,14 +122,14 @@ def run(args: argparse.Namespace) -> int:
         if robot is not None:
             base = plan_manipulability(robot, q0, cost=args.cost, threshold=args.threshold, beta_min=args.beta_min,
                                        beta_max=args.beta_max, mask=mask, smap=smap)
-            cross = det_sign_changes(robot, base.iterates)
+            cross = crossings(robot, base.iterates, smap=smap)
         else:
             print(f"baseline skipped: {why}")
         fig = figures.plan_figure(smap, res, base, x=x, y=y, half_thickness=args.half_thickness, crossings=cross)
         print(f"S-Map planner: {res.message} after {res.nit} iterations, d_s = {res.distances[-1]:.4g}")
         if base is not None:
-            print(f"baseline: {base.message} after {base.nit} iterations; "
-                  f"{int(cross.sum())} step(s) across det J* = 0")
+            what = CROSSING[smap.singularity].removeprefix("step ")
+            print(f"baseline: {base.message} after {base.nit} iterations; {int(cross.sum())} step(s) {what}")
     for path in figures.save_figure(fig, args.out):
         print(f"wrote {path}")
     return 0

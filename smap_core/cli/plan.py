@@ -3,6 +3,9 @@
 Prints one line per iteration and writes the iterates to ``--out`` (CSV or JSON by suffix).
 Joint numbers (``joint:I``, ``--mask``) count the map's coordinates from 1, as the paper's
 ``q_3`` does.  ``--baseline`` also runs the manipulability-constrained descent (Fig. 4).
+The measure column is det J* for a map of ``det J* = 0`` and sigma_min J* for one of
+``rank J* < 6`` (a redundant arm; its baseline's threshold is on sqrt(det J* J*^T), and
+its steps are checked against the map's boxes, as rank deficiency has no sign to change).
 """
 
 from __future__ import annotations
@@ -34,7 +37,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="distance d_s: exact box distance (default) or the paper's spheres")
     p.add_argument("--robot", help="robot preset or spec (default: the map's robot)")
     p.add_argument("--baseline", action="store_true", help="also run the manipulability-constrained baseline")
-    p.add_argument("--threshold", type=float, help="baseline's |det J*| threshold (default 5%% of that at q0)")
+    p.add_argument("--threshold", type=float, help="baseline's manipulability threshold: |det J*|, or sqrt(det J* J*^T) for a "
+                                                         "redundant arm (default 5%% of that at q0)")
     p.add_argument("--out", help="write the iterates to this .csv or .json file")
     p.set_defaults(func=run)
 
@@ -68,12 +72,16 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def _print_run(name: str, smap, res) -> None:
+    from smap_core.maps.measure import MEASURE
+
     print(f"{name}: {res.message} after {res.nit} iterations")
-    print(f"  {'k':>3}  {'cost':>11}  {'d_s [rad]':>11}  {'c_s [rad]':>11}  {'det J*':>12}  {'beta':>8}  q")
+    label = MEASURE[smap.singularity]
+    print(f"  {'k':>3}  {'cost':>11}  {'d_s [rad]':>11}  {'c_s [rad]':>11}  {label:>12}  {'beta':>8}  q")
     clear = _clearances(res)
+    measure = res.dets if smap.singularity == "det" else _sigma_mins(res)
     for k, q in enumerate(res.iterates):
         beta = f"{res.steps[k - 1]:.4g}" if k else "-"
-        print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {clear[k]:>11.5g}  {res.dets[k]:>12.5g}  "
+        print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {clear[k]:>11.5g}  {measure[k]:>12.5g}  "
               f"{beta:>8}  [{', '.join(f'{v:.4f}' for v in q)}]")
     print("  (d_s: the paper's distance to the boxes; c_s: certified clearance, d_s capped by the search box's faces)")
 
@@ -84,9 +92,16 @@ def _clearances(res) -> np.ndarray:
     return c if c.shape == (len(res.iterates),) else np.full(len(res.iterates), np.nan)
 
 
+def _sigma_mins(res) -> np.ndarray:
+    """The run's sigma_min J* along its iterates (nan where the run has none)."""
+    s = np.asarray(getattr(res, "sigma_mins", ()), dtype=np.float64)
+    return s if s.shape == (len(res.iterates),) else np.full(len(res.iterates), np.nan)
+
+
 def run(args: argparse.Namespace) -> int:
     from smap_core.cli.query import map_robot
-    from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
+    from smap_core.maps.measure import crossings, min_sigma_along
+    from smap_core.maps.planner import plan, plan_manipulability
     from smap_core.maps.smap import load_map
 
     _check_options(args)
@@ -103,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
                method=args.method)
     _print_run("S-Map planner", smap, res)
     if robot is None:
-        print(f"  (det J* unavailable: {why})")
+        print(f"  ({'det J*' if smap.singularity == 'det' else 'sigma_min J*'} unavailable: {why})")
     runs = {"smap": res}
     if args.baseline:
         if robot is None:
@@ -111,8 +126,13 @@ def run(args: argparse.Namespace) -> int:
         base = plan_manipulability(robot, q0, cost=args.cost, threshold=args.threshold, beta_min=args.beta_min,
                                    beta_max=args.beta_max, mask=mask, max_iter=args.max_iter, smap=smap)
         _print_run("manipulability baseline", smap, base)
-        cross = det_sign_changes(robot, base.iterates)
-        print(f"  steps across det J* = 0 (dense check): {int(cross.sum())}")
+        cross = crossings(robot, base.iterates, smap=smap)
+        if smap.singularity == "det":
+            print(f"  steps across det J* = 0 (dense check): {int(cross.sum())}")
+        else:
+            low = min_sigma_along(robot, base.iterates)
+            print(f"  steps through the map's boxes (exact segment test): {int(cross.sum())}; smallest sigma_min J* "
+                  f"along the steps (dense check): {float(low.min()) if low.size else float('nan'):.4g}")
         runs["manipulability"] = base
     if args.out:
         _write(args.out, smap, runs)
@@ -126,18 +146,19 @@ def _write(path: str, smap, runs: dict) -> None:
                       "distances": [None if not np.isfinite(v) else float(v) for v in r.distances],
                       "dets": [None if not np.isfinite(v) else float(v) for v in r.dets],
                       "clearances": [None if not np.isfinite(v) else float(v) for v in _clearances(r)],
+                      "sigma_mins": [None if not np.isfinite(v) else float(v) for v in _sigma_mins(r)],
                       "steps": r.steps.tolist(), "nit": r.nit, "success": r.success, "status": r.status,
                       "message": r.message} for name, r in runs.items()}
         with open(path, "w") as f:
             json.dump(doc, f, indent=1)
         return
     with open(path, "w") as f:
-        # the clearance comes last, so the columns of older files keep their places
-        f.write(",".join(["run", "k", "cost", "distance", "det", "beta", *smap.joints, "clearance"]) + "\n")
+        # the clearance and sigma_min come last, so the columns of older files keep their places
+        f.write(",".join(["run", "k", "cost", "distance", "det", "beta", *smap.joints, "clearance", "sigma_min"]) + "\n")
         for name, r in runs.items():
-            clear = _clearances(r)
+            clear, sigma = _clearances(r), _sigma_mins(r)
             for k, q in enumerate(r.iterates):
                 beta = repr(float(r.steps[k - 1])) if k else ""
                 f.write(",".join([name, str(k), repr(float(r.costs[k])), repr(float(r.distances[k])),
                                   repr(float(r.dets[k])), beta, *(repr(float(v)) for v in q),
-                                  repr(float(clear[k]))]) + "\n")
+                                  repr(float(clear[k])), repr(float(sigma[k]))]) + "\n")

@@ -1,5 +1,8 @@
 """``smap query MAP.h5 --q Q``: certified clearance, distance to the map (exact and sphere), nearest box, det J*.
 
+For a map of ``rank J* < 6`` (a redundant arm) the last line is sigma_min J* and the
+manipulability sqrt(det J* J*^T) instead of det J* (``smap_core.cli.common.measure_line``).
+
 Exit status: 0 for a configuration in the map's search box (certified clearance printed,
 0 inside a box), 3 for one outside the search box ("outside the search box: nothing is
 certified", clearance 0), 2 for bad input (one line on stderr, nothing on stdout).
@@ -10,7 +13,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from smap_core.cli.common import parse_vector
+from smap_core.cli.common import measure_line, parse_vector
 
 OUTSIDE_STATUS = 3
 """Exit status of ``smap query`` for a configuration outside the search box (also ``smap segment``'s)."""
@@ -63,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     d_exact, h = smap.distance_and_gradient(q, "exact")
     d_sphere = float(smap.distance(q, "sphere"))
     i = int(smap.nearest(q))
-    det = float(robot.det_generalized_jacobian(q)) if robot is not None else float("nan")
+    measure = measure_line(robot, q) if robot is not None else ""
     lines = [f"map          {args.map}: {len(smap)} boxes over {', '.join(smap.joints)}",
              f"q            [{', '.join(f'{v:.6g}' for v in q)}]"]
     lines.append(clearance_line(smap, c, q))
@@ -80,9 +83,10 @@ def run(args: argparse.Namespace) -> int:
         for j, name in enumerate(smap.joints):
             lines.append(f"  {name:<16} [{smap.lower[i, j]:.6f}, {smap.upper[i, j]:.6f}]")
         if robot is None:
-            lines.append(f"det J*       unavailable: {why}")
+            label = "det J*      " if smap.singularity == "det" else "sigma_min J*"
+            lines.append(f"{label} unavailable: {why}")
         else:
-            lines.append(f"det J*       {det:.6e}   (manipulability {abs(det):.6e})")
+            lines.append(measure)
             if why:
                 lines.append(f"robot        {why}")
     print("\n".join(lines))

@@ -5,9 +5,13 @@
   ``|q_i - v_i| <= half_thickness`` for the chosen values ``v_i`` of the other joints,
   projected on two joints.
 * ``plan_figure``: Fig. 4, planner iterates on a slice, beside the manipulability
-  baseline, with det J* and the distance along the iterations.
+  baseline, with det J* (a map of ``det J* = 0``) or sigma_min J* (a map of
+  ``rank J* < 6``, a redundant arm: ``smap_core.maps.measure``) and the distance along the
+  iterations.
 
-Joint arguments are 0-based indices in the API and 1-based numbers in the CLI.
+Joint arguments are 0-based indices in the API and 1-based numbers in the CLI.  Any two
+coordinates of a map can be the axes (e.g. any two of the six searched joints of a 7-joint
+map); titles name the singular set the map encloses (``SMap.singularity``).
 """
 
 from __future__ import annotations
@@ -19,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.maps.smap import SMap
+from smap_core.maps.measure import CROSSING, MEASURE
+from smap_core.maps.smap import SINGULARITY, SMap
 
 _STATUS_COLOURS = {0: "#d62728", 1: "#ff7f0e", 2: "#7f0000"}
 _STATUS_LABELS = {0: "undecided at epsilon", 1: "heuristic", 2: "proven singular"}
@@ -71,7 +76,8 @@ def projection_figure(smap: SMap, x: int = 0, y: int = 1, *, title: str | None =
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6, 5), constrained_layout=True)
     _draw_boxes(ax, smap, np.ones(len(smap), dtype=bool), x, y)
-    ax.set_title(title or f"S-Map of {smap.robot} ({len(smap)} boxes, {smap.criterion}, eps {smap.epsilon:g} rad)")
+    ax.set_title(title or f"S-Map of {smap.robot}, {SINGULARITY[smap.singularity]} ({len(smap)} boxes, "
+                          f"{smap.criterion}, eps {smap.epsilon:g} rad)")
     if len(smap):
         ax.legend(loc="upper right", fontsize=8)
     return fig
@@ -109,14 +115,20 @@ def slices_figure(smap: SMap | Sequence[SMap], x: int, y: int, at: Sequence[dict
         ax.set_title(f"{label}\n+-{half_thickness:g} rad: {drawn} boxes", fontsize=9)
     for k in range(len(at), rows * cols):
         axes[k // cols][k % cols].axis("off")
-    fig.suptitle(f"Slices of the S-Map of {maps[0].robot}")
+    fig.suptitle(f"Slices of the S-Map of {maps[0].robot} ({SINGULARITY[maps[0].singularity]})")
     return fig
 
 
 def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int = 0, y: int = 1,
                 half_thickness: float = 0.03, crossings: np.ndarray | None = None) -> Any:
-    """Fig. 4: iterates on the slice through q0 (other joints at q0's values), det J*, distance."""
+    """Fig. 4: iterates on the slice through q0 (other joints at q0's values), the measure, distance.
+
+    The measure is det J* for a map of ``det J* = 0`` and sigma_min J* for one of
+    ``rank J* < 6`` (``PlanResult.dets`` / ``sigma_mins``); ``crossings`` marks the baseline's
+    steps across det J* = 0, or through the map (``smap_core.maps.measure.crossings``).
+    """
     _check_axes(smap, x, y)
+    notion = smap.singularity
     plt = _plt()
     q0 = result.iterates[0]
     fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
@@ -129,16 +141,17 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
         if crossings is not None and crossings.any():
             k = np.flatnonzero(crossings)
             a0.plot(baseline.iterates[k + 1, x], baseline.iterates[k + 1, y], "x", color="k", ms=9,
-                    label="step across det J* = 0")
+                    label=CROSSING[notion])
     a0.plot([q0[x]], [q0[y]], "k*", ms=10, label="q0")
     a0.legend(fontsize=8)
     a0.set_title(f"slice through q0, +-{half_thickness:g} rad", fontsize=9)
-    a1.plot(result.dets, "o-", label="S-Map planner")
+    values = (lambda r: r.dets) if notion == "det" else (lambda r: _sigma_mins(r))
+    a1.plot(values(result), "o-", label="S-Map planner")
     if baseline is not None:
-        a1.plot(baseline.dets, "s--", label="manipulability constraint")
+        a1.plot(values(baseline), "s--", label="manipulability constraint")
     a1.axhline(0.0, color="k", lw=0.8)
     a1.set_xlabel("iteration")
-    a1.set_ylabel("det J*")
+    a1.set_ylabel(MEASURE[notion])
     a1.legend(fontsize=8)
     a2.plot(result.distances, "o-", label=f"S-Map planner ({result.method} distance)")
     if baseline is not None and np.any(np.isfinite(baseline.distances)):
@@ -151,6 +164,12 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
     a2.set_ylabel("distance to the S-Map [rad]")
     a2.legend(fontsize=8)
     return fig
+
+
+def _sigma_mins(result: Any) -> np.ndarray:
+    """A run's sigma_min J* along its iterates (nan where the run has none)."""
+    values = np.asarray(getattr(result, "sigma_mins", ()), dtype=np.float64)
+    return values if values.shape == (len(result.iterates),) else np.full(len(result.iterates), np.nan)
 
 
 def save_figure(fig: Any, paths: Sequence[str | os.PathLike]) -> list[str]:

@@ -112,6 +112,9 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
         raise SmapError("the refinement was computed for another robot (digest differs)")
     if not np.array_equal(fine.searched, coarse.searched):
         raise SmapError("the refinement searches other coordinates than the map")
+    if fine.singularity != coarse.singularity:
+        raise SmapError(f"the refinement encloses another singular set ({fine.singularity!r}) than the map "
+                        f"({coarse.singularity!r})")
     if sub_lower.shape != (n,) or sub_upper.shape != (n,) or np.any(sub_lower > sub_upper):
         raise SmapError(f"the sub-box must have shape ({n},) with lower <= upper")
     sub = coarse.searched
@@ -146,7 +149,8 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
                 searched=coarse.searched, robot=coarse.robot, robot_digest=coarse.robot_digest,
                 criterion=coarse.criterion, epsilon=coarse.epsilon, initial_splits=coarse.initial_splits,
                 stats=stats, cloud=coarse.cloud, created=coarse.created,
-                software_version=coarse.software_version, robot_spec=coarse.robot_spec)
+                software_version=coarse.software_version, robot_spec=coarse.robot_spec,
+                singularity=coarse.singularity)
 
 
 def describe_refinements(smap: Any) -> list[str]:

@@ -52,7 +52,7 @@ class PlanResult:
     distances: np.ndarray
     """(k+1,) d_s along the iterates (nan without a map)."""
     dets: np.ndarray
-    """(k+1,) det J* along the iterates (nan without a robot)."""
+    """(k+1,) det J* along the iterates (nan without a robot, and for a redundant arm, whose J* is not square)."""
     costs: np.ndarray
     """(k+1,) gamma along the iterates."""
     steps: np.ndarray
@@ -65,6 +65,9 @@ class PlanResult:
     extra: dict[str, Any] = field(default_factory=dict)
     clearances: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(k+1,) certified clearance c_s along the iterates (``SMap.clearance``; empty without a map)."""
+    sigma_mins: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """(k+1,) smallest singular value of J* along the iterates (nan without a robot): the float
+    measure beside a map of ``rank J* < 6`` (``smap_core.maps.measure``)."""
 
     @property
     def reason(self) -> str:
@@ -162,15 +165,22 @@ def _check_common(smap: SMap | None, robot: Any, q0: Any, delta: float, beta_min
 
 
 def _dets(robot: Any, q: np.ndarray) -> np.ndarray:
-    if robot is None:
+    if robot is None or getattr(robot, "singularity", "det") != "det":  # no det of a non-square J*
         return np.full(len(q), np.nan)
     return np.asarray(robot.det_generalized_jacobian(q), dtype=np.float64)
+
+
+def _sigma_mins(robot: Any, q: np.ndarray) -> np.ndarray:
+    if robot is None:
+        return np.full(len(q), np.nan)
+    return np.asarray(robot.sigma_min(q), dtype=np.float64)
 
 
 def det_sign_changes(robot: Any, path: np.ndarray, samples: int = 64) -> np.ndarray:
     """(k,) bool: det J* changes sign (or vanishes) along each segment of ``path`` (k+1, n).
 
-    Dense float check: ``samples`` points per segment, endpoints included.
+    Dense float check: ``samples`` points per segment, endpoints included.  A square J*
+    only (``SmapError`` for a redundant arm: ``smap_core.maps.measure.crossings`` covers both).
     """
     path = np.asarray(path, dtype=np.float64)
     if len(path) < 2:
@@ -215,7 +225,9 @@ def plan(
     and joint limits, lowers the cost, and the segment q_k -> q_{k+1} passes the exact
     segment test.  Stops when the
     projected gradient is below ``gtol`` or beta < beta_min.  Only joints in ``mask`` move;
-    held coordinates never do.  ``robot`` (or None) gives det J* along the iterates.
+    held coordinates never do.  ``robot`` (or None) gives det J* (square J*) and sigma_min(J*)
+    along the iterates.  Nothing here depends on the map's singularity notion: a map of
+    ``rank J* < 6`` (a redundant arm) is planned on exactly as one of ``det J* = 0``.
     Bad input (shapes, NaN, Delta < 0, beta_min > beta_max, a start inside the map, a map
     of another robot) raises ``SmapError``.
     """
@@ -278,7 +290,7 @@ def plan(
         steps.append(beta)
     it = np.array(iterates)
     return PlanResult(x=q, iterates=it, distances=np.array(distances), dets=_dets(robot, it),
-                      costs=np.array(costs), steps=np.array(steps), nit=len(steps),
+                      sigma_mins=_sigma_mins(robot, it), costs=np.array(costs), steps=np.array(steps), nit=len(steps),
                       success=status != "max_iter", status=status, message=message, method=method,
                       extra={"delta": delta, "beta_star": beta_star, "beta_min": beta_min, "beta_max": beta_max,
                              "mask": move}, clearances=smap.clearance(it, method))
@@ -297,12 +309,15 @@ def plan_manipulability(
     smap: SMap | None = None,
     gtol: float = 1e-8,
 ) -> PlanResult:
-    """The Fig. 4 baseline: the same descent with a *local* constraint |det J*(q)| >= threshold.
+    """The Fig. 4 baseline: the same descent with a *local* constraint m(q) >= threshold.
 
-    The step q_k - beta g_hat is accepted when the manipulability at its end point is at
+    m is ``Robot.manipulability``: the paper's |det J*| for a square J*, Yoshikawa's
+    ``sqrt(det(J* J*^T))`` for a redundant arm (zero exactly where rank J* < 6).  The step
+    q_k - beta g_hat is accepted when the manipulability at its end point is at
     least ``threshold`` (default: 5% of that at q0) and the cost decreases; nothing checks
     the segment, so a step may jump across the singular surface (det J* changes sign;
-    see ``det_sign_changes``).  With ``smap`` the bounds are its search box and
+    see ``det_sign_changes``), or, for a redundant arm, through the map's boxes
+    (``smap_core.maps.measure.crossings``).  With ``smap`` the bounds are its search box and
     ``distances`` are its exact distances; else the joint limits and nan.
     """
     joints = tuple(smap.joints) if smap is not None else tuple(robot.joint_names)
@@ -348,7 +363,7 @@ def plan_manipulability(
     dist = smap.distance(it) if smap is not None else np.full(len(it), np.nan)
     clear = smap.clearance(it) if smap is not None else np.full(len(it), np.nan)
     return PlanResult(x=q, iterates=it, distances=np.asarray(dist), dets=_dets(robot, it), costs=np.array(costs),
-                      steps=np.array(steps), nit=len(steps), success=status != "max_iter", status=status,
+                      sigma_mins=_sigma_mins(robot, it), steps=np.array(steps), nit=len(steps), success=status != "max_iter", status=status,
                       message=message, method="manipulability", extra={"threshold": threshold}, clearances=clear)
 
 
@@ -439,7 +454,7 @@ def guaranteed_path(
             t = arc / arc[-1] if arc[-1] > 0 else np.linspace(0, 1, len(path))
             path[:, unsearched] = a[unsearched] + t[:, None] * (b - a)[unsearched]
         return PlanResult(x=path[-1], iterates=path, distances=smap.distance(path), dets=_dets(robot, path),
-                          costs=np.zeros(len(path)), steps=np.linalg.norm(np.diff(path, axis=0), axis=1),
+                          sigma_mins=_sigma_mins(robot, path), costs=np.zeros(len(path)), steps=np.linalg.norm(np.diff(path, axis=0), axis=1),
                           nit=len(path) - 2, success=ok, status=status, message=message, extra={"delta": delta},
                           clearances=smap.clearance(path))
 

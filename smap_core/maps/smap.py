@@ -204,6 +204,7 @@ class SMap:
         lines = [
             f"map         {len(self)} boxes: {counts[0]} undecided, {counts[1]} heuristic, {counts[2]} proven singular",
             f"robot       {self.robot} (digest {self.robot_digest[:16] or '-'})",
+            f"singularity {SINGULARITY[self.singularity]} ({self.singularity!r})",
             f"criterion   {self.criterion}, epsilon {self.epsilon:g} rad, 2^{self.initial_splits} initial boxes",
             f"created     {self.created}, smap {self.software_version}",
             f"volume      {vol / vol_box if vol_box else float('nan'):.4%} of the search box (sum of box volumes)",
@@ -377,7 +378,7 @@ class SMap:
                    robot=self.robot, robot_digest=self.robot_digest, criterion=self.criterion,
                    epsilon=self.epsilon, initial_splits=self.initial_splits, stats=self.stats,
                    cloud=self.cloud, created=self.created, software_version=self.software_version,
-                   sort=not self._sorted, robot_spec=self.robot_spec)
+                   sort=not self._sorted, robot_spec=self.robot_spec, singularity=self.singularity)
         out._sorted = True
         return out
 
