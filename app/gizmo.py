@@ -12,7 +12,9 @@ stays.  "keep clear of the map" passes each step through
 approach to the map is removed and the end point pushed out to Delta.  A chase runs
 ``steps_per_job`` steps per worker job, redraws, and queues itself again until the error is
 below tolerance, it stops improving, or ``max_chase`` steps have run; near the singular
-sheet the damped step falls short and the arm visibly lags the gizmo.
+sheet the damped step falls short and the arm visibly lags the gizmo.  A redundant arm's
+J* is 6x7: the damped least squares is the same formula (its minimum-norm step), "det of
+J used" is "-", and the readout shows sigma_min J* where a square J* shows det J*.
 """
 
 from __future__ import annotations
@@ -180,8 +182,9 @@ class GizmoPanel:
         nu = pose_twist(p, R, p_goal, R_goal)
         return float(np.linalg.norm(nu[:3])), float(np.linalg.norm(nu[3:]))
 
-    def markdown(self, clearance: str, det_star: float) -> str:
-        """The gizmo's readout: certified clearance, det J*, amplification, tracking error."""
+    def markdown(self, clearance: str, measure: tuple[str, float]) -> str:
+        """The gizmo's readout: certified clearance, the measure at the configuration (``Readout.measure``:
+        det J*, or sigma_min J* for a redundant arm), amplification, tracking error."""
         st = self.stats
         jac = {"generalized": "J* (free-floating, eq. 8)", "fixed": "J_m (fixed base, eq. 5)"}.get(st.kind, "-")
         amp = f"`{st.amplification:.2f}`" if np.isfinite(st.amplification) else "-"
@@ -194,7 +197,7 @@ class GizmoPanel:
         state = "chasing the gizmo" if self.chasing else "at rest"
         return (f"| gizmo | {state} |\n| --- | --- |\n"
                 f"| certified clearance | {clearance} |\n"
-                f"| det J* | `{det_star:+.4e}` |\n"
+                f"| {measure[0]} | `{measure[1]:+.4e}` |\n"
                 f"| det of J used | {det} |\n"
                 f"| amplification \\|\\|qdot\\|\\| / \\|\\|nu\\|\\| | {amp} |\n"
                 f"| smallest singular value | `{st.sigma_min:.4f}` |\n"

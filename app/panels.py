@@ -3,7 +3,8 @@
 * ``PlannerPanel``: the paper's planner (``smap_core.maps.planner.plan``, Section IV-C) from the
   current sliders, and the manipulability baseline (``plan_manipulability``, Fig. 4) with
   the same cost; both drawn as polylines in the map view, played back on the robot, and
-  plotted (uPlot) as distance and det J* against the iteration.
+  plotted (uPlot) as distance and det J* against the iteration (sigma_min J* for a redundant
+  arm, whose baseline steps are checked against the map: ``smap_core.maps.measure``).
 * ``ComputePanel``: a map computation in a background process (``app.compute_job``), with
   progress, ETA and cancel; the finished map replaces the session's map.
 * ``MapFilePanel``: the list of maps (shipped, computed in this session, saved), open and
@@ -72,7 +73,10 @@ class PlannerPanel:
         series = ({"label": "iteration"}, {"label": "planner", "stroke": "rgb(20,150,220)", "width": 2},
                   {"label": "baseline", "stroke": "rgb(160,60,200)", "width": 2})
         self.plot_d = gui.add_uplot(empty, series, title="distance d_s vs iteration [rad]", aspect=1.6)
-        self.plot_det = gui.add_uplot(empty, series, title="det J* vs iteration", aspect=1.6)
+        self.notion = getattr(session.robot, "singularity", "det")
+        """The robot's singularity notion (fixed for a session: every map it opens is for its robot)."""
+        label = "det J*" if self.notion == "det" else "sigma_min J*"
+        self.plot_det = gui.add_uplot(empty, series, title=f"{label} vs iteration", aspect=1.6)
 
     def options(self) -> dict[str, Any]:
         """The planner keywords from the panel; ValueError with a one-line message on bad input."""
@@ -99,7 +103,8 @@ class PlannerPanel:
         self._thread.start()
 
     def _run(self) -> None:
-        from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
+        from smap_core.maps.measure import crossings
+        from smap_core.maps.planner import plan, plan_manipulability
 
         s = self.s
         try:
@@ -112,22 +117,28 @@ class PlannerPanel:
             t_plan = time.perf_counter() - t0
             base_opts = {k: opts[k] for k in ("cost", "beta_min", "beta_max", "mask", "max_iter")}
             base = plan_manipulability(s.robot, q0, smap=smap, **base_opts)
-            crosses = det_sign_changes(s.robot, base.iterates) if len(base.iterates) > 1 else np.zeros(0, bool)
+            crosses = crossings(s.robot, base.iterates, smap=smap)
             self.result, self.baseline = res, base
             cross_at = int(np.argmax(crosses)) + 1 if crosses.any() else None
-            cross = (f"the baseline **crosses the singular surface** at step {cross_at}" if cross_at
-                     else "the baseline does not cross det J* = 0")
+            if self.notion == "det":
+                cross = (f"the baseline **crosses the singular surface** at step {cross_at}" if cross_at
+                         else "the baseline does not cross det J* = 0")
+            else:  # rank deficiency has no sign: the baseline's steps against the map's boxes
+                cross = (f"the baseline **steps through the map** (rank J* < 6) at step {cross_at}" if cross_at
+                         else "the baseline's steps meet no box of the map")
             self.result_md.content = (
                 f"**planner**: {res.nit} steps, {res.status} ({res.message}); cost {res.costs[0]:.4f} -> "
                 f"{res.costs[-1]:.4f}, min d_s {np.min(res.distances):.4f} rad, min certified clearance "
                 f"{np.min(res.clearances[1:]) if len(res.clearances) > 1 else float('nan'):.4f} rad after the start; "
                 f"{t_plan * 1e3:.0f} ms.\n\n"
-                f"**baseline** (|det J*| >= {base.extra.get('threshold', float('nan')):.3g}): {base.nit} steps, "
+                f"**baseline** ({'|det J*|' if self.notion == 'det' else 'sqrt(det J* J*^T)'} >= "
+                f"{base.extra.get('threshold', float('nan')):.3g}): {base.nit} steps, "
                 f"cost -> {base.costs[-1]:.4f}; {cross}.")
             k = max(len(res.iterates), len(base.iterates))
             x = np.arange(k, dtype=np.float64)
             self.plot_d.data = (x, _pad(res.distances, k), _pad(base.distances, k))
-            self.plot_det.data = (x, _pad(res.dets, k), _pad(base.dets, k))
+            measure = (lambda r: r.dets) if self.notion == "det" else (lambda r: r.sigma_mins)
+            self.plot_det.data = (x, _pad(measure(res), k), _pad(measure(base), k))
             self.step.max = max(1, len(res.iterates) - 1)
             self.step.value = 0
             self.step.disabled = False

@@ -77,12 +77,13 @@ def _check_target(out: Path) -> None:
 
 def run_plans(smap: Any, robot: Any, q0: np.ndarray, options: dict) -> tuple[Any, Any, np.ndarray]:
     """The planner (``plan``) and the manipulability baseline from ``q0``; and the baseline's crossings."""
-    from smap_core.maps.planner import det_sign_changes, plan, plan_manipulability
+    from smap_core.maps.measure import crossings
+    from smap_core.maps.planner import plan, plan_manipulability
 
     res = plan(smap, robot, q0, **options)
     base_opts = {k: options[k] for k in ("cost", "beta_min", "beta_max", "mask", "max_iter") if k in options}
     base = plan_manipulability(robot, q0, smap=smap, **base_opts)
-    cross = det_sign_changes(robot, base.iterates) if len(base.iterates) > 1 else np.zeros(0, dtype=bool)
+    cross = crossings(robot, base.iterates, smap=smap)
     return res, base, cross
 
 
@@ -116,9 +117,9 @@ def write_review(smap: Any, robot: Any, out: str | Path, *, q0: Any = None, axes
     if plans is not None:
         res, base = plans
         if base is not None and len(base.iterates) > 1:
-            from smap_core.maps.planner import det_sign_changes
+            from smap_core.maps.measure import crossings
 
-            cross = det_sign_changes(robot, base.iterates)
+            cross = crossings(robot, base.iterates, smap=smap)
     elif plan is not None:
         res, base, cross = run_plans(smap, robot, q0, plan)
     viewer = _viewer_html()
@@ -244,6 +245,7 @@ _STYLE = ("body{font-family:system-ui,sans-serif;margin:1.2em auto;max-width:120
 def _write_pages(smap: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thickness: float, res: Any, base: Any,
                  cross: Any, figures: list[tuple[str, str]], map_name: str, folder: Path) -> None:
     from smap_core.maps.merge import describe_refinements, refinements
+    from smap_core.maps.smap import SINGULARITY
 
     e = html.escape
     title = f"smap review: {map_name or smap.robot} ({len(smap):,} boxes)"
@@ -251,17 +253,20 @@ def _write_pages(smap: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thi
     plan_text = ""
     if res is not None:
         crossed = int(np.count_nonzero(cross)) if cross is not None else 0
+        m = "|det J*|" if smap.singularity == "det" else "sqrt(det J* J*^T)"
+        what = "across det J* = 0" if smap.singularity == "det" else "through the map (rank J* < 6)"
         plan_text = (f"<p><b>Planner</b> (blue): {res.nit} step(s), {e(str(res.status))} ({e(str(res.message))}), "
                      f"min distance {float(np.min(res.distances)):.4f} rad. "
-                     + (f"<b>Baseline</b> (purple, |det J*| constraint): {base.nit} step(s), "
-                        f"{crossed} step(s) across det J* = 0. " if base is not None else "")
+                     + (f"<b>Baseline</b> (purple, {m} constraint): {base.nit} step(s), "
+                        f"{crossed} step(s) {what}. " if base is not None else "")
                      + "The playback shows the robot following the planner, then the baseline.</p>")
     figs = "\n".join(f"<figure><img src='{e(f)}' alt='{e(c)}'><figcaption>{e(c)}</figcaption></figure>" for f, c in figures)
     (folder / "index.html").write_text(f"""<!doctype html>
 <html lang="en"><head><meta charset="utf-8"><title>{e(title)}</title><style>{_STYLE}</style></head>
 <body>
 <h1>{e(title)}</h1>
-<p>Robot <code>{e(smap.robot)}</code>, criterion <code>{e(smap.criterion)}</code>, epsilon {smap.epsilon:g} rad,
+<p>Robot <code>{e(smap.robot)}</code>, boxes enclosing <b>{e(SINGULARITY[smap.singularity])}</b>, criterion
+<code>{e(smap.criterion)}</code>, epsilon {smap.epsilon:g} rad,
 {len(refinements(smap))} refinement(s). <a href="provenance.html">How the map was made</a>.</p>
 <p>3-D view (viser's client playing back <code>scene.viser</code>; drag to orbit): the robot at q0 and the slice
 of the map on <b>{e(', '.join(smap.joints[a] for a in axes))}</b>, the other searched joints at q0's values

@@ -345,7 +345,7 @@ class Session:
             self.timings["latency"].append(time.perf_counter() - arrived)
         clear = ("outside the search box" if r.outside else "no map" if np.isnan(r.clearance)
                  else f"`{r.clearance:.4f}` rad")
-        self.gizmo.md.content = self.gizmo.markdown(clear, r.det)
+        self.gizmo.md.content = self.gizmo.markdown(clear, r.measure)
         self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 

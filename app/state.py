@@ -8,7 +8,9 @@
   straight path, by integrating the base twist of eq. 6 (zero momentum).
 * ``readout``: the live numbers of the readout panel: the certified clearance (distance to
   the boxes capped by the search box's faces; "outside the search box: nothing is
-  certified" outside it) beside the paper's distances, det J*, manipulability.
+  certified" outside it) beside the paper's distances, det J* and |det J*| for a square J*;
+  for a redundant arm (a map of rank J* < 6) sigma_min J* and Yoshikawa's manipulability
+  sqrt(det J* J*^T) instead (``smap_core.maps.measure``).
 * ``LatestWorker``: a per-client thread that runs only the most recent request, so a
   dragged slider never piles up work.
 """
@@ -157,6 +159,16 @@ class Readout:
     """The configuration lies outside the map's search box: nothing is certified."""
     bound: str = ""
     """What bounds the clearance: "the map" or a face of the search box (by joint name)."""
+    sigma_min: float = float("nan")
+    """Smallest singular value of J*."""
+    singularity: str = "det"
+    """The robot's singularity notion: ``"det"`` (rows det J*, manipulability) or ``"rank"``
+    (rows sigma_min J*, manipulability sqrt(det J* J*^T); det is nan)."""
+
+    @property
+    def measure(self) -> tuple[str, float]:
+        """(label, value) of the singularity measure: det J*, or sigma_min J* for a redundant arm."""
+        return ("det J*", self.det) if self.singularity == "det" else ("sigma_min J*", self.sigma_min)
 
     def markdown(self, *, indexing: bool = False) -> str:
         """The readout table; ``indexing``: the map's distance index is still being built."""
@@ -171,23 +183,34 @@ class Readout:
             clear = f"`{self.clearance:.4f}` rad ({self.bound})" if self.bound else f"`{self.clearance:.4f}` rad"
         if indexing:
             inside = clear = "indexing..."
+        if self.singularity == "det":
+            measure = f"| det J* | `{self.det:+.4e}` |\n| manipulability | `{self.manipulability:.4e}` |\n"
+        else:  # a redundant arm: no det of its 6x7 J*
+            measure = (f"| sigma_min J* | `{self.sigma_min:.4e}` |\n"
+                       f"| manipulability sqrt(det J* J*^T) | `{self.manipulability:.4e}` |\n")
         return (
             f"| quantity | value |\n| --- | --- |\n"
             f"| certified clearance | {clear} |\n"
             f"| distance (exact) | {d_exact} |\n"
             f"| distance (sphere, eq. 18-19) | {d_sphere} |\n"
-            f"| det J* | `{self.det:+.4e}` |\n"
-            f"| manipulability | `{self.manipulability:.4e}` |\n"
+            f"{measure}"
             f"| configuration | {inside} |\n"
             f"| nearest box | `#{self.nearest}` |\n"
         )
 
 
 def readout(smap: Any, robot: Any, q: np.ndarray) -> Readout:
-    """Certified clearance, distances (exact and sphere), det J*, manipulability, inside-ness and nearest box at ``q``."""
+    """Certified clearance, distances (exact and sphere), det J* (sigma_min J* for a redundant arm),
+    manipulability, inside-ness and nearest box at ``q``."""
     t0 = time.perf_counter()
     q = np.asarray(q, dtype=np.float64)
-    det = float(robot.det_generalized_jacobian(q))
+    notion = getattr(robot, "singularity", "det")
+    sv = np.asarray(robot.singular_values(q), dtype=np.float64)
+    if notion == "det":
+        det = float(robot.det_generalized_jacobian(q))
+        manip = abs(det)
+    else:  # a redundant arm: J* has no det; the product of the singular values is sqrt(det J* J*^T)
+        det, manip = float("nan"), float(np.prod(sv))
     clearance, outside, bound = float("nan"), False, ""
     if smap is not None:
         c = smap.certified_clearance(q)
@@ -202,8 +225,8 @@ def readout(smap: Any, robot: Any, q: np.ndarray) -> Readout:
     else:
         d_exact = d_sphere = float("inf")
         nearest = -1
-    return Readout(d_exact, d_sphere, det, abs(det), d_exact <= 0.0, nearest, time.perf_counter() - t0,
-                   clearance, outside, bound)
+    return Readout(d_exact, d_sphere, det, manip, d_exact <= 0.0, nearest, time.perf_counter() - t0,
+                   clearance, outside, bound, float(sv[-1]), notion)
 
 
 # --------------------------------------------------------------------------- slice state
