@@ -86,9 +86,10 @@ def test_plan_prints_and_writes_the_clearance(tmp_path, capsys) -> None:
     text = capsys.readouterr().out
     assert "c_s [rad]" in text and "certified clearance" in text
     rows = [line.split(",") for line in out.read_text().splitlines()]
-    assert rows[0][-1] == "clearance"
+    assert rows[0][-2:] == ["clearance", "sigma_min"]  # appended columns: older ones keep their places
     last = rows[-1]
-    assert float(last[-1]) >= 0.03 and float(last[-1]) == pytest.approx(float(last[7]), abs=1e-9)  # joint2's face
+    assert float(last[-2]) >= 0.03 and float(last[-2]) == pytest.approx(float(last[7]), abs=1e-9)  # joint2's face
+    assert last[-1] == "nan"  # a synthetic map: no robot
 
 
 # ----------------------------------------------------------------------------- embedded robot spec
