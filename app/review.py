@@ -257,8 +257,8 @@ def _write_pages(smap: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thi
         what = "across det J* = 0" if smap.singularity == "det" else "through the map (rank J* < 6)"
         plan_text = (f"<p><b>Planner</b> (blue): {res.nit} step(s), {e(str(res.status))} ({e(str(res.message))}), "
                      f"min distance {float(np.min(res.distances)):.4f} rad. "
-                     + (f"<b>Baseline</b> (purple, {m} constraint): {base.nit} step(s), "
-                        f"{crossed} step(s) {what}. " if base is not None else "")
+                     + (f"<b>Baseline</b> (purple, {e(m)} constraint): {base.nit} step(s), "
+                        f"{crossed} step(s) {e(what)}. " if base is not None else "")
                      + "The playback shows the robot following the planner, then the baseline.</p>")
     figs = "\n".join(f"<figure><img src='{e(f)}' alt='{e(c)}'><figcaption>{e(c)}</figcaption></figure>" for f, c in figures)
     (folder / "index.html").write_text(f"""<!doctype html>
