@@ -93,3 +93,24 @@ def test_gizmo_drives_the_arm_through_a_6x7_jacobian(page_and_session) -> None:
     wait_for(lambda: "J* (free-floating" in readout_text(page, "Jacobian in use"), 30, what="J* in the page")
     assert readout_text(page, "det of J used") == "-"
     assert not s.worker_errors
+
+
+def test_map_list_with_a_seven_joint_map(page_and_session, tmp_path) -> None:
+    page, s = page_and_session
+    page.get_by_role("tab", name="Map").click()
+    entry = s.entry
+    s.map_file.list.dropdown.value = "shipped: spatial6.h5"  # for spatial6: refused, the map stays
+    page.get_by_role("button", name="Open selected").click()
+    s.worker.idle(30)
+    assert s.entry is entry and not s.worker_errors
+    half = entry.smap.subset(entry.smap.lower[:, 0] < 0.4)  # another 7-joint map of rank J* < 6, saved
+    half.save(tmp_path / "half.h5")
+    s.map_file.list.saved.append(tmp_path / "half.h5")
+    s.map_file.list.refresh()
+    s.map_file.list.dropdown.value = f"saved: {tmp_path / 'half.h5'}"
+    page.get_by_role("button", name="Open selected").click()
+    wait_for(lambda: s.entry.path is not None and s.entry.path.name == "half.h5", 30, what="half.h5 opened")
+    s.worker.idle(30)
+    assert len(s.entry.smap) == len(half) and s.entry.smap.singularity == "rank"
+    wait_for(lambda: "rank J* < 6" in page.locator("body").inner_text(), 30, what="the map's description")
+    assert s.last_readout.singularity == "rank" and len(s.joint_sliders) == 7
