@@ -145,7 +145,7 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
     a0.plot([q0[x]], [q0[y]], "k*", ms=10, label="q0")
     a0.legend(fontsize=8)
     a0.set_title(f"slice through q0, +-{half_thickness:g} rad", fontsize=9)
-    values = (lambda r: r.dets) if notion == "det" else (lambda r: _sigma_mins(r))
+    values = (lambda r: r.dets) if notion == "det" else _sigma_mins
     a1.plot(values(result), "o-", label="S-Map planner")
     if baseline is not None:
         a1.plot(values(baseline), "s--", label="manipulability constraint")
