@@ -204,6 +204,7 @@ class SMap:
         lines = [
             f"map         {len(self)} boxes: {counts[0]} undecided, {counts[1]} heuristic, {counts[2]} proven singular",
             f"robot       {self.robot} (digest {self.robot_digest[:16] or '-'})",
+            f"singularity {SINGULARITY[self.singularity]} ({self.singularity!r})",
             f"criterion   {self.criterion}, epsilon {self.epsilon:g} rad, 2^{self.initial_splits} initial boxes",
             f"encloses    {SINGULARITY[self.singularity]}" + (" (no proof of rank loss: no status 2)" if self.singularity == "rank" else ""),
             f"created     {self.created}, smap {self.software_version}",
