@@ -125,4 +125,4 @@ def test_det_criteria_are_refused_on_a_redundant_arm(criterion):
 
 def test_rank_default_and_square_defaults():
     assert build_problem("spatial7-small")[0].criterion == "pr2"
-    assert build_problem("spatial6-small")[0].criterion == "pa2"
+    assert build_problem("spatial6-small")[0].criterion == "pc2"
