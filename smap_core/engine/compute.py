@@ -160,6 +160,28 @@ class Progress:
 
 
 @dataclass(frozen=True)
+class StoredBoxes:
+    """Boxes a run has stored, as ``compute_map``'s ``on_boxes`` receives them when a result arrives.
+
+    A work unit's stored leaves are final as a region (the search never revisits them) but
+    not yet in their map form: sibling leaves still merge into their parent, and statuses
+    are those before the proofs of singularity (0 or 1).  When the task ends, its boxes as
+    the map stores them (merged, proven) come with ``final`` set: they replace the task's
+    earlier leaves, so the final batches of all tasks, in task order, are the map's boxes.
+    """
+
+    task: int
+    lower: np.ndarray
+    """Shape: (B, n), in the map's frame (an unsearched last joint spans its range)."""
+    upper: np.ndarray
+    """Shape: (B, n)."""
+    status: np.ndarray
+    """Shape: (B,) uint8, the map's statuses (final batches) or the leaves' (0 or 1)."""
+    final: bool
+    """True: the task's boxes in the map, replacing its earlier leaves; False: one unit's leaves."""
+
+
+@dataclass(frozen=True)
 class PruneOptions:
     """Heuristic pruning (paper III-D): the cloud's parameters and the volume threshold."""
 
@@ -334,6 +356,7 @@ def compute_map(
     unit_budget: int | None = None,
     max_boxes: float | None = None,
     progress_interval: float = PROGRESS_INTERVAL_S,
+    on_boxes: Callable[[StoredBoxes], None] | None = None,
 ):
     """Compute a certified S-Map. Returns an ``SMap`` (not yet saved; ``SMap.save``).
 
@@ -352,7 +375,9 @@ def compute_map(
     units; the map does not depend on it); ``max_boxes`` (refuse, before anything is
     written, a run whose estimated boxes evaluated pass it: the CLI passes
     ``schedule.MAX_BOXES`` unless ``--force``); ``progress`` is called at least every
-    ``progress_interval`` seconds.
+    ``progress_interval`` seconds; ``on_boxes`` (in this process, as each work unit's and
+    each task's result arrives) receives the boxes stored so far as ``StoredBoxes`` (the
+    tasks and units of a resumed run's checkpoint are not sent again).
     """
     problem, frame = build_problem(
         scenario, robot=robot, lower=lower, upper=upper, epsilon=epsilon, initial_splits=initial_splits,
@@ -432,10 +457,20 @@ def compute_map(
             state["regular"] += sum(u.regular_volume for u in units)
     prior_eval = state["evaluated"]
 
+    def send_boxes(res: TaskResult | Any, final: bool) -> None:
+        if on_boxes is None or not len(res.status):
+            return
+        lo, hi = res.lower, res.upper
+        if not frame["search_last"]:  # as assemble_segments stores them: the held last joint spans its range
+            lo, hi = lo.copy(), hi.copy()
+            lo[:, -1], hi[:, -1] = frame["search_lower"][-1], frame["search_upper"][-1]
+        on_boxes(StoredBoxes(int(res.task), lo, hi, np.asarray(res.status, dtype=np.uint8), final))
+
     def on_task(res: TaskResult) -> None:
         sink(res)
         state["tasks"] += 1
         state["stored"] += len(res.status)
+        send_boxes(res, True)
 
     def tick() -> None:
         if ck is not None:
@@ -453,7 +488,11 @@ def compute_map(
             remaining_seconds=left / rate if rate > 0 else None,
         ))
 
-    on_unit = ck.add_unit if ck is not None else (lambda res: None)
+    store_unit = ck.add_unit if ck is not None else (lambda res: None)
+
+    def on_unit(res: Any) -> None:
+        store_unit(res)
+        send_boxes(res, False)
     ok = False
     try:
         drive(frontier, backend, on_unit=on_unit, on_task=on_task, tick=tick, interval=progress_interval)

@@ -6,8 +6,10 @@ the map holds for all values) it spans the map's range, so those stay unsearched
 fine map is computed by ``compute_map`` with the map's robot and criterion and the given
 epsilon, then merged by ``smap_core.maps.merge.merge_refinement`` (inside the sub-box the
 fine boxes replace the coarse ones; coarse boxes crossing its faces are clipped to their
-outside part).  The two steps are also public (``refine_request``, ``merge_refinement``)
-so that the explorer runs the computation in its background process and merges the result.
+outside part; the pieces of proven singular boxes are proven again by the engine's
+``probes.proven_singular``, ``prove_pieces``).  The two steps are also public
+(``refine_request``, ``finish_refinement``) so that the explorer runs the computation in its
+background process, streams its boxes (``compute_map``'s ``on_boxes``) and merges the result.
 """
 
 from __future__ import annotations
@@ -111,8 +113,38 @@ def refine_request(smap: Any, around: Any, half_width: float, epsilon: float, *,
     return RefineRequest(lower=lo, upper=hi, around=q, half_width=w, epsilon=eps, compute_kwargs=kwargs)
 
 
+def prove_pieces(smap: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """True where a box ``[lower, upper]`` (P, n) of ``smap`` provably contains a singular configuration.
+
+    The search's proof (``probes.proven_singular``: opposite signs of ``det J*`` at two
+    points of the box, each proven by interval arithmetic), on the box with the coordinates
+    the map does not search held at the middle of their range, as the search holds them.
+    Shape: (P,) bool.
+    """
+    import warnings
+
+    from smap_core.engine import probes
+    from smap_core.robot.robot import load_robot
+
+    lower = np.array(lower, dtype=np.float64, ndmin=2)
+    upper = np.array(upper, dtype=np.float64, ndmin=2)
+    if not len(lower):
+        return np.zeros(0, dtype=bool)
+    robot = load_robot(smap.robot)
+    held = ~np.asarray(smap.searched)
+    mid = 0.5 * (np.asarray(smap.search_lower) + np.asarray(smap.search_upper))
+    lower[:, held] = upper[:, held] = mid[held]
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return probes.proven_singular(robot.model, lower, upper, robot.det_generalized_jacobian)
+
+
 def finish_refinement(smap: Any, request: RefineRequest, fine: Any) -> Any:
-    """Merge ``fine`` (the map ``request.compute_kwargs`` computed) into ``smap``; a new SMap."""
+    """Merge ``fine`` (the map ``request.compute_kwargs`` computed) into ``smap``; a new SMap.
+
+    The clipped pieces of ``smap``'s proven singular boxes keep status 2 where
+    ``prove_pieces`` proves them.
+    """
     from smap_core.maps.merge import merge_refinement
 
     if not np.allclose(fine.search_lower[smap.searched], request.lower[smap.searched]) or \
@@ -120,7 +152,8 @@ def finish_refinement(smap: Any, request: RefineRequest, fine: Any) -> Any:
         raise SmapError("the refinement's search box is not the requested sub-box")
     return merge_refinement(smap, fine, request.lower, request.upper,
                             record={"around": [float(x) for x in request.around],
-                                    "half_width": request.half_width})
+                                    "half_width": request.half_width},
+                            prove=lambda lo, hi: prove_pieces(smap, lo, hi))
 
 
 def refine_map(smap: Any, *, around: Any, half_width: float, epsilon: float, initial_splits: int | None = None,
@@ -130,8 +163,9 @@ def refine_map(smap: Any, *, around: Any, half_width: float, epsilon: float, ini
     ``half_width`` W (rad): the sub-box is ``[q - W, q + W]`` on the searched coordinates,
     intersected with the search box; ``epsilon`` (rad, at most the map's): the fine map's
     stop width.  ``initial_splits`` (default ``default_splits``), ``criterion`` (default the
-    map's) and the other keywords (``workers``, ``progress``, ``prune``, ...) go to
-    ``compute_map``.  Every singular configuration enclosed by ``smap`` stays enclosed by
+    map's) and the other keywords (``workers``, ``progress``, ``on_boxes``, ``prune``, ...)
+    go to ``compute_map`` (``on_boxes`` sees the fine map's boxes as they are found, before
+    the merge).  Every singular configuration enclosed by ``smap`` stays enclosed by
     the result (``smap_core.maps.merge``); its ``stats["refinements"]`` records this run.
     """
     from smap_core.engine.compute import compute_map

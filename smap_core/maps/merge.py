@@ -9,7 +9,9 @@ outside ``S`` are kept as they are.
 
 Statuses of clipped pieces: a *proven singular* box (2) is proven to contain a singular
 configuration, which may lie in the part now cut away, so its pieces drop to undecided (0)
-unless the fine search re-proves them (it does not search outside ``S``).  A *heuristic*
+unless they are proven again: ``merge_refinement``'s ``prove`` (the engine passes its proof
+of singularity, ``smap_core.engine.refine.finish_refinement``) restores status 2 on each
+piece it proves.  A *heuristic*
 box (1) stays heuristic (no certificate was tried on it; cutting it makes no claim), an
 undecided one (0) stays undecided.  Provenance of each refinement is kept in the map's
 stats as the JSON list ``stats["refinements"]`` (docs/map-format.md).
@@ -18,6 +20,7 @@ stats as the JSON list ``stats["refinements"]`` (docs/map-format.md).
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -91,7 +94,8 @@ def refinements(smap: Any) -> list[dict]:
 
 
 def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: np.ndarray, *,
-                     record: dict | None = None) -> Any:
+                     record: dict | None = None,
+                     prove: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Any:
     """``coarse`` with the boxes of ``fine`` (a map of the sub-box) in place of its own there.
 
     ``sub_lower, sub_upper`` (n,): the sub-box ``fine`` was computed over (inside
@@ -100,6 +104,10 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
     ``SMap`` with ``coarse``'s provenance plus one entry in ``stats["refinements"]``: the
     sub-box, the fine map's epsilon, criterion, initial splits, seconds, box count, creation
     time, and ``record``'s extra keys.
+
+    ``prove(lower, upper)`` (P, n) -> (P,) bool, if given, is called once on the clipped
+    pieces of the proven boxes: where it is True (the piece provably contains a singular
+    configuration) the piece keeps status 2, elsewhere it drops to 0.
     """
     from smap_core.maps.smap import SMap
 
@@ -121,7 +129,15 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
         raise SmapError("the sub-box must span the map's range on the coordinates the map does not search")
     lo, hi, src, clipped = box_minus_box(coarse.lower, coarse.upper, sub_lower, sub_upper, axes=sub)
     status = coarse.status[src].copy()
-    status[clipped & (status == PROVEN)] = UNDECIDED  # a piece of a proven box may miss the proven point
+    dropped = np.flatnonzero(clipped & (status == PROVEN))
+    status[dropped] = UNDECIDED  # a piece of a proven box may miss the proven point
+    reproven = 0
+    if prove is not None and dropped.size:
+        ok = np.asarray(prove(lo[dropped], hi[dropped]), dtype=bool).reshape(-1)
+        if ok.shape != dropped.shape:
+            raise SmapError(f"prove must return one flag per piece ({dropped.size}), got {ok.shape}")
+        status[dropped[ok]] = PROVEN
+        reproven = int(ok.sum())
     entry = {
         "lower": [float(x) for x in sub_lower],
         "upper": [float(x) for x in sub_upper],
@@ -132,6 +148,8 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
         "boxes": len(fine),
         "coarse_boxes_removed": int(len(coarse) - np.count_nonzero(~clipped)),
         "pieces": int(np.count_nonzero(clipped)),
+        "pieces_of_proven": int(dropped.size),
+        "pieces_reproven": reproven,
         "created": str(fine.created),
         "software_version": str(fine.software_version),
     }

@@ -19,10 +19,119 @@ W, E = 0.03, 0.015
 
 
 @pytest.fixture(scope="module")
-def refined(small_spatial_map):
+def streamed():
+    """The ``on_boxes`` batches of the ``refined`` fixture's run."""
+    return []
+
+
+@pytest.fixture(scope="module")
+def refined(small_spatial_map, streamed):
     smap = small_spatial_map
     around = smap.centre[len(smap) // 2].copy()
-    return smap, around, refine_map(smap, around=around, half_width=W, epsilon=E, workers=1)
+    return smap, around, refine_map(smap, around=around, half_width=W, epsilon=E, workers=1, on_boxes=streamed.append)
+
+
+def _rows(lower, upper, status):
+    """The boxes as a set of rows (lower, upper, status), sorted: maps keep their own order."""
+    rows = np.concatenate([lower, upper, np.asarray(status, dtype=np.float64)[:, None]], axis=1)
+    return rows[np.lexsort(rows.T[::-1])]
+
+
+def _inside_boxes(lo, hi, blo, bhi, tol=0.0):
+    """(P,) bool: box p lies inside one of the boxes ``blo, bhi``."""
+    return np.any(np.all((blo[None] <= lo[:, None] + tol) & (hi[:, None] <= bhi[None] + tol), axis=-1), axis=1)
+
+
+def test_on_boxes_streams_the_fine_map_box_for_box(small_spatial_map):
+    """The streamed batches, taken together, are the fine map's boxes (before the merge)."""
+    from smap_core.engine.compute import compute_map
+
+    smap = small_spatial_map
+    request = refine_request(smap, smap.centre[len(smap) // 3], W, E, workers=1)
+    got = []
+    # a small unit budget: many units per task, so leaves stream long before their task ends
+    fine = compute_map(**{**request.compute_kwargs, "task_size": 8, "unit_budget": 64}, on_boxes=got.append)
+    finals = [b for b in got if b.final]
+    units = [b for b in got if not b.final]
+    assert len(units) > len({b.task for b in finals}), "no task streamed leaves before it ended: nothing to test"
+    cat = lambda bs, k: np.concatenate([getattr(b, k) for b in bs])
+    assert len(finals) == len({b.task for b in finals})  # one final batch per task
+    np.testing.assert_array_equal(_rows(cat(finals, "lower"), cat(finals, "upper"), cat(finals, "status")),
+                                  _rows(fine.lower, fine.upper, fine.status))
+    order = {id(b): i for i, b in enumerate(got)}
+    for f in finals:
+        mine = [b for b in units if b.task == f.task]
+        assert all(order[id(b)] < order[id(f)] for b in mine)  # a task's leaves come before its final boxes
+        lo, hi = cat(mine, "lower"), cat(mine, "upper")
+        # the leaves are the final boxes' region: each inside one of them, the volumes adding up
+        assert _inside_boxes(lo, hi, f.lower, f.upper).all()
+        vol = lambda a, b: float(np.prod((b - a)[:, smap.searched], axis=1).sum())
+        assert vol(lo, hi) == pytest.approx(vol(f.lower, f.upper), rel=1e-12)
+        assert set(np.unique(cat(mine, "status"))) <= {0, 1}  # the proofs come with the final boxes
+    assert np.all(cat(got, "lower")[:, -1] == fine.search_lower[-1])  # the unsearched last joint spans its range
+
+
+def test_refine_map_streams_the_boxes_it_merges(refined, streamed):
+    _, _, merged = refined
+    finals = [b for b in streamed if b.final]
+    assert finals
+    lo = np.concatenate([b.lower for b in finals])
+    hi = np.concatenate([b.upper for b in finals])
+    st = np.concatenate([b.status for b in finals])
+    (rec,) = refinements(merged)
+    assert len(lo) == rec["boxes"]
+    # every streamed box is a box of the merged map, with its status
+    mine = _rows(lo, hi, st)
+    assert (_rows(merged.lower, merged.upper, merged.status)[:, None] == mine[None]).all(axis=-1).any(axis=0).all()
+
+
+def test_clipped_pieces_of_proven_boxes_are_proven_again(refined):
+    """A piece cut from a proven box keeps status 2 only where it holds a sign change of det J*."""
+    smap, around, merged = refined
+    lo, hi = _sub_box(smap, around)
+    s = smap.searched
+    (rec,) = refinements(merged)
+    # the pieces: boxes of the merged map that are neither coarse boxes nor inside the sub-box
+    coarse = _rows(smap.lower, smap.upper, smap.status)[:, :-1]
+    rows = _rows(merged.lower, merged.upper, merged.status)
+    is_coarse = (rows[:, None, :-1] == coarse[None]).all(axis=-1).any(axis=1)
+    n = smap.n
+    in_sub = np.all((rows[:, :n][:, s] >= lo[s] - 1e-12) & (rows[:, n:2 * n][:, s] <= hi[s] + 1e-12), axis=1)
+    pieces = rows[~is_coarse & ~in_sub]
+    assert len(pieces) == rec["pieces"] > 0 and rec["pieces_of_proven"] == rec["pieces"]  # the coarse map is all proven
+    proven = pieces[pieces[:, -1] == 2]
+    assert len(proven) == rec["pieces_reproven"] > 0
+    # independently (pinocchio): both signs of det J* within each piece said proven
+    ref = PinocchioRobot("spatial6")
+    rng = np.random.default_rng(3)
+    for row in proven[:: max(1, len(proven) // 25)]:
+        plo, phi = row[:n].copy(), row[n:2 * n].copy()
+        plo[~s] = phi[~s] = 0.0
+        centre = 0.5 * (plo + phi)
+        pts = [centre] + [np.where(np.arange(n) == i, v, centre) for i in np.flatnonzero(s) for v in (plo[i], phi[i])]
+        pts += list(rng.uniform(plo, phi, (64, n)))
+        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
+        assert dets.max() > 0 > dets.min(), f"a piece said proven singular shows one sign of det J*: {row}"
+
+
+def test_prove_pieces_refuses_a_box_without_a_sign_change(small_spatial_map):
+    from smap_core.engine.refine import prove_pieces
+
+    smap = small_spatial_map
+    ref = PinocchioRobot("spatial6")
+    s = smap.searched
+    rng = np.random.default_rng(0)
+    for _ in range(50):  # a tiny box where pinocchio's det J* keeps one sign at every sample
+        c = rng.uniform(smap.search_lower, smap.search_upper)
+        box_lo, box_hi = np.where(s, c - 1e-4, smap.search_lower), np.where(s, c + 1e-4, smap.search_upper)
+        pts = rng.uniform(np.where(s, box_lo, 0.0), np.where(s, box_hi, 0.0), (32, smap.n))
+        dets = np.array([ref.det_generalized_jacobian(q) for q in np.vstack([c * s, pts])])
+        if dets.min() > 0 or dets.max() < 0:
+            break
+    else:
+        pytest.fail("no box of one sign found")
+    both = prove_pieces(smap, np.stack([box_lo, smap.lower[0]]), np.stack([box_hi, smap.upper[0]]))
+    assert both.tolist() == [False, True]  # smap's first box is proven singular: its own proof succeeds
 
 
 def _sub_box(smap, around):
