@@ -3,8 +3,10 @@
 The explorer's web server never runs the engine itself: ``ComputeJob`` starts one
 ``spawn``-context process (a fresh interpreter, safe from a threaded server) that calls
 ``smap_core.engine.compute.compute_map`` -- which may start its own worker pool -- and sends its
-``Progress`` records back through a queue.  The finished map is saved by the child to a
-temporary file, which the parent loads.  ``cancel`` sends SIGTERM: the child turns it into
+``Progress`` records back through a queue; a job asked for its boxes (``on_boxes``) also
+sends the boxes the engine stores as they are found (``compute_map``'s ``on_boxes``),
+batched at most every ``stream_interval`` seconds, so the explorer can draw them while the
+job runs.  The finished map is saved by the child to a temporary file, which the parent loads.  ``cancel`` sends SIGTERM: the child turns it into
 ``SystemExit``, so ``compute_map`` terminates its pool on the way out; a child that does
 not exit within a second is killed. If the explorer's process dies without a word
 (``SIGKILL``), the child and its pool see it and exit (``smap_core.engine.lifetime``).
@@ -24,6 +26,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 
 @dataclass(frozen=True)
@@ -46,7 +50,94 @@ class JobProgress:
                 f"{self.elapsed:.0f} s elapsed, ETA {eta}")
 
 
-def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None = None, pdeathsig: bool = False) -> None:
+STREAM_INTERVAL_S = 0.5
+"""Least seconds between two batches of streamed boxes (the view redraws once per batch)."""
+
+
+@dataclass(frozen=True)
+class BoxBatch:
+    """Boxes a job stored since its last batch (``compute_map``'s ``StoredBoxes``, concatenated).
+
+    Rows of a task's final boxes (``final``) replace the rows of that task's leaves sent
+    before (``StreamedBoxes.add``); leaves of a task whose final boxes are in the same batch
+    are left out.
+    """
+
+    lower: np.ndarray
+    """Shape: (B, n)."""
+    upper: np.ndarray
+    """Shape: (B, n)."""
+    status: np.ndarray
+    """Shape: (B,) uint8."""
+    task: np.ndarray
+    """Shape: (B,) int64, the task each row belongs to."""
+    final: np.ndarray
+    """Shape: (B,) bool, True for a task's boxes as the map stores them."""
+
+    @classmethod
+    def of(cls, parts: list[Any], n: int) -> BoxBatch:
+        """One batch from ``StoredBoxes`` records, in arrival order."""
+        finished = {p.task for p in parts if p.final}
+        parts = [p for p in parts if p.final or p.task not in finished]
+        if not parts:
+            return cls(np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8), np.zeros(0, np.int64), np.zeros(0, bool))
+        rows = [len(p.status) for p in parts]
+        return cls(np.concatenate([p.lower for p in parts]), np.concatenate([p.upper for p in parts]),
+                   np.concatenate([p.status for p in parts]).astype(np.uint8),
+                   np.repeat([p.task for p in parts], rows).astype(np.int64),
+                   np.repeat([bool(p.final) for p in parts], rows))
+
+    def __len__(self) -> int:
+        return int(self.status.shape[0])
+
+
+class StreamedBoxes:
+    """The boxes a job has streamed so far: each task's leaves until its final boxes replace them."""
+
+    def __init__(self, n: int):
+        self.n = int(n)
+        self.arrays = BoxBatch.of([], self.n)
+        """All rows so far (one ``BoxBatch``, replaced as a whole: safe to read from another thread)."""
+        self.batches = 0
+
+    def add(self, batch: BoxBatch) -> None:
+        a = self.arrays
+        done = np.unique(batch.task[batch.final])
+        keep = ~(np.isin(a.task, done) & ~a.final)
+        self.arrays = BoxBatch(np.concatenate([a.lower[keep], batch.lower]), np.concatenate([a.upper[keep], batch.upper]),
+                               np.concatenate([a.status[keep], batch.status]), np.concatenate([a.task[keep], batch.task]),
+                               np.concatenate([a.final[keep], batch.final]))
+        self.batches += 1
+
+    def __len__(self) -> int:
+        return len(self.arrays)
+
+
+class _BoxSender:
+    """Child side: ``StoredBoxes`` records buffered and put on the queue at most every ``interval`` seconds."""
+
+    def __init__(self, q: Any, interval: float):
+        self.q, self.interval = q, float(interval)
+        self.parts: list[Any] = []
+        self.last = -np.inf
+
+    def __call__(self, boxes: Any) -> None:
+        self.parts.append(boxes)
+        if time.monotonic() - self.last >= self.interval:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.parts:
+            return
+        b = BoxBatch.of(self.parts, self.parts[0].lower.shape[1])
+        self.parts = []
+        self.last = time.monotonic()
+        if len(b):
+            self.q.put(("boxes", (b.lower, b.upper, b.status, b.task, b.final)))
+
+
+def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None = None, pdeathsig: bool = False,
+           stream_interval: float | None = None) -> None:
     """The computation, in the child process; it exits when the explorer's process dies."""
     if parent_pid is not None:
         from smap_core.engine.lifetime import bind_to_parent
@@ -65,7 +156,10 @@ def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None
             q.put(("progress", (p.tasks_done, p.tasks_total, p.boxes_evaluated, p.boxes_stored,
                                 p.certified_fraction, p.elapsed)))
 
-        smap = compute_map(progress=progress, **kwargs)
+        sender = _BoxSender(q, stream_interval) if stream_interval is not None else None
+        smap = compute_map(progress=progress, on_boxes=sender, **kwargs)
+        if sender is not None:
+            sender.flush()  # every box reaches the parent before "done"
         smap.save(out_path)
         q.put(("done", out_path))
     except SystemExit:
@@ -90,14 +184,16 @@ def _cancel_all() -> None:
 class ComputeJob:
     """One background computation. Callbacks run on the job's watcher thread.
 
-    ``on_progress(JobProgress)``, ``on_done(path)`` (the saved map, a temporary file the
-    caller owns), ``on_error(message)``, ``on_cancel()``: exactly one of the last three is
-    called once.
+    ``on_progress(JobProgress)``, ``on_boxes(BoxBatch)`` (optional: the boxes found since
+    the last batch, at most every ``stream_interval`` seconds, all of them before
+    ``on_done``), ``on_done(path)`` (the saved map, a temporary file the caller owns),
+    ``on_error(message)``, ``on_cancel()``: exactly one of the last three is called once.
     """
 
     def __init__(self, kwargs: dict[str, Any], *, on_progress: Callable[[JobProgress], None],
                  on_done: Callable[[Path], None], on_error: Callable[[str], None],
-                 on_cancel: Callable[[], None] | None = None, folder: str | None = None):
+                 on_cancel: Callable[[], None] | None = None, folder: str | None = None,
+                 on_boxes: Callable[[BoxBatch], None] | None = None, stream_interval: float = STREAM_INTERVAL_S):
         ctx = mp.get_context("spawn")
         fd, out = tempfile.mkstemp(prefix="smap-explorer-", suffix=".h5", dir=folder)
         os.close(fd)
@@ -108,9 +204,12 @@ class ComputeJob:
         # the kernel's parent-death signal follows the starting *thread*: armed only when that
         # is the main thread (a UI callback thread may end before the job does)
         pdeathsig = threading.current_thread() is threading.main_thread()
-        self._proc = ctx.Process(target=_child, args=(kwargs, out, self._queue, os.getpid(), pdeathsig), daemon=False, name="smap-compute")
+        interval = None if on_boxes is None else float(stream_interval)
+        self._proc = ctx.Process(target=_child, args=(kwargs, out, self._queue, os.getpid(), pdeathsig, interval),
+                                 daemon=False, name="smap-compute")
         self._cancelled = threading.Event()
         self._on = (on_progress, on_done, on_error, on_cancel)
+        self._on_boxes = on_boxes
         self._proc.start()
         with _LIVE_LOCK:
             _LIVE.add(self)
@@ -152,9 +251,14 @@ class ComputeJob:
                 frac = done / total if total else 0.0
                 eta = elapsed * (total - done) / done if done else float("nan")
                 _safe(on_progress, JobProgress(frac, evaluated, stored, certified, elapsed, eta))
+            elif kind == "boxes":
+                _safe(self._on_boxes, BoxBatch(*payload))
             else:
                 outcome = (kind, payload)
         self._proc.join(timeout=2.0)
+        if self._proc.is_alive():  # stuck on its way out (cancel() may still be waiting): not running means gone
+            self._proc.kill()
+            self._proc.join(timeout=5.0)
         with _LIVE_LOCK:
             _LIVE.discard(self)
         kind, payload = outcome

@@ -9,6 +9,8 @@ Scene tree (per client), all under ``/map`` placed beside the robot::
     /map/marker         the current configuration
     /map/nearest        the nearest box (wireframe)
     /map/plan/steps     planner iterates (polyline + points); /map/plan/baseline likewise
+    /map/stream         a running refinement's boxes found so far (``set_stream``), in their
+                        own colours; /map/stream/outline its sub-box, which /map/slice leaves out
 
 Each axis's search range is scaled onto ``VIEW_SIZE`` metres (a plot, not joint space to
 scale).  Box colours are opaque (transparency would re-sort every instance each frame).
@@ -17,6 +19,7 @@ scale).  Box colours are opaque (transparency would re-sort every instance each 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,6 +35,31 @@ MAX_CUBES = 5000
 
 MAX_POINTS = 400_000
 """Above this many boxes the points are thinned (every k-th drawn), and the view says so."""
+
+STREAM_COLORS = np.array([
+    [90, 205, 215],   # 0 undecided (a unit's leaves are not proven yet): light teal
+    [40, 165, 195],   # 1 heuristic
+    [20, 105, 170],   # 2 proven singular: deep teal
+], dtype=np.uint8)
+"""RGB per status of the boxes a running refinement has found (``/map/stream``)."""
+
+STREAM_OUTLINE_COLOR = (20, 130, 160)
+
+
+@dataclass
+class Stream:
+    """A running refinement's boxes and its sub-box (the cut that the map's slice leaves out)."""
+
+    lower: np.ndarray
+    """(B, n) boxes found so far."""
+    upper: np.ndarray
+    status: np.ndarray
+    """(B,) uint8."""
+    cut_lower: np.ndarray
+    """(n,) the sub-box being recomputed."""
+    cut_upper: np.ndarray
+    cut_axes: np.ndarray
+    """(n,) bool: the coordinates the cut applies on (the map's searched ones)."""
 
 
 class MapView:
@@ -53,6 +81,12 @@ class MapView:
         self.geometry: SliceGeometry | None = None
         self.last_seconds = 0.0
         self.max_cubes = MAX_CUBES
+        self.stream: Stream | None = None
+        self.stream_geometry: SliceGeometry | None = None
+        """The drawn part of ``stream`` (the boxes meeting the slice)."""
+        self._stream_nodes: list[Any] = []
+        self._slab: tuple[np.ndarray, np.ndarray, float] | None = None
+        """The last slice drawn: coordinates, values, half-thickness."""
 
     # ------------------------------------------------------------------ axes
     def set_frame(self, frame: ViewFrame, names: tuple[str, str, str]) -> None:
@@ -96,11 +130,77 @@ class MapView:
         assert self.frame is not None
         t0 = time.perf_counter()
         rows = index.query(coords, values, half_thickness)
-        geo = slice_geometry(index.lower, index.upper, status, rows, self.frame, merge=len(coords) > 0)
+        if self.stream is None:
+            geo = slice_geometry(index.lower, index.upper, status, rows, self.frame, merge=len(coords) > 0)
+        else:  # a refinement is running: the map's boxes outside its sub-box only (as the merge will clip them)
+            geo = self._outside_cut(index, status, rows, coords, values, half_thickness)
         self.draw(geo)
         self.geometry = geo
+        self._slab = (np.asarray(coords), np.asarray(values, dtype=np.float64), float(half_thickness))
+        if self.stream is not None:
+            self._draw_stream()
         self.last_seconds = time.perf_counter() - t0
         return geo
+
+    def _outside_cut(self, index: SliceIndex, status: np.ndarray, rows: np.ndarray, coords: np.ndarray,
+                     values: np.ndarray, h: float) -> SliceGeometry:
+        from smap_core.maps.merge import box_minus_box
+
+        st = self.stream
+        plo, phi, src, _ = box_minus_box(index.lower[rows], index.upper[rows], st.cut_lower, st.cut_upper, axes=st.cut_axes)
+        meet = _meets(plo, phi, coords, values, h)
+        geo = slice_geometry(plo, phi, status[rows][src], np.flatnonzero(meet), self.frame, merge=True)
+        return SliceGeometry(geo.centres, geo.sizes, geo.colors, geo.status, rows[src][geo.rows], geo.total)
+
+    # ------------------------------------------------------------------ a running refinement
+    def set_stream(self, stream: Stream | None) -> SliceGeometry | None:
+        """Show a running refinement's boxes (redrawn with each slice), or remove them (None).
+
+        The map's own slice leaves the sub-box out from its next drawing on: the caller
+        redraws it when the cut appears or goes.
+        """
+        self.stream = stream
+        if stream is None:
+            self.stream_geometry = None
+            self._remove_stream_nodes()
+            return None
+        self._draw_stream()
+        return self.stream_geometry
+
+    def _remove_stream_nodes(self) -> None:
+        for node in self._stream_nodes:
+            try:
+                node.remove()
+            except Exception:
+                pass
+        self._stream_nodes = []
+
+    def _draw_stream(self) -> None:
+        st = self.stream
+        if st is None or self.frame is None:
+            return
+        coords, values, h = self._slab if self._slab is not None else (np.zeros(0, np.int64), np.zeros(0), 0.0)
+        rows = np.flatnonzero(_meets(st.lower, st.upper, coords, values, h))
+        geo = slice_geometry(st.lower, st.upper, st.status, rows, self.frame, merge=True)
+        geo = SliceGeometry(geo.centres, geo.sizes, STREAM_COLORS[np.minimum(geo.status, 2)], geo.status, geo.rows, geo.total)
+        self._remove_stream_nodes()
+        vlo, vhi = self.frame.point(st.cut_lower), self.frame.point(st.cut_upper)
+        self._stream_nodes.append(self.scene.add_line_segments(
+            "/map/stream/outline", box_edges(0.5 * (vlo + vhi), np.maximum(vhi - vlo, 1e-3)),
+            colors=STREAM_OUTLINE_COLOR, thickness=2.0, thickness_units="screen"))
+        k = len(geo)
+        if 0 < k <= self.max_cubes:
+            wxyz = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (k, 4))
+            self._stream_nodes.append(self.scene.add_batched_meshes_simple(
+                "/map/stream/boxes", UNIT_CUBE_VERTICES, UNIT_CUBE_FACES, batched_wxyzs=wxyz,
+                batched_positions=geo.centres, batched_scales=geo.sizes, batched_colors=geo.colors, lod="off",
+                flat_shading=True, cast_shadow=False, receive_shadow=False))
+        elif k:
+            size = float(np.median(geo.sizes.min(axis=1)))
+            self._stream_nodes.append(self.scene.add_point_cloud(
+                "/map/stream/points", geo.centres, geo.colors, point_size=max(size, 0.004), point_shape="square",
+                precision="float32"))
+        self.stream_geometry = geo
 
     def draw(self, geo: SliceGeometry) -> None:
         k = len(geo)
@@ -184,3 +284,12 @@ class MapView:
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             nodes.append(self.scene.add_line_segments(f"/map/plan/{name}/line", segs, colors=color, thickness=3.0, thickness_units="screen"))
         self._plan_nodes[name] = nodes
+
+
+def _meets(lower: np.ndarray, upper: np.ndarray, coords: np.ndarray, values: np.ndarray, h: float) -> np.ndarray:
+    """(M,) bool: the boxes meeting the slab on ``coords`` at ``values`` +- ``h`` (as ``SliceIndex.query``)."""
+    coords = np.asarray(coords, dtype=np.int64).reshape(-1)
+    if coords.size == 0:
+        return np.ones(len(lower), dtype=bool)
+    values = np.asarray(values, dtype=np.float64).reshape(-1)
+    return np.all((lower[:, coords] <= values + h) & (upper[:, coords] >= values - h), axis=1)

@@ -4,8 +4,9 @@
   current sliders, and the manipulability baseline (``plan_manipulability``, Fig. 4) with
   the same cost; both drawn as polylines in the map view, played back on the robot, and
   plotted (uPlot) as distance and det J* against the iteration.
-* ``ComputePanel``: a map computation in a background process (``app.compute_job``), with
-  progress, ETA and cancel; the finished map replaces the session's map.
+* ``ComputePanel``: a map computation in a background process (``app.compute_job``, the
+  job handling of ``app.job_panel.JobPanel``), with progress, ETA and cancel; the finished
+  map replaces the session's map.
 * ``MapFilePanel``: the list of maps (shipped, computed in this session, saved), open and
   save map files, and the Screenshot button (``app.map_list``).
 """
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from app.compute_job import ComputeJob, JobProgress
+from app.job_panel import JobPanel
 from app.maps import MapEntry
 from app.state import format_vector, parse_vector
 
@@ -186,14 +187,13 @@ class PlannerPanel:
         self._play_stop.set()
 
 
-class ComputePanel:
+class ComputePanel(JobPanel):
     """Region, epsilon, criterion, workers; Start/Cancel a background computation."""
 
     def __init__(self, session: Any):
-        self.s = session
+        super().__init__(session)
         gui = session.client.gui
         smap = session.entry.smap
-        self.job: ComputeJob | None = None
         self.lower = gui.add_text("lower (rad)", initial_value=format_vector(smap.search_lower, 4))
         self.upper = gui.add_text("upper (rad)", initial_value=format_vector(smap.search_upper, 4))
         from_slice = gui.add_button("Region from the slice window",
@@ -205,12 +205,7 @@ class ComputePanel:
         self.criterion = gui.add_dropdown("criterion", options=list(CRITERIA), initial_value="pa2")
         self.search_last = gui.add_checkbox("search the last joint", initial_value=bool(smap.searched[-1]))
         self.workers = gui.add_number("workers", initial_value=1, min=1, max=os.cpu_count() or 1, step=1)
-        self.start_button = gui.add_button("Start computation", color="green")
-        self.start_button.on_click(lambda _: self.start())
-        self.cancel_button = gui.add_button("Cancel", color="red", disabled=True)
-        self.cancel_button.on_click(lambda _: self.cancel(notify=True))
-        self.progress = gui.add_progress_bar(0.0, animated=False)
-        self.status_md = gui.add_markdown("idle")
+        self.add_controls(gui, "Start computation", "Cancel", "idle")
 
     def region_from_slice(self) -> None:
         s = self.s
@@ -236,63 +231,25 @@ class ComputePanel:
                     criterion=str(self.criterion.value), workers=int(self.workers.value))
 
     def start(self) -> None:
-        if self.job is not None and self.job.running:
+        if self.running:
             return
         try:
             kwargs = self.kwargs()
         except ValueError as exc:
-            self.status_md.content = f"compute: {exc}"
-            self.s.notify("Compute", str(exc), color="red")
+            self.refuse(str(exc), "compute")
             return
-        self.start_button.disabled = True
-        self.cancel_button.disabled = False
-        self.progress.value = 0.0
-        self.progress.animated = True
-        self.status_md.content = "starting the computation process..."
-        self.job = ComputeJob(kwargs, on_progress=self._on_progress, on_done=self._on_done,
-                              on_error=self._on_error, on_cancel=self._on_cancel)
+        self.run(kwargs, "starting the computation process...")
 
-    def _on_progress(self, p: JobProgress) -> None:
-        self.progress.value = 100.0 * p.fraction
-        self.status_md.content = p.text()
-
-    def _finish(self, text: str) -> None:
-        if self.s.closed:  # the client went away: nothing to show
-            return
-        self.progress.animated = False
-        self.start_button.disabled = False
-        self.cancel_button.disabled = True
-        self.status_md.content = text
-
-    def _on_done(self, path: Path) -> None:
-        try:
-            entry = MapEntry.open(path, self.s.robot)
-            entry.path, entry.name = None, f"computed map ({len(entry.smap):,} boxes)"
-        except Exception as exc:
-            self._on_error(str(exc).splitlines()[0])
-            return
-        finally:
-            path.unlink(missing_ok=True)
-        self.progress.value = 100.0
+    def finished(self, path: Path):
+        entry = MapEntry.open(path, self.s.robot)
+        entry.path, entry.name = None, f"computed map ({len(entry.smap):,} boxes)"
         seconds = float(entry.smap.stats.get("seconds", float("nan")))
-        self._finish(f"done: {len(entry.smap):,} boxes in {seconds:.1f} s; loaded into the view.")
-        if not self.s.closed:
+
+        def apply() -> None:
             self.s.set_map(entry)
             self.s.notify("Compute", f"map computed: {len(entry.smap):,} boxes")
 
-    def _on_error(self, message: str) -> None:
-        self._finish(f"compute failed: {message}")
-        self.s.notify("Compute", message, color="red")
-
-    def _on_cancel(self) -> None:
-        self._finish("cancelled")
-
-    def cancel(self, notify: bool = False) -> None:
-        job = self.job
-        if job is not None and job.running:
-            job.cancel()
-            if notify:
-                self.s.notify("Compute", "computation cancelled")
+        return f"done: {len(entry.smap):,} boxes in {seconds:.1f} s; loaded into the view.", apply
 
 
 class MapFilePanel:

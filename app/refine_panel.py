@@ -2,24 +2,33 @@
 
 The panel validates the request with ``smap_core.engine.refine.refine_request`` (the sub-box
 ``[q - W, q + W]`` on the map's searched joints, epsilon at most the map's), runs the fine
-``compute_map`` in the explorer's background process (``app.compute_job.ComputeJob``: progress,
-ETA, Cancel) and, when it ends, merges it into the open map with ``finish_refinement`` (inside
-the sub-box the fine boxes replace the coarse ones; the merged map records both provenances).
-The view keeps its configuration, axes and slice, which then shows the finer boxes.
+``compute_map`` in the explorer's background process (``app.compute_job.ComputeJob``, driven
+by ``app.job_panel.JobPanel``: progress, ETA, Cancel) and, when it ends, merges it into the
+open map with ``finish_refinement`` (inside the sub-box the fine boxes replace the coarse
+ones; the merged map records both provenances).  The view keeps its configuration, axes
+and slice, which then shows the finer boxes.
 
-The job API reports progress only, not boxes: the boxes appear when the refinement ends,
-not task by task.
+While the job runs its boxes stream in: the job sends the boxes the engine stores, at most
+every ``STREAM_INTERVAL_S`` seconds (``compute_map``'s ``on_boxes``; a work unit's leaves
+first, then its task's merged and proven boxes in their place), and the map view draws them
+in the current slice in their own colours (``/map/stream``), the coarse map's boxes clipped
+to the outside of the sub-box, as the merge will clip them.  When the job ends the merged
+map replaces both; a cancel or an error removes the streamed boxes.
 """
 
 from __future__ import annotations
 
 import os
+import threading
+import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from app.compute_job import ComputeJob, JobProgress
+from app.compute_job import STREAM_INTERVAL_S, BoxBatch, StreamedBoxes
+from app.job_panel import JobPanel, one_line
+from app.map_view import Stream
 from app.maps import MapEntry
 
 DEFAULT_HALF_WIDTH = 0.15
@@ -34,36 +43,44 @@ def default_epsilon(map_epsilon: float) -> float:
     return float(min(DEFAULT_EPSILON, 0.5 * map_epsilon))
 
 
-class RefinePanel:
-    """W, epsilon, workers; "Refine here" / Cancel; progress; the merged map replaces the view's."""
+class RefinePanel(JobPanel):
+    """W, epsilon, workers; "Refine here" / Cancel; progress; streamed boxes; the merged map replaces the view's."""
+
+    title = "Refine"
+    failed = "refine failed"
+    cancelled = "refinement cancelled"
+    cancelled_note = "refinement cancelled"
+    progress_prefix = "refining: "
 
     def __init__(self, session: Any):
-        self.s = session
+        super().__init__(session)
         gui = session.client.gui
-        self.job: ComputeJob | None = None
         self.request = None
         self._base: Any = None
         self.refined = 0
         """Refinements merged into the view by this panel."""
+        self.streamed: StreamedBoxes | None = None
+        """The running (or last) refinement's boxes so far."""
+        self.events: list[tuple[str, float, int]] = []
+        """The last refinement's messages in arrival order: ("boxes" | "done" | "error" | "cancel", time, boxes so far)."""
+        self.stream_drawn: list[int] = []
+        """Streamed boxes drawn in the slice, per drawing of the last refinement."""
+        self._stream_lock = threading.Lock()
         with gui.add_folder("Refine here"):
             self.half_width = gui.add_number("half-width W [rad]", initial_value=DEFAULT_HALF_WIDTH, min=1e-4, step=0.01,
                                              hint="the sub-box is [q - W, q + W] on the map's searched joints")
             self.epsilon = gui.add_number("refine epsilon [rad]", initial_value=default_epsilon(session.entry.smap.epsilon),
                                           min=1e-4, step=0.005, hint="at most the map's epsilon")
             self.workers = gui.add_number("refine workers", initial_value=1, min=1, max=os.cpu_count() or 1, step=1)
-            self.start_button = gui.add_button("Refine here", color="green",
-                                               hint="recompute the sub-box around the current configuration, finer, and merge it")
-            self.start_button.on_click(lambda _: self.start())
-            self.cancel_button = gui.add_button("Cancel refinement", color="red", disabled=True)
-            self.cancel_button.on_click(lambda _: self.cancel(notify=True))
-            self.progress = gui.add_progress_bar(0.0, animated=False)
-            self.status_md = gui.add_markdown("Boxes appear when the refinement ends (the job reports progress, not boxes).")
+            self.add_controls(gui, "Refine here", "Cancel refinement",
+                              f"The boxes stream into the slice as they are found (every {STREAM_INTERVAL_S:g} s at most).",
+                              start_hint="recompute the sub-box around the current configuration, finer, and merge it")
 
     def start(self) -> None:
         """Validate and start the refinement around the current configuration."""
         from smap_core.engine.refine import refine_request
 
-        if self.job is not None and self.job.running:
+        if self.running:
             return
         s = self.s
         with s.lock:
@@ -73,70 +90,85 @@ class RefinePanel:
             request = refine_request(smap, q, float(self.half_width.value), float(self.epsilon.value),
                                      workers=int(self.workers.value))
         except Exception as exc:  # SmapError: one line in the panel
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            self.status_md.content = f"refine: {msg}"
-            s.notify("Refine", msg, color="red")
+            self.refuse(one_line(exc), "refine")
             return
         self.request, self._base = request, smap
-        self.start_button.disabled = True
-        self.cancel_button.disabled = False
-        self.progress.value = 0.0
-        self.progress.animated = True
-        self.status_md.content = "starting the refinement process..."
-        self.job = ComputeJob(request.compute_kwargs, on_progress=self._on_progress, on_done=self._on_done,
-                              on_error=self._on_error, on_cancel=self._on_cancel)
+        self.streamed = StreamedBoxes(smap.n)
+        self.events, self.stream_drawn = [], []
+        self.run(request.compute_kwargs, "starting the refinement process...", on_boxes=self._on_boxes)
 
-    def _on_progress(self, p: JobProgress) -> None:
-        if self.s.closed:  # the client went away: stop computing for it
+    def progress_text(self, p: Any) -> str:
+        found = f"; {len(self.streamed):,} boxes found so far" if self.streamed is not None and len(self.streamed) else ""
+        return super().progress_text(p) + found
+
+    # ------------------------------------------------------------------ streaming
+    def _on_boxes(self, batch: BoxBatch) -> None:
+        """A batch of boxes from the job (its watcher thread): keep them, redraw them on the worker."""
+        if self.s.closed:
             self.cancel()
             return
-        self.progress.value = 100.0 * p.fraction
-        self.status_md.content = "refining: " + p.text()
+        with self._stream_lock:
+            self.streamed.add(batch)
+            self.events.append(("boxes", time.monotonic(), len(self.streamed)))
+        self.s.worker.submit("refine-stream", self._draw_stream)
 
-    def _finish(self, text: str) -> None:
-        if self.s.closed:
+    def _draw_stream(self) -> None:
+        """Draw the boxes so far in the current slice (on the session's worker)."""
+        streamed, request, s = self.streamed, self.request, self.s
+        if streamed is None or request is None or s.entry.smap is not self._base:
             return
-        self.progress.animated = False
-        self.start_button.disabled = False
-        self.cancel_button.disabled = True
-        self.status_md.content = text
+        a = streamed.arrays
+        mv = s.map_view
+        first = mv.stream is None
+        geo = mv.set_stream(Stream(a.lower, a.upper, a.status, request.lower, request.upper,
+                                   np.asarray(self._base.searched)))
+        self.stream_drawn.append(0 if geo is None else geo.total)
+        if first:  # the map's slice now leaves the sub-box out: redraw it
+            s._slice_key = None
+            s.request_update(pose=False)
 
-    def _on_done(self, path: Path) -> None:
+    def _end_stream(self) -> None:
+        """Remove the streamed boxes (on the worker); the next slice drawing shows the whole map again."""
+        if self.s.map_view.stream is not None:
+            self.s.map_view.set_stream(None)
+            self.s._slice_key = None
+            self.s.request_update(pose=False)
+
+    def _event(self, kind: str) -> None:
+        with self._stream_lock:
+            self.events.append((kind, time.monotonic(), len(self.streamed) if self.streamed is not None else 0))
+
+    # ------------------------------------------------------------------ the job's ends
+    def finished(self, path: Path):
         from smap_core.engine.refine import finish_refinement
         from smap_core.maps.smap import load_map
 
-        try:
-            fine = load_map(path)
-            base = self._base
-            if self.s.entry.smap is not base:  # another map was opened meanwhile: merge into the one refined
-                raise RuntimeError("the map changed while refining; refinement dropped")
-            merged = finish_refinement(base, self.request, fine)
-            name = self.s.entry.name.split(" (refined")[0]
-            self.refined += 1
-            entry = MapEntry.from_smap(merged, f"{name} (refined {self.refined}x, {len(merged):,} boxes)", None)
-        except Exception as exc:
-            self._on_error(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
-            return
-        finally:
-            path.unlink(missing_ok=True)
-        self.progress.value = 100.0
-        self._finish(f"refined: {len(fine):,} boxes at epsilon {self.request.epsilon:g} rad in "
-                     f"{float(fine.stats.get('seconds', float('nan'))):.1f} s; the map now has {len(merged):,} boxes "
-                     f"({len(base):,} before). Save it in the Map tab.")
-        if not self.s.closed:
+        self._event("done")
+        fine = load_map(path)
+        base = self._base
+        if self.s.entry.smap is not base:  # another map was opened meanwhile: merge into the one refined
+            raise RuntimeError("the map changed while refining; refinement dropped")
+        merged = finish_refinement(base, self.request, fine)
+        name = self.s.entry.name.split(" (refined")[0]
+        self.refined += 1
+        entry = MapEntry.from_smap(merged, f"{name} (refined {self.refined}x, {len(merged):,} boxes)", None)
+        text = (f"refined: {len(fine):,} boxes at epsilon {self.request.epsilon:g} rad in "
+                f"{float(fine.stats.get('seconds', float('nan'))):.1f} s; the map now has {len(merged):,} boxes "
+                f"({len(base):,} before). Save it in the Map tab.")
+
+        def apply() -> None:
+            self.s.worker.submit("refine-end", self._end_stream)  # before the merged map's slice (submission order)
             self.s.set_map(entry, first=True)  # first=True: keep the configuration, axes and slice
             self.s.notify("Refine", f"merged {len(fine):,} finer boxes")
 
+        return text, apply
+
     def _on_error(self, message: str) -> None:
-        self._finish(f"refine failed: {message}")
-        self.s.notify("Refine", message, color="red")
+        self._event("error")
+        self.s.worker.submit("refine-end", self._end_stream)
+        super()._on_error(message)
 
     def _on_cancel(self) -> None:
-        self._finish("refinement cancelled")
-
-    def cancel(self, notify: bool = False) -> None:
-        job = self.job
-        if job is not None and job.running:
-            job.cancel()
-            if notify:
-                self.s.notify("Refine", "refinement cancelled")
+        self._event("cancel")
+        self.s.worker.submit("refine-end", self._end_stream)
+        super()._on_cancel()

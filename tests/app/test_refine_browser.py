@@ -1,7 +1,8 @@
 """The explorer's "Refine here" and "Export review" (Map tab) in headless Chromium.
 
 The explorer serves the spatial6-small map; "Refine here" on a small sub-box around the
-current configuration runs in the background process and ends with more boxes in the slice;
+current configuration runs in the background process, streams its boxes into the slice
+and ends with more boxes in the slice;
 "Export review" writes the review folder of the current view.
 """
 
@@ -75,6 +76,15 @@ def test_refine_here_adds_boxes_to_the_slice(page_session):
     assert rec["epsilon"] == pytest.approx(0.012) and rec["half_width"] == pytest.approx(0.02)
     assert np.allclose(s.q, smap.centre[len(smap) // 2])  # the view kept its configuration
     assert "refined" in panel.status_md.content
+    # the boxes streamed in before the job ended: the job sends them on its queue before "done" (one
+    # ordered channel, so this does not depend on timing), and each batch was drawn in the slice
+    kinds = [e[0] for e in panel.events]
+    assert "done" in kinds and "boxes" in kinds[: kinds.index("done")], panel.events
+    streamed = [e[2] for e in panel.events[: kinds.index("done")] if e[0] == "boxes"]
+    assert streamed[-1] == rec["boxes"]  # every fine box arrived before the end
+    assert panel.stream_drawn and max(panel.stream_drawn) > 0  # and some met the slice
+    # the merged map replaced the streamed boxes
+    wait_for(lambda: s.map_view.stream is None, 30, what="the streamed boxes to be removed")
 
 
 def test_refine_here_bad_input_is_one_line(page_session):
