@@ -37,9 +37,9 @@ MAX_POINTS = 400_000
 """Above this many boxes the points are thinned (every k-th drawn), and the view says so."""
 
 STREAM_COLORS = np.array([
-    [90, 205, 215],   # 0 undecided (a unit's leaves are not proven yet): light teal
-    [40, 165, 195],   # 1 heuristic
-    [20, 105, 170],   # 2 proven singular: deep teal
+    [0, 185, 200],    # 0 undecided (a unit's leaves are not proven yet): teal
+    [0, 140, 185],    # 1 heuristic
+    [0, 90, 160],     # 2 proven singular: deep blue
 ], dtype=np.uint8)
 """RGB per status of the boxes a running refinement has found (``/map/stream``)."""
 
@@ -84,7 +84,10 @@ class MapView:
         self.stream: Stream | None = None
         self.stream_geometry: SliceGeometry | None = None
         """The drawn part of ``stream`` (the boxes meeting the slice)."""
-        self._stream_nodes: list[Any] = []
+        self._stream_outline: Any = None
+        self._stream_mesh: Any = None
+        self._stream_points: Any = None
+        self._stream_outline_key: tuple | None = None
         self._slab: tuple[np.ndarray, np.ndarray, float] | None = None
         """The last slice drawn: coordinates, values, half-thickness."""
 
@@ -168,14 +171,17 @@ class MapView:
         return self.stream_geometry
 
     def _remove_stream_nodes(self) -> None:
-        for node in self._stream_nodes:
-            try:
-                node.remove()
-            except Exception:
-                pass
-        self._stream_nodes = []
+        for node in (self._stream_outline, self._stream_mesh, self._stream_points):
+            if node is not None:
+                try:
+                    node.remove()
+                except Exception:
+                    pass
+        self._stream_outline = self._stream_mesh = self._stream_points = None
+        self._stream_outline_key = None
 
     def _draw_stream(self) -> None:
+        """The stream's boxes meeting the last slice; the mesh is updated in place (no flicker per batch)."""
         st = self.stream
         if st is None or self.frame is None:
             return
@@ -183,23 +189,41 @@ class MapView:
         rows = np.flatnonzero(_meets(st.lower, st.upper, coords, values, h))
         geo = slice_geometry(st.lower, st.upper, st.status, rows, self.frame, merge=True)
         geo = SliceGeometry(geo.centres, geo.sizes, STREAM_COLORS[np.minimum(geo.status, 2)], geo.status, geo.rows, geo.total)
-        self._remove_stream_nodes()
-        vlo, vhi = self.frame.point(st.cut_lower), self.frame.point(st.cut_upper)
-        self._stream_nodes.append(self.scene.add_line_segments(
-            "/map/stream/outline", box_edges(0.5 * (vlo + vhi), np.maximum(vhi - vlo, 1e-3)),
-            colors=STREAM_OUTLINE_COLOR, thickness=2.0, thickness_units="screen"))
+        key = (self.frame.axes, self.frame.lo.tobytes(), self.frame.hi.tobytes(), st.cut_lower.tobytes(), st.cut_upper.tobytes())
+        if key != self._stream_outline_key:
+            vlo, vhi = self.frame.point(st.cut_lower), self.frame.point(st.cut_upper)
+            self._stream_outline = self.scene.add_line_segments(
+                "/map/stream/outline", box_edges(0.5 * (vlo + vhi), np.maximum(vhi - vlo, 1e-3)),
+                colors=STREAM_OUTLINE_COLOR, thickness=2.0, thickness_units="screen")
+            self._stream_outline_key = key
         k = len(geo)
-        if 0 < k <= self.max_cubes:
-            wxyz = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (k, 4))
-            self._stream_nodes.append(self.scene.add_batched_meshes_simple(
-                "/map/stream/boxes", UNIT_CUBE_VERTICES, UNIT_CUBE_FACES, batched_wxyzs=wxyz,
-                batched_positions=geo.centres, batched_scales=geo.sizes, batched_colors=geo.colors, lod="off",
-                flat_shading=True, cast_shadow=False, receive_shadow=False))
-        elif k:
+        if k <= self.max_cubes:
+            if self._stream_points is not None:
+                self._stream_points.visible = False
+            wxyz = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (max(k, 1), 4))
+            if k == 0:  # nothing in the slice yet: one invisible instance keeps the node's arrays valid
+                pos, scl, col = np.zeros((1, 3), np.float32), np.full((1, 3), 1e-6, np.float32), np.zeros((1, 3), np.uint8)
+            else:
+                pos, scl, col = geo.centres, geo.sizes, geo.colors
+            if self._stream_mesh is None:
+                self._stream_mesh = self.scene.add_batched_meshes_simple(
+                    "/map/stream/boxes", UNIT_CUBE_VERTICES, UNIT_CUBE_FACES, batched_wxyzs=wxyz, batched_positions=pos,
+                    batched_scales=scl, batched_colors=col, lod="off", flat_shading=True, cast_shadow=False,
+                    receive_shadow=False)
+            else:
+                with self.target.atomic():
+                    self._stream_mesh.batched_wxyzs = wxyz
+                    self._stream_mesh.batched_positions = pos
+                    self._stream_mesh.batched_scales = scl
+                    self._stream_mesh.batched_colors = col
+                    self._stream_mesh.visible = True
+        else:
+            if self._stream_mesh is not None:
+                self._stream_mesh.visible = False
             size = float(np.median(geo.sizes.min(axis=1)))
-            self._stream_nodes.append(self.scene.add_point_cloud(
+            self._stream_points = self.scene.add_point_cloud(
                 "/map/stream/points", geo.centres, geo.colors, point_size=max(size, 0.004), point_shape="square",
-                precision="float32"))
+                precision="float32")
         self.stream_geometry = geo
 
     def draw(self, geo: SliceGeometry) -> None:

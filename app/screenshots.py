@@ -4,7 +4,8 @@ Views: the explorer on data/spatial6.h5 (robot, slice, readout), the planner tab
 run (iterates in the map view, uPlot plots), a computation in progress, data/planar3.h5
 (the whole map as points, the lighter drawing) after a free-floating joint motion, and the
 end-effector gizmo dragged towards the singular sheet (the arm lags, the amplification
-grows).  ``--only gizmo`` (or ``spatial6``, ``planar3``) rewrites only those views.
+grows), and "Refine here" while its boxes stream into the slice.  ``--only gizmo`` (or
+``spatial6``, ``planar3``, ``refine``) rewrites only those views.
 """
 
 from __future__ import annotations
@@ -58,6 +59,40 @@ def gizmo_shot(browser, out: Path) -> None:
         ex.stop()
 
 
+def refine_shot(browser, out: Path) -> None:
+    """"Refine here" (W 0.15, epsilon 0.012) on data/spatial6.h5 once 2,000 of the boxes found so far
+    meet the slice: the coarse slice with the sub-box left out, those boxes in it; then cancelled."""
+    from app.__main__ import prepare
+    from app.map_view import VIEW_ORIGIN
+    from app.maps import DATA_DIR
+    from app.server import Explorer
+    from app.testing import open_page, wait_for
+
+    entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    try:
+        page, s = open_page(browser, ex, width=1400, height=900, timeout=120)
+        smap = s.entry.smap
+        s.set_q(smap.centre[len(smap) // 2])  # on the singular sheet
+        s.worker.idle(30)
+        page.get_by_role("tab", name="Map").click()
+        centre = VIEW_ORIGIN + s.map_view.frame.point(s.q)  # the sub-box, seen from behind, above
+        s.client.camera.position = tuple(centre + np.array([0.1, 1.1, 0.9]))
+        s.client.camera.look_at = tuple(centre)
+        panel = s.map_file.refine
+        panel.half_width.value, panel.epsilon.value = 0.15, 0.012
+        panel.start()
+        wait_for(lambda: panel.stream_drawn and max(panel.stream_drawn) >= 2000, 900, step=0.2, what="streamed boxes in the slice")
+        s.worker.idle(20)
+        time.sleep(4.0)  # software WebGL: a few slow frames
+        page.screenshot(path=str(out / "refine-streaming-spatial6.png"), timeout=180_000)
+        print(f"wrote {out / 'refine-streaming-spatial6.png'}", flush=True)
+        panel.cancel()
+        page.close()
+    finally:
+        ex.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     from playwright.sync_api import sync_playwright
 
@@ -68,10 +103,10 @@ def main(argv: list[str] | None = None) -> int:
 
     p = argparse.ArgumentParser(prog="python -m app.screenshots")
     p.add_argument("--out", default=str(OUT))
-    p.add_argument("--only", choices=["spatial6", "planar3", "gizmo"], action="append",
+    p.add_argument("--only", choices=["spatial6", "planar3", "gizmo", "refine"], action="append",
                    help="only these views (repeatable; default all)")
     args = p.parse_args(argv)
-    only = set(args.only or ["spatial6", "planar3", "gizmo"])
+    only = set(args.only or ["spatial6", "planar3", "gizmo", "refine"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -85,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         browser = pw.chromium.launch(executable_path=chromium_path(), headless=True)
         if "gizmo" in only:
             gizmo_shot(browser, out)
+        if "refine" in only:
+            refine_shot(browser, out)
         entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
         ex = Explorer(entry, robot, host="127.0.0.1", port=0)
         try:
