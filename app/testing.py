@@ -40,15 +40,22 @@ def wait_for(pred: Callable[[], Any], timeout: float = 20.0, step: float = 0.05,
 
 
 def open_page(browser: Any, explorer: Any, *, width: int = 1600, height: int = 900, timeout: float = 40.0):
-    """A new page on the explorer and its server-side ``Session``, both ready (first slice drawn)."""
+    """A new page on the explorer and its server-side ``Session``, both ready (first slice drawn,
+    the controls rendered in the page).
+
+    Every wait, the page's own browser actions included, gets ``timeout`` seconds (at least
+    Playwright's default 30): on a loaded machine a page loads and renders slowly.
+    """
     before = set(explorer.sessions)
     page = browser.new_page(viewport={"width": width, "height": height})
-    page.goto(explorer.url)
+    page.set_default_timeout(max(30.0, timeout) * 1000)
+    page.goto(explorer.url, timeout=timeout * 1000)
     new = wait_for(lambda: sorted(set(explorer.sessions) - before), timeout, what="the client session")
     session = explorer.sessions[new[0]]  # client ids start at 0: compare lists, not ids
     wait_for(lambda: session.map_view.geometry is not None and session.last_readout is not None, timeout,
              what="the first slice and readout")
     session.worker.idle(timeout)
+    page.locator("input.mantine-NumberInput-input").first.wait_for(state="visible", timeout=timeout * 1000)
     page.add_style_tag(content=HIDE_NOTIFICATIONS)
     return page, session
 

@@ -110,11 +110,17 @@ def test_planner_runs_and_shows_steps(main_page, tmp_path) -> None:
 
 def test_tabs_are_independent_and_disconnect_cancels_compute(explorer, browser, main_page) -> None:
     page1, s1 = main_page
-    page2, s2 = open_page(browser, explorer, width=1000, height=650)
+    # a second viewer on a loaded machine: its page takes long to load and render (120 s, as
+    # open_pages allows; the default 30 s of a browser action was the flaky part)
+    page2, s2 = open_page(browser, explorer, width=1000, height=650, timeout=120)
     try:
         q1 = s1.q.copy()
-        set_number(page2, 0, float(s2.q[0] + 0.05))
-        wait_for(lambda: s2.q[0] > q1[0] + 0.01 or s2.q[0] != s1.q[0], 30, what="tab 2's joint to move")
+        lo, hi = joint_bounds(s2.robot, s2.entry.smap)
+        target = float(s2.q[0] + 0.05 if s2.q[0] + 0.05 <= hi[0] else s2.q[0] - 0.05)
+        set_number(page2, 0, target)
+        # tab 2's joint reached the typed value (not merely differs from tab 1's, which earlier tests moved)
+        wait_for(lambda: abs(s2.q[0] - target) < 1e-5, 60, what="tab 2's joint to move")
+        s2.worker.idle(30)
         assert np.array_equal(s1.q, q1)  # the first tab did not move
         # start a long computation in tab 2, then close the tab mid-computation
         page2.get_by_role("tab", name="Compute").click()
