@@ -115,7 +115,10 @@ class RefinePanel(JobPanel):
     def _draw_stream(self) -> None:
         """Draw the boxes so far in the current slice (on the session's worker)."""
         streamed, request, s = self.streamed, self.request, self.s
-        if streamed is None or request is None or s.entry.smap is not self._base:
+        if streamed is None or request is None:
+            return
+        if s.entry.smap is not self._base:  # another map is shown: its slice keeps all its boxes
+            self._end_stream()
             return
         a = streamed.arrays
         mv = s.map_view

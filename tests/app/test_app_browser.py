@@ -115,7 +115,7 @@ def test_tabs_are_independent_and_disconnect_cancels_compute(explorer, browser, 
     page2, s2 = open_page(browser, explorer, width=1000, height=650, timeout=120)
     try:
         q1 = s1.q.copy()
-        lo, hi = joint_bounds(s2.robot, s2.entry.smap)
+        hi = joint_bounds(s2.robot, s2.entry.smap)[1]
         target = float(s2.q[0] + 0.05 if s2.q[0] + 0.05 <= hi[0] else s2.q[0] - 0.05)
         set_number(page2, 0, target)
         # tab 2's joint reached the typed value (not merely differs from tab 1's, which earlier tests moved)
