@@ -11,9 +11,8 @@ Statuses of clipped pieces: a *proven singular* box (2) is proven to contain a s
 configuration, which may lie in the part now cut away, so its pieces drop to undecided (0)
 unless they are proven again: ``merge_refinement``'s ``prove`` (the engine passes its proof
 of singularity, ``smap_core.engine.refine.finish_refinement``) restores status 2 on each
-piece it proves.  A *heuristic*
-box (1) stays heuristic (no certificate was tried on it; cutting it makes no claim), an
-undecided one (0) stays undecided.  Provenance of each refinement is kept in the map's
+piece it proves.  A *heuristic* box (1) stays heuristic (no certificate was tried on it;
+cutting it makes no claim), an undecided one (0) stays undecided.  Provenance of each refinement is kept in the map's
 stats as the JSON list ``stats["refinements"]`` (docs/map-format.md).
 """
 

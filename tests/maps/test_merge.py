@@ -92,6 +92,31 @@ def test_merge_statuses_and_provenance(tmp_path):
     assert json.loads(again.stats["refinements"])[0] == rec[0]
 
 
+def test_merge_restores_status_2_where_prove_proves_a_piece():
+    coarse = _map_with(np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.5], [0.0, 0.5, 0.0]]),
+                       np.array([[0.5, 0.5, 0.5], [1.0, 1.0, 1.0], [0.5, 1.0, 0.5]]), np.array([2, 2, 1]))
+    slo, shi = np.array([0.25, 0.25, 0.25]), np.array([0.75, 0.75, 0.75])
+    fine = SMap(np.array([[0.4, 0.4, 0.4]]), np.array([[0.5, 0.5, 0.5]]), np.array([2]), joints=("a", "b", "c"),
+                search_lower=slo, search_upper=shi, robot="synthetic", criterion="synthetic", epsilon=0.1)
+    seen = []
+
+    def prove(lo, hi):  # "proves" the pieces below the sub-box on the first coordinate
+        seen.append((lo.copy(), hi.copy()))
+        return hi[:, 0] <= 0.25
+
+    merged = merge_refinement(coarse, fine, slo, shi, prove=prove)
+    (lo, hi), = seen  # one call, on the pieces of the two proven boxes only (6 of them), none of the heuristic one
+    assert len(lo) == 6 and np.all(np.all((lo >= 0) & (hi <= 1), axis=1))
+    inside = np.all((merged.lower >= slo) & (merged.upper <= shi), axis=1)
+    pieces = ~inside & (merged.status != 1)  # every coarse box is cut; the heuristic one's pieces stay 1
+    low = merged.upper[:, 0] <= 0.25
+    assert pieces.sum() == 6 and np.all(merged.status[pieces & low] == 2) and np.all(merged.status[pieces & ~low] == 0)
+    (rec,) = refinements(merged)
+    assert rec["pieces_of_proven"] == 6 and rec["pieces_reproven"] == int((hi[:, 0] <= 0.25).sum()) > 0
+    with pytest.raises(SmapError, match="one flag per piece"):
+        merge_refinement(coarse, fine, slo, shi, prove=lambda lo, hi: np.ones(1, bool))
+
+
 def test_merge_encloses_what_the_coarse_map_enclosed_outside_the_sub_box():
     coarse = synthetic_map(3, epsilon=0.1, initial_splits=3, seed=2)
     slo, shi = np.array([0.3, 0.2, 0.1]), np.array([0.7, 0.6, 0.5])
