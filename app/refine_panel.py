@@ -57,6 +57,8 @@ class RefinePanel(JobPanel):
         gui = session.client.gui
         self.request = None
         self._base: Any = None
+        self._merged: MapEntry | None = None
+        """The merged map's entry, once this refinement's result is shown."""
         self.refined = 0
         """Refinements merged into the view by this panel."""
         self.streamed: StreamedBoxes | None = None
@@ -92,7 +94,7 @@ class RefinePanel(JobPanel):
         except Exception as exc:  # SmapError: one line in the panel
             self.refuse(one_line(exc), "refine")
             return
-        self.request, self._base = request, smap
+        self.request, self._base, self._merged = request, smap, None
         self.streamed = StreamedBoxes(smap.n)
         self.events, self.stream_drawn = [], []
         self.run(request.compute_kwargs, "starting the refinement process...", on_boxes=self._on_boxes)
@@ -117,7 +119,9 @@ class RefinePanel(JobPanel):
         streamed, request, s = self.streamed, self.request, self.s
         if streamed is None or request is None:
             return
-        if s.entry.smap is not self._base:  # another map is shown: its slice keeps all its boxes
+        # the map refined, or the merge of this refinement (the draw was queued before it, and
+        # runs before the merged map's slice): draw; another map is shown: it keeps all its boxes
+        if s.entry.smap is not self._base and s.entry is not self._merged:
             self._end_stream()
             return
         a = streamed.arrays
@@ -160,6 +164,7 @@ class RefinePanel(JobPanel):
                 f"({len(base):,} before). Save it in the Map tab.")
 
         def apply() -> None:
+            self._merged = entry
             self.s.worker.submit("refine-end", self._end_stream)  # before the merged map's slice (submission order)
             self.s.set_map(entry, first=True)  # first=True: keep the configuration, axes and slice
             self.s.notify("Refine", f"merged {len(fine):,} finer boxes")
