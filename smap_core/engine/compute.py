@@ -497,7 +497,7 @@ def compute_map(
         for units in restored.values():
             state["evaluated"] += sum(int(u.evaluated.sum()) for u in units)
             state["regular"] += sum(u.regular_volume for u in units)
-    prior_eval = state["evaluated"]
+    prior_eval, prior_tasks = state["evaluated"], state["tasks"]
 
     def send_boxes(res: TaskResult | Any, final: bool) -> None:
         if on_boxes is None or not len(res.status):
@@ -523,11 +523,17 @@ def compute_map(
         elapsed = time.perf_counter() - t0
         rate = (evaluated - prior_eval) / elapsed if elapsed > 0 else 0.0
         left = max(estimate["boxes"] - evaluated, frontier.open_boxes)
+        seconds_left = left / rate if rate > 0 else None
+        done = state["tasks"] - prior_tasks
+        if done > 0 and seconds_left is not None:
+            # the estimate undercounts where the criterion fails far from the singular set
+            # (spatial6-full): the tasks finished so far give a second, independent figure
+            seconds_left = max(seconds_left, elapsed * (problem.n_tasks - state["tasks"]) / done)
         progress(Progress(
             state["tasks"], problem.n_tasks, evaluated, state["stored"] + frontier.leaves,
             (state["regular"] + frontier.regular) / total_volume, elapsed,
             boxes_open=frontier.open_boxes, units_done=frontier.units_done, estimated_total=estimate["boxes"],
-            remaining_seconds=left / rate if rate > 0 else None,
+            remaining_seconds=seconds_left,
         ))
 
     store_unit = ck.add_unit if ck is not None else (lambda res: None)
