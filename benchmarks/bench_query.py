@@ -7,8 +7,8 @@ curved sheet in [0, 1]^5 (epsilon 0.07, seed 8), the structure of a branch-and-b
 map.  Queries are uniform in the search box; segments start uniform and have a random
 direction and a length uniform in [0, 0.25] (the planner's beta_max).  The brute-force
 baselines are numpy versions of the paper's formulas over every box (eq. 18-19 for the
-distance, eq. 20-22 for segments), timed per query on ``--brute`` queries.  Targets
-(issue 6): >= 100,000 distances/s batched, < 100 us for one; >= 20,000 segments/s
+distance, eq. 20-22 for segments), timed per query on ``--brute`` queries.  Targets of the
+query layer: >= 100,000 distances/s batched, < 100 us for one; >= 20,000 segments/s
 batched, < 300 us for one.  Everything runs on the cores numba sees (2 here).
 """
 

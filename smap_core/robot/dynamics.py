@@ -13,7 +13,7 @@ Paper equations (Calzolari, Lampariello, Giordano, RSS 2020):
 * eq. (6): base twist under zero momentum, ``M_b nu_b = -M_bm qdot``;
 * eq. (8): ``J* = J_m - J_b M_b^-1 M_bm``;
 * eq. (9)-(11): the inverse chain, ``M_ee``, ``M_em``, ``J* = -M_ee^-1 M_em``;
-* issue 4's matrix ``A = [[M_b, M_bm], [J_b, J_m]]``, ``det A = det M_b det J*``.
+* the block matrix ``A = [[M_b, M_bm], [J_b, J_m]]`` of the criteria ``pa*``, ``det A = det M_b det J*``.
 """
 
 from __future__ import annotations
@@ -342,7 +342,7 @@ def inverse_chain_matrices(model: ChainModel, q: Any, kin: ChainKinematics | Non
 
 
 def a_matrix(model: ChainModel, q: Any, kin: ChainKinematics | None = None) -> Any:
-    """``A = [[M_b, M_bm], [J_b, J_m]]`` (issue 4): ``det A = det(M_b) det(J*)``, ``det M_b > 0``.
+    """``A = [[M_b, M_bm], [J_b, J_m]]`` (the block matrix of the ``pa*`` criteria): ``det A = det(M_b) det(J*)``, ``det M_b > 0``.
 
     By the Schur complement, A is regular exactly where J* is; A needs no inverse inside a box.
     Shape: (*batch, b + m, b + n).

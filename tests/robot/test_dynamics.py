@@ -72,7 +72,7 @@ def test_det_sign_does_not_depend_on_last_joint(pair):
 
 
 def test_a_matrix_schur_identity(pair):
-    """det A = det(M_b) det(J*), and det M_b > 0 (issue 4's observation)."""
+    """det A = det(M_b) det(J*), and det M_b > 0 (the block matrix A of the criteria pa*)."""
     robot, _ = pair
     q = _configs(robot, 50, 4)
     A = robot.a_matrix(q)
