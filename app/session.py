@@ -380,3 +380,6 @@ class Session:
         self.worker.stop()
         self.planner.stop()
         self.compute.cancel()
+        refine = getattr(getattr(self, "map_file", None), "refine", None)
+        if refine is not None:
+            refine.cancel()  # "Refine here" too, at once (not at its next message)

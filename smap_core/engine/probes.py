@@ -149,6 +149,44 @@ def rank_sign_change(lo: np.ndarray, hi: np.ndarray, jac_fn: Callable[[np.ndarra
     return (val.max(axis=1) > 0) & (val.min(axis=1) < 0)
 
 
+def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray],
+                       hits: np.ndarray | None = None) -> np.ndarray:
+    """``sign_change_candidates(...)[0]`` (the same mask), evaluating fewer points.
+
+    First the centre and the two face centres of one axis (the one whose pair has shown a
+    sign change most often so far, counted in ``hits (n,)``, which this updates); only the
+    boxes without a sign change among those three get their other sample points. A sign
+    change among the first three is one among all of them, and every other box has all its
+    samples, so the mask is the same (but for a NaN among the later samples of a box whose
+    first three change sign: the one-pass test says "no change" there, this "change"; the
+    float ``det J*`` gives no NaN on finite configurations). On spatial6-fine, where most
+    boxes lie on the singular sheet, the first three find most sign changes.
+    """
+    pts = sample_points(lo, hi)
+    B, S, n = pts.shape
+    axes = var_axes(lo, hi)
+    if S != 1 + 2 * len(axes) or len(axes) < 2:  # corner samples: all at once
+        return sign_change_candidates(lo, hi, det_fn)[0]
+    k = int(np.argmax(hits[axes])) if hits is not None else 0
+    first = [0, 1 + 2 * k, 2 + 2 * k]
+    d1 = det_fn(pts[:, first].reshape(-1, n)).reshape(B, 3)
+    found = (d1.max(axis=1) > 0) & (d1.min(axis=1) < 0)
+    if hits is not None:
+        hits[axes[k]] += int(np.count_nonzero(found))
+    rest = np.flatnonzero(~found)
+    if rest.size:
+        others = [i for i in range(S) if i not in first]
+        d2 = det_fn(pts[rest][:, others].reshape(-1, n)).reshape(len(rest), S - 3)
+        d = np.empty((len(rest), S))
+        d[:, first], d[:, others] = d1[rest], d2
+        found[rest] = (d.max(axis=1) > 0) & (d.min(axis=1) < 0)
+        if hits is not None:  # which axis's pair (with the centre) changes sign, where all are known
+            for j, axis in enumerate(axes):
+                trio = d[:, [0, 1 + 2 * j, 2 + 2 * j]]
+                hits[axis] += int(np.count_nonzero((trio.max(axis=1) > 0) & (trio.min(axis=1) < 0)))
+    return found
+
+
 def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
     """True where the box provably contains a singular configuration. Shape: (B,).
 

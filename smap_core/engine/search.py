@@ -160,6 +160,9 @@ class _Evaluator:
         self.criterion = cert.CRITERIA[problem.criterion]
         self.rank = self.robot.singularity == "rank"
         self.sign_prepass = problem.prepass and problem.criterion not in cert.SKIP_PREPASS
+        self.pair_hits = np.zeros(len(problem.lower), dtype=np.int64)
+        """Per coordinate: boxes whose centre and two face centres along it changed sign
+        (``probes.staged_sign_change`` tries the most frequent axis first)."""
         # A redundant arm: the sign change of det(J* Q) (probes.rank_sign_change), no corners kept.
         self.rank_prepass = self.sign_prepass and self.rank
 
@@ -232,7 +235,7 @@ class _Evaluator:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
             elif rest.size:
-                singular[rest], _, _ = probes.sign_change_candidates(lo[rest], hi[rest], self.robot.det_generalized_jacobian)
+                singular[rest] = probes.staged_sign_change(lo[rest], hi[rest], self.robot.det_generalized_jacobian, self.pair_hits)
         regular = np.zeros(B, dtype=bool)
         todo = np.flatnonzero(~singular & ~heuristic & (width <= p.attempt_width))
         with warnings.catch_warnings(), np.errstate(all="ignore"):

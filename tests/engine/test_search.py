@@ -261,3 +261,32 @@ def test_scenario_attempt_width_is_read_and_checked(tmp_path):
     bad.write_text(text.replace("[scenario]", "[scenario]\nattempt_width = 0.001", 1))
     with pytest.raises(SmapError, match="attempt_width must be at least epsilon"):
         load_scenario(bad)
+
+
+@pytest.mark.parametrize("width", [0.003, 0.0157, 0.05])
+def test_staged_prepass_gives_the_one_pass_mask_with_fewer_points(width):
+    """``staged_sign_change`` decides what ``sign_change_candidates`` decides, on boxes across
+    spatial6's sheet, and evaluates fewer points where signs change among the first three."""
+    from smap_core.robot.robot import load_robot
+
+    r = load_robot("spatial6")
+    rng = np.random.default_rng(11)
+    lo_s, hi_s = np.array([0.0, -1.57, -0.42, 0.0, 0.26, 0.0]), np.array([0.78, -0.52, -0.31, 0.16, 1.57, 0.0])
+    c = lo_s + (hi_s - lo_s) * rng.random((4000, 6))
+    w = np.where(hi_s > lo_s, width, 0.0)
+    lo, hi = c - w / 2, c + w / 2
+    one_pass = probes.sign_change_candidates(lo, hi, r.det_generalized_jacobian)[0]
+    counted = [0]
+
+    def det(q):
+        counted[0] += len(q)
+        return r.det_generalized_jacobian(q)
+
+    hits = np.zeros(6, dtype=np.int64)
+    for _ in range(2):  # the second call starts from the first one's counts
+        counted[0] = 0
+        np.testing.assert_array_equal(probes.staged_sign_change(lo, hi, det, hits), one_pass)
+    assert 0.01 < one_pass.mean() < 0.9  # both outcomes occur
+    full = 11 * len(lo)
+    assert counted[0] <= full - 7 * int(one_pass.sum() * 0.5)  # most sign changes found among the first three
+    assert int(np.argmax(hits)) == 2  # panda_joint4, across which the sheet lies
