@@ -63,14 +63,19 @@ from smap_core.arith.taylor import TMSpace, variables
 CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pr1", "pr2", "pr3", "fr"]
 
 
-def ia(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Paper's criterion 1 (eq. 14-15) on interval J*."""
-    Q = Interval(lo, hi)
-    sm = interval_tape.system_matrices(model, Q)  # dynamics.system_matrices, replayed compiled
+def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
+    """Interval J* of eq. 14 on the boxes (verified enclosure of ``M_b^-1``) and where that
+    enclosure exists: ``(ok (B,), J*)``."""
+    sm = interval_tape.system_matrices(model, Interval(lo, hi))  # dynamics.system_matrices, replayed compiled
     inv = verified_inverse(sm.M_b)
     ok = inv.regular
     Minv = Interval._make(np.where(ok[:, None, None], inv.inverse.lo, 0.0), np.where(ok[:, None, None], inv.inverse.hi, 0.0))
-    J_star = sm.J_m - (sm.J_b @ Minv) @ sm.M_bm
+    return ok, sm.J_m - (sm.J_b @ Minv) @ sm.M_bm
+
+
+def ia(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Paper's criterion 1 (eq. 14-15) on interval J*."""
+    ok, J_star = _interval_jstar(model, lo, hi)
     return ok & rex_rohn_regular(J_star)
 
 
@@ -204,24 +209,14 @@ def fr(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     ``R ~ mid(J*)^+`` (``n x m``), ``rho(mag(I - J* R)) < 1`` proves every member of rank
     ``m``. On a square ``J*`` it is the preconditioned regularity test.
     """
-    Q = Interval(lo, hi)
-    sm = interval_tape.system_matrices(model, Q)  # dynamics.system_matrices, replayed compiled
-    inv = verified_inverse(sm.M_b)
-    ok = inv.regular
-    Minv = Interval._make(np.where(ok[:, None, None], inv.inverse.lo, 0.0), np.where(ok[:, None, None], inv.inverse.hi, 0.0))
-    J_star = sm.J_m - (sm.J_b @ Minv) @ sm.M_bm
+    ok, J_star = _interval_jstar(model, lo, hi)
     return ok & full_rank(J_star)
 
 
 def pj(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
-    """Ours: like ``pa`` on the Taylor model of J* itself (closed-form ``M_b^-1``, 6x6 pivots)."""
-    axes = _var_axes(lo, hi)
-    if COMPILED and order <= 2 and axes and len(lo):
-        plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="J")
-        return good & np.all((plo > 0) | (phi < 0), axis=1)
-    Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
-    X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q))
-    return good & _pivots_exclude_zero(X)
+    """Ours: like ``pa`` on the Taylor model of J* itself (closed-form ``M_b^-1``, 6x6 pivots):
+    ``pr`` on a square J*."""
+    return pr(model, lo, hi, order=order)
 
 
 def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
