@@ -105,9 +105,13 @@ def drag_gizmo(session: Any, position: Any, wxyz: Any, timeout: float = 10.0) ->
                                          wxyz=tuple(float(x) for x in wxyz),
                                          position=tuple(float(x) for x in position),
                                          owner=scene._owner_id)
+    before = session.gizmo.goal
     loop = session.explorer.server._event_loop
     fut = asyncio.run_coroutine_threadsafe(scene._websock_interface._handle_incoming_message(client.client_id, msg), loop)
     fut.result(timeout)
+    # the on_update callbacks run on viser's thread pool: return once the panel holds the new goal,
+    # so that a caller's next look at the chase (its stats, ``chasing``) is about this drag
+    wait_for(lambda: session.gizmo.goal is not before, timeout, what="the gizmo update to reach its handler")
 
 
 def open_pages(browser: Any, explorer: Any, count: int, *, width: int = 800, height: int = 500,
