@@ -150,8 +150,9 @@ def rank_sign_change(lo: np.ndarray, hi: np.ndarray, jac_fn: Callable[[np.ndarra
 
 
 def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray],
-                       hits: np.ndarray | None = None) -> np.ndarray:
-    """``sign_change_candidates(...)[0]`` (the same mask), evaluating fewer points.
+                       hits: np.ndarray | None = None, *, facing_corner: bool = False) -> np.ndarray:
+    """``sign_change_candidates(...)[0]`` (the same mask), evaluating fewer points; with
+    ``facing_corner`` also a sign change at :func:`facing_corners` (a superset of that mask).
 
     First the centre and the two face centres of one axis (the one whose pair has shown a
     sign change most often so far, counted in ``hits (n,)``, which this updates); only the
@@ -161,6 +162,13 @@ def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndar
     first three change sign: the one-pass test says "no change" there, this "change"; the
     float ``det J*`` gives no NaN on finite configurations). On spatial6-fine, where most
     boxes lie on the singular sheet, the first three find most sign changes.
+
+    ``facing_corner``: the boxes whose face centres show no sign change get one more point,
+    the corner that the face centres point to (:func:`facing_corners`). The pre-pass only
+    spares the criterion boxes it cannot certify (a sign change of the float ``det J*`` is
+    a zero of ``det J*`` inside the convex box), so a larger mask changes no decision of
+    the search, only what it costs: on the boxes the spatial6-fine search gives the
+    criterion, this corner shows a sign change in 90 % of those it fails on.
     """
     pts = sample_points(lo, hi)
     B, S, n = pts.shape
@@ -184,7 +192,31 @@ def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndar
             for j, axis in enumerate(axes):
                 trio = d[:, [0, 1 + 2 * j, 2 + 2 * j]]
                 hits[axis] += int(np.count_nonzero((trio.max(axis=1) > 0) & (trio.min(axis=1) < 0)))
+        if facing_corner:
+            none = np.flatnonzero(~found[rest])
+            if none.size:
+                idx = rest[none]
+                dn = d[none]
+                corner = facing_corners(lo[idx], hi[idx], axes, dn)
+                found[idx] = np.sign(dn[:, 0]) * det_fn(corner) < 0
     return found
+
+
+def facing_corners(lo: np.ndarray, hi: np.ndarray, axes: list[int], det: np.ndarray) -> np.ndarray:
+    """The corner of each box where ``det J*`` would be nearest a change of sign: along each
+    varying axis, the side whose face centre has the smaller ``sign(det(c)) det``.
+
+    ``det (B, 1 + 2 v)``: float ``det J*`` at :func:`sample_points`' centre and face centres
+    (order: centre, then per axis its low and high face). Shape: (B, n); the other
+    coordinates are the centre's. Where ``det J*`` is close to linear on the box this is
+    where it is smallest in the centre's sign: a sheet that crosses the box away from the
+    face centres crosses near it.
+    """
+    s = np.sign(det[:, :1])
+    low, high = s * det[:, 1::2], s * det[:, 2::2]
+    q = 0.5 * (lo + hi)
+    q[:, axes] = np.where(high < low, hi[:, axes], lo[:, axes])
+    return q
 
 
 def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:

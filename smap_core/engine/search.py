@@ -163,6 +163,9 @@ class _Evaluator:
         self.pair_hits = np.zeros(len(problem.lower), dtype=np.int64)
         """Per coordinate: boxes whose centre and two face centres along it changed sign
         (``probes.staged_sign_change`` tries the most frequent axis first)."""
+        self.facing_corner = True
+        """Whether the pre-pass also samples each box's facing corner (``probes.facing_corners``):
+        it changes what the search costs, never what it decides (tested)."""
         # A redundant arm: the sign change of det(J* Q) (probes.rank_sign_change), no corners kept.
         self.rank_prepass = self.sign_prepass and self.rank
 
@@ -235,7 +238,8 @@ class _Evaluator:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
             elif rest.size:
-                singular[rest] = probes.staged_sign_change(lo[rest], hi[rest], self.robot.det_generalized_jacobian, self.pair_hits)
+                singular[rest] = probes.staged_sign_change(lo[rest], hi[rest], self.robot.det_generalized_jacobian,
+                                                           self.pair_hits, facing_corner=self.facing_corner)
         regular = np.zeros(B, dtype=bool)
         todo = np.flatnonzero(~singular & ~heuristic & (width <= p.attempt_width))
         with warnings.catch_warnings(), np.errstate(all="ignore"):

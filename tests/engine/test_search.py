@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from smap_core.engine import certificates, probes, search
-from smap_core.engine.compute import compute_map
+from smap_core.engine.boxes import corner_points
+from smap_core.engine.compute import build_problem, compute_map
 from smap_core.errors import SmapError
 from smap_core.engine.search import SearchProblem, bisect, initial_boxes, search_task
 
@@ -290,3 +291,36 @@ def test_staged_prepass_gives_the_one_pass_mask_with_fewer_points(width):
     full = 11 * len(lo)
     assert counted[0] <= full - 7 * int(one_pass.sum() * 0.5)  # most sign changes found among the first three
     assert int(np.argmax(hits)) == 2  # panda_joint4, across which the sheet lies
+    # the facing corner: more boxes, each with a sign change among its 32 corners and centre
+    more = probes.staged_sign_change(lo, hi, r.det_generalized_jacobian, facing_corner=True)
+    assert np.all(more[one_pass]) and np.count_nonzero(more & ~one_pass) > 0
+    extra = np.flatnonzero(more & ~one_pass)
+    axes = [i for i in range(6) if hi_s[i] > lo_s[i]]
+    pts = np.concatenate([0.5 * (lo[extra] + hi[extra])[:, None], corner_points(lo[extra], hi[extra], axes)], axis=1)
+    d = r.det_generalized_jacobian(pts.reshape(-1, 6)).reshape(len(extra), -1)
+    assert np.all((d.max(axis=1) > 0) & (d.min(axis=1) < 0))
+
+
+def test_facing_corner_changes_no_decision_of_the_search():
+    """The facing corner spares the criterion boxes it would fail on: the same boxes are
+    evaluated, stored and proven with it as without it, on spatial6-small's tasks."""
+    problem, _ = build_problem("spatial6-small")
+    with_it, without = search._Evaluator(problem), search._Evaluator(problem)
+    without.facing_corner = False
+    calls = {id(with_it): 0, id(without): 0}
+    for ev in (with_it, without):
+        crit = ev.criterion
+
+        def counted(model, lo, hi, crit=crit, key=id(ev)):
+            calls[key] += len(lo)
+            return crit(model, lo, hi)
+
+        ev.criterion = counted
+    for task in range(0, problem.n_tasks, 3):
+        a, b = search.search_task(problem, task, with_it), search.search_task(problem, task, without)
+        np.testing.assert_array_equal(a.evaluated, b.evaluated)
+        np.testing.assert_array_equal(a.lower, b.lower)
+        np.testing.assert_array_equal(a.upper, b.upper)
+        np.testing.assert_array_equal(a.status, b.status)
+        assert a.regular_volume == b.regular_volume
+    assert calls[id(with_it)] < 0.9 * calls[id(without)]  # and the criterion ran on fewer boxes
