@@ -77,3 +77,23 @@ def reciprocal(x: Any) -> Any:
 def is_float(x: Any) -> bool:
     """True when ``x`` is a plain float array (the fast path may use numpy.linalg)."""
     return isinstance(x, (np.ndarray, np.generic, float, int))
+
+
+def distinct_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(first, inverse)`` for the rows of a float array ``a (K, m)``: the index of one
+    occurrence of each distinct row (by bit pattern: ``-0.0`` and ``0.0`` differ), and for
+    each row the position of its own in ``first``, so ``a[first][inverse] == a``.
+
+    ``numpy.unique(a, axis=0)`` sorts rows as structured records, several times slower.
+    """
+    keys = np.ascontiguousarray(a, dtype=np.float64).view(np.int64)
+    K = len(keys)
+    if K == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    order = np.lexsort(keys.T[::-1])
+    s = keys[order]
+    new = np.ones(K, dtype=bool)
+    new[1:] = np.any(s[1:] != s[:-1], axis=1)
+    inverse = np.empty(K, dtype=np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return order[new], inverse

@@ -24,6 +24,7 @@ from collections.abc import Callable
 import numpy as np
 
 from smap_core.arith import interval_det
+from smap_core.arith.algebra import distinct_rows
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import corner_points, var_axes
 from smap_core.robot import interval_tape
@@ -231,7 +232,9 @@ def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: C
     out = np.zeros(len(lo), dtype=bool)
     if mask.any():
         k = len(q_pos)
-        points, inverse = np.unique(np.concatenate([q_pos, q_neg]), axis=0, return_inverse=True)
+        both = np.concatenate([q_pos, q_neg])
+        first, inverse = distinct_rows(both)
+        points = both[first]
         signs = np.concatenate([point_det_sign(model, points[s : s + _POINT_CHUNK]) for s in range(0, len(points), _POINT_CHUNK)])
         s = signs[inverse.reshape(-1)]
         out[mask] = (s[:k] > 0) & (s[k:] < 0)

@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.arith import rounding as rnd
+from smap_core.arith.algebra import distinct_rows
 from smap_core.arith import tm_kernels as tk
 from smap_core.arith.taylor import TMSpace, variables
 from smap_core.arith.taylor import _U1
@@ -229,12 +230,30 @@ def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes:
 
 
 def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
-    """Taylor models of ``cos q_k`` then ``sin q_k`` on the boxes: ``(coef (B, 2n, P), lo, hi)``."""
-    Q = variables(space, lo, hi, var_axes=axes)
+    """Taylor models of ``cos q_k`` then ``sin q_k`` on the boxes: ``(coef (B, 2n, P), lo, hi)``.
+
+    Each element of ``variables`` and ``sincos`` depends on its own coordinate's
+    ``(lo, hi)`` only, and the boxes of a search batch share few distinct ones per
+    coordinate (they come from bisections): the models are made once per distinct pair
+    (bit for bit, signed zeros included) and gathered, the same arrays as on the whole batch.
+    """
+    B, n = lo.shape
+    inverse, distinct = [], []
+    for k in range(n):
+        first, inv = distinct_rows(np.stack([lo[:, k], hi[:, k]], axis=1))
+        inverse.append(inv)
+        distinct.append(first)
+    U = max((len(f) for f in distinct), default=0)
+    pick = np.stack([np.resize(f, U) for f in distinct], axis=1) if n else np.zeros((0, 0), dtype=np.int64)
+    cols = np.arange(n)
+    Q = variables(space, lo[pick, cols], hi[pick, cols], var_axes=axes)  # (U, n): row u holds pair u of each column
     S, C = sincos(Q)
-    coef = np.ascontiguousarray(np.moveaxis(np.concatenate([C.coeffs, S.coeffs], axis=-1), 0, -1))
-    rlo = np.ascontiguousarray(np.concatenate([C.rem.lo, S.rem.lo], axis=-1))
-    rhi = np.ascontiguousarray(np.concatenate([C.rem.hi, S.rem.hi], axis=-1))
+    rows = np.stack(inverse, axis=1) if n else np.zeros((B, 0), dtype=np.int64)  # (B, n)
+    flat = (np.concatenate([rows, rows], axis=1) * (2 * n) + np.arange(2 * n)).reshape(-1)  # into (U, 2n), cos then sin
+    small = np.concatenate([np.moveaxis(C.coeffs, 0, -1), np.moveaxis(S.coeffs, 0, -1)], axis=1)  # (U, 2n, P)
+    coef = np.take(small.reshape(U * 2 * n, -1), flat, axis=0).reshape(B, 2 * n, -1)
+    rlo = np.take(np.concatenate([C.rem.lo, S.rem.lo], axis=-1).reshape(-1), flat).reshape(B, 2 * n)
+    rhi = np.take(np.concatenate([C.rem.hi, S.rem.hi], axis=-1).reshape(-1), flat).reshape(B, 2 * n)
     return coef, rlo, rhi
 
 

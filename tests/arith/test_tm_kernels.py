@@ -403,3 +403,41 @@ def test_compiled_map_no_larger(scenario: str, kw: dict, criterion: str, monkeyp
     assert len(ref) > 100
     assert volume(fast) <= volume(ref) * (1 + 1e-12)
     assert fast.stats["boxes_evaluated"] <= 1.01 * ref.stats["boxes_evaluated"]
+
+
+@pytest.mark.parametrize("n, nvars", [(6, 5), (3, 3)])
+def test_input_models_made_once_per_distinct_pair_are_the_same_bits(n: int, nvars: int) -> None:
+    """``tm_tape.input_models`` makes the models of each distinct ``(lo, hi)`` of a coordinate
+    once: the arrays equal, bit for bit, ``sincos(variables(...))`` on the whole batch
+    (dyadic boxes as the search makes them, signed zeros, a held coordinate)."""
+    from smap_core.arith.taylor import variables
+    from smap_core.arith.taylor_ops import sincos
+
+    rng = np.random.default_rng(5)
+    grid = np.linspace(-2.0, 2.0, 17)
+    i = rng.integers(0, 16, (1500, n))
+    lo, hi = grid[i], grid[i + 1]
+    if nvars < n:
+        lo[:, -1] = hi[:, -1] = 0.3
+    zero = lo == 0.0
+    zero[::2] = False
+    lo[zero] = -0.0
+    space, axes = TMSpace(nvars, 2), list(range(nvars))
+    got = tm_tape.input_models(space, lo, hi, axes)
+    S, C = sincos(variables(space, lo, hi, var_axes=axes))
+    want = (np.moveaxis(np.concatenate([C.coeffs, S.coeffs], axis=-1), 0, -1),
+            np.concatenate([C.rem.lo, S.rem.lo], axis=-1), np.concatenate([C.rem.hi, S.rem.hi], axis=-1))
+    for g, w in zip(got, want):
+        assert g.shape == w.shape and g.flags.c_contiguous
+        np.testing.assert_array_equal(g.view(np.int64), np.ascontiguousarray(w).view(np.int64))
+
+
+def test_distinct_rows_against_numpy_unique() -> None:
+    from smap_core.arith.algebra import distinct_rows
+
+    a = np.random.default_rng(2).integers(-2, 3, (3000, 4)).astype(float)
+    a[::7, 0] = -0.0
+    first, inverse = distinct_rows(a)
+    np.testing.assert_array_equal(a[first][inverse].view(np.int64), a.view(np.int64))
+    bits = np.unique(a.view(np.int64), axis=0)
+    assert len(first) == len(bits)
