@@ -46,7 +46,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N worker processes")
     g.add_argument("--task-size", type=int, help="initial boxes per task (default 2^N/16, at least 1 and at most 64)")
     g.add_argument("--attempt-width", type=float, help="try the criterion only on boxes at most this wide, rad (wider ones are bisected untried; default: the scenario's, else all)")
-    g.add_argument("--unit-budget", type=int, help="boxes a work unit evaluates before its open frontier is split into new units (default 8192; the map does not depend on it)")
+    g.add_argument("--unit-budget", type=int, help="boxes a work unit evaluates before its open frontier is split into new units (default 32768; the map does not depend on it)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 

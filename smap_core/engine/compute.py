@@ -51,10 +51,11 @@ CERTIFIED_FOR = ("the robot model's float64 parameters (robot_digest) and the fl
                  "docs/conventions.md, 'What is certified'")
 """A map's ``certified_for`` provenance: what exactly its proof is about."""
 MAX_TASK_SIZE = 64
-UNIT_BUDGET = 8192
+UNIT_BUDGET = 32768
 """Boxes a work unit evaluates before it splits its open frontier into new units: a few
-seconds of one core on spatial6 (~1,500 boxes per second), so progress and checkpoints
-come often and 2 or 200 workers share the load."""
+seconds of one core (spatial6-full: ~12,000 boxes per second), so progress and checkpoints
+come often and 2 or 200 workers share the load. Smaller units mean smaller batches and a
+fixed cost per criterion call that weighs more: planar3 took about 10 % more CPU at 8,192."""
 PROGRESS_INTERVAL_S = 5.0
 TASKS_TARGET = 16
 """Default task size: ``2^N / 16`` initial boxes, at most 64 (planar3: 16 tasks of 16,

@@ -56,7 +56,7 @@ class SearchProblem:
     """Heuristic near-singular points (pruning, paper III-D); None for a pure search."""
     prune_volume: float = 0.0
     """Boxes whose searched-volume is below this and contain a cloud point get status 1."""
-    unit_budget: int = 8192
+    unit_budget: int = 32768
     """Boxes a work unit evaluates before its open frontier is split into new units."""
     attempt_width: float = float("inf")
     """The criterion is tried only on boxes whose widest searched side is at most this;
