@@ -200,23 +200,7 @@ class MapView:
         if k <= self.max_cubes:
             if self._stream_points is not None:
                 self._stream_points.visible = False
-            wxyz = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (max(k, 1), 4))
-            if k == 0:  # nothing in the slice yet: one invisible instance keeps the node's arrays valid
-                pos, scl, col = np.zeros((1, 3), np.float32), np.full((1, 3), 1e-6, np.float32), np.zeros((1, 3), np.uint8)
-            else:
-                pos, scl, col = geo.centres, geo.sizes, geo.colors
-            if self._stream_mesh is None:
-                self._stream_mesh = self.scene.add_batched_meshes_simple(
-                    "/map/stream/boxes", UNIT_CUBE_VERTICES, UNIT_CUBE_FACES, batched_wxyzs=wxyz, batched_positions=pos,
-                    batched_scales=scl, batched_colors=col, lod="off", flat_shading=True, cast_shadow=False,
-                    receive_shadow=False)
-            else:
-                with self.target.atomic():
-                    self._stream_mesh.batched_wxyzs = wxyz
-                    self._stream_mesh.batched_positions = pos
-                    self._stream_mesh.batched_scales = scl
-                    self._stream_mesh.batched_colors = col
-                    self._stream_mesh.visible = True
+            self._stream_mesh = self._cubes("/map/stream/boxes", self._stream_mesh, geo)
         else:
             if self._stream_mesh is not None:
                 self._stream_mesh.visible = False
@@ -238,24 +222,29 @@ class MapView:
             self._draw_points(geo)
 
     def _draw_cubes(self, geo: SliceGeometry) -> None:
+        self._mesh = self._cubes("/map/slice", self._mesh, geo)
+
+    def _cubes(self, name: str, mesh: Any, geo: SliceGeometry) -> Any:
+        """Draw ``geo`` as one batched cube mesh at ``name``: a new node, or ``mesh`` updated
+        in one atomic message (an empty slice: one invisible instance keeps the arrays valid)."""
         k = len(geo)
         wxyz = np.broadcast_to(np.array([1.0, 0.0, 0.0, 0.0], dtype=np.float32), (max(k, 1), 4))
-        if k == 0:  # an empty slice: one invisible instance keeps the node's arrays valid
+        if k == 0:
             pos, scl, col = np.zeros((1, 3), np.float32), np.full((1, 3), 1e-6, np.float32), np.zeros((1, 3), np.uint8)
         else:
             pos, scl, col = geo.centres, geo.sizes, geo.colors
-        if self._mesh is None:
-            self._mesh = self.scene.add_batched_meshes_simple(
-                "/map/slice", UNIT_CUBE_VERTICES, UNIT_CUBE_FACES, batched_wxyzs=wxyz, batched_positions=pos,
+        if mesh is None:
+            return self.scene.add_batched_meshes_simple(
+                name, UNIT_CUBE_VERTICES, UNIT_CUBE_FACES, batched_wxyzs=wxyz, batched_positions=pos,
                 batched_scales=scl, batched_colors=col, lod="off", flat_shading=True, cast_shadow=False,
                 receive_shadow=False)
-        else:
-            with self.target.atomic():
-                self._mesh.batched_wxyzs = wxyz
-                self._mesh.batched_positions = pos
-                self._mesh.batched_scales = scl
-                self._mesh.batched_colors = col
-                self._mesh.visible = True
+        with self.target.atomic():
+            mesh.batched_wxyzs = wxyz
+            mesh.batched_positions = pos
+            mesh.batched_scales = scl
+            mesh.batched_colors = col
+            mesh.visible = True
+        return mesh
 
     def _draw_points(self, geo: SliceGeometry) -> None:
         k = len(geo)
