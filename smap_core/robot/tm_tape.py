@@ -251,7 +251,8 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
     rows = np.stack(inverse, axis=1) if n else np.zeros((B, 0), dtype=np.int64)  # (B, n)
     flat = (np.concatenate([rows, rows], axis=1) * (2 * n) + np.arange(2 * n)).reshape(-1)  # into (U, 2n), cos then sin
     small = np.concatenate([np.moveaxis(C.coeffs, 0, -1), np.moveaxis(S.coeffs, 0, -1)], axis=1)  # (U, 2n, P)
-    coef = np.take(small.reshape(U * 2 * n, -1), flat, axis=0).reshape(B, 2 * n, -1)
+    P = small.shape[-1]
+    coef = np.take(small.reshape(U * 2 * n, P), flat, axis=0).reshape(B, 2 * n, P)
     rlo = np.take(np.concatenate([C.rem.lo, S.rem.lo], axis=-1).reshape(-1), flat).reshape(B, 2 * n)
     rhi = np.take(np.concatenate([C.rem.hi, S.rem.hi], axis=-1).reshape(-1), flat).reshape(B, 2 * n)
     return coef, rlo, rhi

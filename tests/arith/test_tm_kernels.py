@@ -430,6 +430,8 @@ def test_input_models_made_once_per_distinct_pair_are_the_same_bits(n: int, nvar
     for g, w in zip(got, want):
         assert g.shape == w.shape and g.flags.c_contiguous
         np.testing.assert_array_equal(g.view(np.int64), np.ascontiguousarray(w).view(np.int64))
+    empty = tm_tape.input_models(space, lo[:0], hi[:0], axes)
+    assert [e.shape for e in empty] == [(0, 2 * n, space.size), (0, 2 * n), (0, 2 * n)]
 
 
 def test_distinct_rows_against_numpy_unique() -> None:
