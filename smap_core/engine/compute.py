@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import time
 import warnings
 from collections.abc import Callable, Iterable, Iterator
@@ -92,9 +93,7 @@ def pool_context(problem: SearchProblem):
     for ``fork``), and a worker resets the signal handlers it inherits. ``spawn``
     elsewhere, or with ``SMAP_START_METHOD=spawn``.
     """
-    import multiprocessing
-
-    method = os.environ.get(START_METHOD_ENV) or ("fork" if "fork" in multiprocessing.get_all_start_methods() and os.name == "posix" and os.uname().sysname == "Linux" else "spawn")
+    method = os.environ.get(START_METHOD_ENV) or ("fork" if sys.platform.startswith("linux") else "spawn")
     if method not in ("fork", "spawn", "forkserver"):
         raise SmapError(f"{START_METHOD_ENV} must be fork, spawn or forkserver, got {method!r}")
     if method == "fork":
@@ -398,7 +397,7 @@ def compute_map(
     A scenario name (``planar3``, ``spatial6``, ``spatial6-fine``, ``spatial6-small``,
     ``spatial7``, ...) or file gives the defaults; explicit options override them.
     ``workers`` defaults to all cores; ``workers=1`` runs in this process. The result is
-    the same for any ``workers``. ``criterion`` defaults to ``pa2`` for a square ``J*`` and
+    the same for any ``workers``. ``criterion`` defaults to ``pc2`` for a square ``J*`` and
     to ``pr2`` for a redundant arm (``rank J* < 6``, docs/redundant.md); a determinant
     criterion on a redundant arm, or a robot with fewer free joints than task coordinates,
     is refused (``SmapError``).

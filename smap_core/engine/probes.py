@@ -171,11 +171,11 @@ def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndar
     the search, only what it costs: on the boxes the spatial6-fine search gives the
     criterion, this corner shows a sign change in 90 % of those it fails on.
     """
+    axes = var_axes(lo, hi)
+    if len(axes) <= CORNER_MAX_AXES:  # corner samples (sample_points): all at once
+        return sign_change_candidates(lo, hi, det_fn)[0]
     pts = sample_points(lo, hi)
     B, S, n = pts.shape
-    axes = var_axes(lo, hi)
-    if S != 1 + 2 * len(axes) or len(axes) < 2:  # corner samples: all at once
-        return sign_change_candidates(lo, hi, det_fn)[0]
     k = int(np.argmax(hits[axes])) if hits is not None else 0
     first = [0, 1 + 2 * k, 2 + 2 * k]
     d1 = det_fn(pts[:, first].reshape(-1, n)).reshape(B, 3)
@@ -236,7 +236,7 @@ def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: C
         first, inverse = distinct_rows(both)
         points = both[first]
         signs = np.concatenate([point_det_sign(model, points[s : s + _POINT_CHUNK]) for s in range(0, len(points), _POINT_CHUNK)])
-        s = signs[inverse.reshape(-1)]
+        s = signs[inverse]
         out[mask] = (s[:k] > 0) & (s[k:] < 0)
     return out
 
