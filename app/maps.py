@@ -106,6 +106,6 @@ class MapEntry:
         counts = [int((s.status == k).sum()) for k in range(3)]
         where = str(self.path) if self.path else "computed in this session (not saved)"
         return (f"**{self.name}**: {len(s):,} boxes ({counts[2]:,} proven singular, {counts[1]:,} heuristic, "
-                f"{counts[0]:,} undecided) enclosing {SINGULARITY[getattr(s, 'singularity', 'det')]}; robot `{s.robot}`, "
+                f"{counts[0]:,} undecided) enclosing {SINGULARITY[s.singularity]}; robot `{s.robot}`, "
                 f"criterion `{s.criterion}`, "
                 f"epsilon {s.epsilon:g} rad. File: `{where}`. Opened in {self.open_seconds * 1e3:.0f} ms.")

@@ -25,6 +25,7 @@ import numpy as np
 from app.job_panel import JobPanel
 from app.maps import MapEntry
 from app.state import format_vector, parse_vector
+from smap_core.maps.measure import MANIPULABILITY, MEASURE, singularity_of
 
 PLAN_COLOR = (20, 150, 220)
 BASELINE_COLOR = (160, 60, 200)
@@ -77,10 +78,9 @@ class PlannerPanel:
         series = ({"label": "iteration"}, {"label": "planner", "stroke": "rgb(20,150,220)", "width": 2},
                   {"label": "baseline", "stroke": "rgb(160,60,200)", "width": 2})
         self.plot_d = gui.add_uplot(empty, series, title="distance d_s vs iteration [rad]", aspect=1.6)
-        self.notion = getattr(session.robot, "singularity", "det")
+        self.notion = singularity_of(session.robot)
         """The robot's singularity notion (fixed for a session: every map it opens is for its robot)."""
-        label = "det J*" if self.notion == "det" else "sigma_min J*"
-        self.plot_det = gui.add_uplot(empty, series, title=f"{label} vs iteration", aspect=1.6)
+        self.plot_det = gui.add_uplot(empty, series, title=f"{MEASURE[self.notion]} vs iteration", aspect=1.6)
 
     def options(self) -> dict[str, Any]:
         """The planner keywords from the panel; ValueError with a one-line message on bad input."""
@@ -107,7 +107,7 @@ class PlannerPanel:
         self._thread.start()
 
     def _run(self) -> None:
-        from smap_core.maps.measure import crossings
+        from smap_core.maps.measure import crossings, run_measure
         from smap_core.maps.planner import plan, plan_manipulability
 
         s = self.s
@@ -135,14 +135,13 @@ class PlannerPanel:
                 f"{res.costs[-1]:.4f}, min d_s {np.min(res.distances):.4f} rad, min certified clearance "
                 f"{np.min(res.clearances[1:]) if len(res.clearances) > 1 else float('nan'):.4f} rad after the start; "
                 f"{t_plan * 1e3:.0f} ms.\n\n"
-                f"**baseline** ({'|det J*|' if self.notion == 'det' else 'sqrt(det J* J*^T)'} >= "
+                f"**baseline** ({MANIPULABILITY[self.notion]} >= "
                 f"{base.extra.get('threshold', float('nan')):.3g}): {base.nit} steps, "
                 f"cost -> {base.costs[-1]:.4f}; {cross}.")
             k = max(len(res.iterates), len(base.iterates))
             x = np.arange(k, dtype=np.float64)
             self.plot_d.data = (x, _pad(res.distances, k), _pad(base.distances, k))
-            measure = (lambda r: r.dets) if self.notion == "det" else (lambda r: r.sigma_mins)
-            self.plot_det.data = (x, _pad(measure(res), k), _pad(measure(base), k))
+            self.plot_det.data = (x, _pad(run_measure(res, self.notion), k), _pad(run_measure(base, self.notion), k))
             self.step.max = max(1, len(res.iterates) - 1)
             self.step.value = 0
             self.step.disabled = False

@@ -245,6 +245,7 @@ _STYLE = ("body{font-family:system-ui,sans-serif;margin:1.2em auto;max-width:120
 def _write_pages(smap: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thickness: float, res: Any, base: Any,
                  cross: Any, figures: list[tuple[str, str]], map_name: str, folder: Path) -> None:
     from smap_core.maps.merge import describe_refinements, refinements
+    from smap_core.maps.measure import CROSSING, MANIPULABILITY
     from smap_core.maps.smap import SINGULARITY
 
     e = html.escape
@@ -253,8 +254,8 @@ def _write_pages(smap: Any, q0: np.ndarray, axes: tuple[int, int, int], half_thi
     plan_text = ""
     if res is not None:
         crossed = int(np.count_nonzero(cross)) if cross is not None else 0
-        m = "|det J*|" if smap.singularity == "det" else "sqrt(det J* J*^T)"
-        what = "across det J* = 0" if smap.singularity == "det" else "through the map (rank J* < 6)"
+        m = MANIPULABILITY[smap.singularity]
+        what = CROSSING[smap.singularity].removeprefix("step ")
         plan_text = (f"<p><b>Planner</b> (blue): {res.nit} step(s), {e(str(res.status))} ({e(str(res.message))}), "
                      f"min distance {float(np.min(res.distances)):.4f} rad. "
                      + (f"<b>Baseline</b> (purple, {e(m)} constraint): {base.nit} step(s), "

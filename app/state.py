@@ -27,6 +27,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from app.slicing import slice_coords
+from smap_core.maps.measure import MEASURE, singularity_of
 
 DEFAULT_HALF_THICKNESS = 0.03
 """Slice half-thickness, rad (the paper's Fig. 3)."""
@@ -168,7 +169,7 @@ class Readout:
     @property
     def measure(self) -> tuple[str, float]:
         """(label, value) of the singularity measure: det J*, or sigma_min J* for a redundant arm."""
-        return ("det J*", self.det) if self.singularity == "det" else ("sigma_min J*", self.sigma_min)
+        return MEASURE[self.singularity], (self.det if self.singularity == "det" else self.sigma_min)
 
     def markdown(self, *, indexing: bool = False) -> str:
         """The readout table; ``indexing``: the map's distance index is still being built."""
@@ -204,7 +205,7 @@ def readout(smap: Any, robot: Any, q: np.ndarray) -> Readout:
     manipulability, inside-ness and nearest box at ``q``."""
     t0 = time.perf_counter()
     q = np.asarray(q, dtype=np.float64)
-    notion = getattr(robot, "singularity", "det")
+    notion = singularity_of(robot)
     sv = np.asarray(robot.singular_values(q), dtype=np.float64)
     if notion == "det":
         det = float(robot.det_generalized_jacobian(q))

@@ -27,7 +27,9 @@ def measure_line(robot, q: np.ndarray) -> str:
     ``det J*`` and ``|det J*|`` for a square J*; ``sigma_min J*`` and Yoshikawa's
     manipulability for a redundant arm (``smap_core.maps.measure``), whose J* has no det.
     """
-    if getattr(robot, "singularity", "det") == "det":
+    from smap_core.maps.measure import singularity_of
+
+    if singularity_of(robot) == "det":
         det = float(robot.det_generalized_jacobian(q))
         return f"det J*       {det:.6e}   (manipulability {abs(det):.6e})"
     return (f"sigma_min J* {float(robot.sigma_min(q)):.6e}   (manipulability sqrt(det J* J*^T) "

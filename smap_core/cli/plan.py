@@ -72,13 +72,13 @@ def _check_options(args: argparse.Namespace) -> None:
 
 
 def _print_run(name: str, smap, res) -> None:
-    from smap_core.maps.measure import MEASURE
+    from smap_core.maps.measure import MEASURE, run_measure
 
     print(f"{name}: {res.message} after {res.nit} iterations")
     label = MEASURE[smap.singularity]
     print(f"  {'k':>3}  {'cost':>11}  {'d_s [rad]':>11}  {'c_s [rad]':>11}  {label:>12}  {'beta':>8}  q")
     clear = _clearances(res)
-    measure = res.dets if smap.singularity == "det" else _sigma_mins(res)
+    measure = run_measure(res, smap.singularity)
     for k, q in enumerate(res.iterates):
         beta = f"{res.steps[k - 1]:.4g}" if k else "-"
         print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {clear[k]:>11.5g}  {measure[k]:>12.5g}  "
@@ -92,15 +92,9 @@ def _clearances(res) -> np.ndarray:
     return c if c.shape == (len(res.iterates),) else np.full(len(res.iterates), np.nan)
 
 
-def _sigma_mins(res) -> np.ndarray:
-    """The run's sigma_min J* along its iterates (nan where the run has none)."""
-    s = np.asarray(getattr(res, "sigma_mins", ()), dtype=np.float64)
-    return s if s.shape == (len(res.iterates),) else np.full(len(res.iterates), np.nan)
-
-
 def run(args: argparse.Namespace) -> int:
     from smap_core.cli.query import map_robot
-    from smap_core.maps.measure import crossings, min_sigma_along
+    from smap_core.maps.measure import MEASURE, crossings, min_sigma_along
     from smap_core.maps.planner import plan, plan_manipulability
     from smap_core.maps.smap import load_map
 
@@ -118,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                method=args.method)
     _print_run("S-Map planner", smap, res)
     if robot is None:
-        print(f"  ({'det J*' if smap.singularity == 'det' else 'sigma_min J*'} unavailable: {why})")
+        print(f"  ({MEASURE[smap.singularity]} unavailable: {why})")
     runs = {"smap": res}
     if args.baseline:
         if robot is None:
@@ -141,12 +135,14 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _write(path: str, smap, runs: dict) -> None:
+    from smap_core.maps.measure import sigma_mins
+
     if path.endswith(".json"):
         doc = {name: {"joints": list(smap.joints), "iterates": r.iterates.tolist(), "costs": r.costs.tolist(),
                       "distances": [None if not np.isfinite(v) else float(v) for v in r.distances],
                       "dets": [None if not np.isfinite(v) else float(v) for v in r.dets],
                       "clearances": [None if not np.isfinite(v) else float(v) for v in _clearances(r)],
-                      "sigma_mins": [None if not np.isfinite(v) else float(v) for v in _sigma_mins(r)],
+                      "sigma_mins": [None if not np.isfinite(v) else float(v) for v in sigma_mins(r)],
                       "steps": r.steps.tolist(), "nit": r.nit, "success": r.success, "status": r.status,
                       "message": r.message} for name, r in runs.items()}
         with open(path, "w") as f:
@@ -156,7 +152,7 @@ def _write(path: str, smap, runs: dict) -> None:
         # the clearance and sigma_min come last, so the columns of older files keep their places
         f.write(",".join(["run", "k", "cost", "distance", "det", "beta", *smap.joints, "clearance", "sigma_min"]) + "\n")
         for name, r in runs.items():
-            clear, sigma = _clearances(r), _sigma_mins(r)
+            clear, sigma = _clearances(r), sigma_mins(r)
             for k, q in enumerate(r.iterates):
                 beta = repr(float(r.steps[k - 1])) if k else ""
                 f.write(",".join([name, str(k), repr(float(r.costs[k])), repr(float(r.distances[k])),

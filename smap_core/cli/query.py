@@ -83,8 +83,9 @@ def run(args: argparse.Namespace) -> int:
         for j, name in enumerate(smap.joints):
             lines.append(f"  {name:<16} [{smap.lower[i, j]:.6f}, {smap.upper[i, j]:.6f}]")
         if robot is None:
-            label = "det J*      " if smap.singularity == "det" else "sigma_min J*"
-            lines.append(f"{label} unavailable: {why}")
+            from smap_core.maps.measure import MEASURE
+
+            lines.append(f"{MEASURE[smap.singularity]:<12} unavailable: {why}")
         else:
             lines.append(measure)
             if why:

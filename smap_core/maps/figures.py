@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.maps.measure import CROSSING, MEASURE
+from smap_core.maps.measure import CROSSING, MEASURE, run_measure
 from smap_core.maps.smap import SINGULARITY, SMap
 
 _STATUS_COLOURS = {0: "#d62728", 1: "#ff7f0e", 2: "#7f0000"}
@@ -145,10 +145,9 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
     a0.plot([q0[x]], [q0[y]], "k*", ms=10, label="q0")
     a0.legend(fontsize=8)
     a0.set_title(f"slice through q0, +-{half_thickness:g} rad", fontsize=9)
-    values = (lambda r: r.dets) if notion == "det" else _sigma_mins
-    a1.plot(values(result), "o-", label="S-Map planner")
+    a1.plot(run_measure(result, notion), "o-", label="S-Map planner")
     if baseline is not None:
-        a1.plot(values(baseline), "s--", label="manipulability constraint")
+        a1.plot(run_measure(baseline, notion), "s--", label="manipulability constraint")
     a1.axhline(0.0, color="k", lw=0.8)
     a1.set_xlabel("iteration")
     a1.set_ylabel(MEASURE[notion])
@@ -164,12 +163,6 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
     a2.set_ylabel("distance to the S-Map [rad]")
     a2.legend(fontsize=8)
     return fig
-
-
-def _sigma_mins(result: Any) -> np.ndarray:
-    """A run's sigma_min J* along its iterates (nan where the run has none)."""
-    values = np.asarray(getattr(result, "sigma_mins", ()), dtype=np.float64)
-    return values if values.shape == (len(result.iterates),) else np.full(len(result.iterates), np.nan)
 
 
 def save_figure(fig: Any, paths: Sequence[str | os.PathLike]) -> list[str]:

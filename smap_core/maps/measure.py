@@ -39,6 +39,9 @@ MEASURE = {"det": "det J*", "rank": "sigma_min J*"}
 CROSSING = {"det": "step across det J* = 0", "rank": "step through the map (rank J* < 6)"}
 """How a baseline step that meets the singular set is called, per singularity notion."""
 
+MANIPULABILITY = {"det": "|det J*|", "rank": "sqrt(det J* J*^T)"}
+"""The name of the manipulability (the baseline's constraint) per singularity notion."""
+
 
 def singularity_of(robot: Any) -> str:
     """``robot.singularity`` (``"det"`` for robots that predate the attribute)."""
@@ -50,6 +53,19 @@ def measure(robot: Any, q: Any) -> np.ndarray:
     if singularity_of(robot) == "det":
         return np.asarray(robot.det_generalized_jacobian(q), dtype=np.float64)
     return np.asarray(robot.sigma_min(q), dtype=np.float64)
+
+
+def sigma_mins(result: Any) -> np.ndarray:
+    """A planner run's ``sigma_min J*`` along its iterates (``PlanResult.sigma_mins``; nan where
+    the run has none)."""
+    values = np.asarray(getattr(result, "sigma_mins", ()), dtype=np.float64)
+    return values if values.shape == (len(result.iterates),) else np.full(len(result.iterates), np.nan)
+
+
+def run_measure(result: Any, notion: str) -> np.ndarray:
+    """A planner run's measure along its iterates: ``det J*`` (``PlanResult.dets``) for a map of
+    ``det J* = 0``, ``sigma_min J*`` (:func:`sigma_mins`) for one of ``rank J* < 6``."""
+    return np.asarray(result.dets, dtype=np.float64) if notion == "det" else sigma_mins(result)
 
 
 def jacobian_and_derivative(model: Any, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
