@@ -36,7 +36,6 @@ import numpy as np
 
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import clearance_margin
-from smap_core.maps.measure import singularity_of
 from smap_core.maps.smap import SMap
 
 CostFn = Callable[[np.ndarray], tuple[float, np.ndarray]]
@@ -166,7 +165,7 @@ def _check_common(smap: SMap | None, robot: Any, q0: Any, delta: float, beta_min
 
 
 def _dets(robot: Any, q: np.ndarray) -> np.ndarray:
-    if robot is None or singularity_of(robot) != "det":  # no det of a non-square J*
+    if robot is None or getattr(robot, "singularity", "det") != "det":  # no det of a non-square J* (maps.measure imports this module)
         return np.full(len(q), np.nan)
     return np.asarray(robot.det_generalized_jacobian(q), dtype=np.float64)
 
