@@ -153,8 +153,10 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
     """Run every job of ``frontier`` on ``backend`` until none is open or in flight.
 
     ``backend``: ``submit(job) -> handle``, ``wait(handles, timeout) -> done handles``,
-    ``result(handle)`` (may raise to report a lost worker: ``backend.lost`` exceptions put
-    the in-flight jobs back), ``slots`` (parallel workers). ``tick`` is called after each
+    ``result(handle)``, ``slots`` (parallel workers). ``submit`` and ``result`` may raise
+    one of ``backend.lost`` to report a lost worker: the job and every job in flight go
+    back to the frontier and ``backend.restart()`` replaces the workers (it raises once
+    they keep failing). ``tick`` is called after each
     result and at least every ``interval`` seconds while jobs run (the first time after the
     first result or ``interval`` seconds, once the workers are up).
     """
@@ -162,10 +164,25 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
     inflight: dict = {}
     last = time.monotonic()
     lost = getattr(backend, "lost", ())
+
+    def replace_backend(job) -> None:
+        # the lost worker's job and every job in flight go back; the backend starts anew
+        frontier.requeue(job)
+        for other in list(inflight):
+            frontier.requeue(inflight.pop(other))
+        backend.restart()
+
     while not frontier.empty or inflight:
         while len(inflight) < window and not frontier.empty:
             job = frontier.pop()
-            inflight[backend.submit(job)] = job
+            try:
+                # a worker may die at any time: the pool then refuses new jobs too, before
+                # ``wait`` returns the lost ones (the race a crash test hit now and then)
+                handle = backend.submit(job)
+            except lost:
+                replace_backend(job)
+                continue
+            inflight[handle] = job
         timeout = max(0.0, interval - (time.monotonic() - last))
         done = backend.wait(list(inflight), timeout)
         for h in done:
@@ -173,10 +190,7 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
             try:
                 res = backend.result(h)
             except lost:
-                frontier.requeue(job)
-                for other in list(inflight):
-                    frontier.requeue(inflight.pop(other))
-                backend.restart()
+                replace_backend(job)
                 break
             if isinstance(res, TaskResult):
                 frontier.finished(res)

@@ -94,6 +94,56 @@ def test_crashed_worker_is_replaced(tmp_path, monkeypatch, reference):
     assert_same_map(smap, reference)
 
 
+def test_a_worker_dying_while_the_main_process_is_busy_is_replaced(tmp_path, monkeypatch, reference):
+    """The pool breaks while this process handles a result (a slow ``on_boxes``): the next
+    submit meets the broken pool before any lost job is returned, and must restart it too."""
+    monkeypatch.setenv("SMAP_FAULT_CRASH_TASK", f"3:{tmp_path / 'crashed'}")
+    with pytest.warns(RuntimeWarning, match="worker process died"):
+        smap = compute_map(**KW, workers=2, on_boxes=lambda boxes: time.sleep(0.3))
+    assert (tmp_path / "crashed").exists(), "the fault was not injected"
+    assert_same_map(smap, reference)
+
+
+def test_drive_restarts_a_backend_that_refuses_a_submit():
+    """``schedule.drive``: a lost worker reported by ``submit`` (not only by ``result``) puts
+    the job back and restarts the backend; the results are those of an undisturbed run."""
+    from smap_core.engine.schedule import Frontier, LocalBackend, drive
+    from smap_core.engine.search import make_evaluator
+
+    problem, _ = build_problem(**KW)
+
+    class Lost(Exception):
+        pass
+
+    class Flaky(LocalBackend):
+        lost = (Lost,)
+        restarts = 0
+        submits = 0
+
+        def submit(self, job):
+            self.submits += 1
+            if self.submits == 3:
+                raise Lost
+            return super().submit(job)
+
+        def restart(self):
+            self.restarts += 1
+
+    def run(backend):
+        out = {}
+        drive(Frontier(problem, list(range(problem.n_tasks))), backend, on_unit=lambda r: None,
+              on_task=lambda r: out.setdefault(r.task, r), tick=lambda: None)
+        return out
+
+    ev = make_evaluator(problem)
+    flaky = Flaky(problem, ev)
+    got, ref = run(flaky), run(LocalBackend(problem, ev))
+    assert flaky.restarts == 1 and sorted(got) == sorted(ref) == list(range(problem.n_tasks))
+    for t in ref:
+        np.testing.assert_array_equal(got[t].lower, ref[t].lower)
+        np.testing.assert_array_equal(got[t].status, ref[t].status)
+
+
 def test_full_disk_keeps_the_previous_checkpoint(tmp_path, monkeypatch, reference):
     import smap_core.engine.checkpoint as ckmod
 
