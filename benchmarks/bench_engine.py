@@ -55,15 +55,23 @@ try:
     from smap_core.engine.compute import compute_map
 except ImportError:  # the flat layout of older commits
     from smap_core.compute import compute_map
+try:  # the request and backend values; the keyword call before them
+    from smap_core.engine.request import MapRequest
+
+    def run(scenario, workers, **kw):
+        return compute_map(MapRequest.from_scenario(scenario, **kw), backend="process" if workers == 1 else f"pool:{workers}")
+except ImportError:
+    def run(scenario, workers, **kw):
+        return compute_map(scenario, workers=workers, **kw)
 scenario, criterion, workers, warm = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4] == "1"
 criterion = None if criterion == "default" else criterion  # each engine's own default
 if warm:  # a coarser map, on full batches: compiles every kernel the run needs (numba's disk cache)
     import tomllib
     eps = tomllib.load(open(f"assets/scenarios/{scenario}.toml", "rb"))["scenario"]["epsilon"]
-    compute_map(scenario, criterion=criterion, workers=1, epsilon=4 * eps)
+    run(scenario, 1, criterion=criterion, epsilon=4 * eps)
     sys.exit(0)
 t0 = time.perf_counter()
-smap = compute_map(scenario, criterion=criterion, workers=workers)
+smap = run(scenario, workers, criterion=criterion)
 seconds = time.perf_counter() - t0
 s = smap.searched
 box = np.prod(np.where(s, smap.upper - smap.lower, 1.0), axis=1).sum()
@@ -124,10 +132,10 @@ def baseline_tree(commit: str) -> Path:
 
 def fine_fraction(criterion: str, k: int) -> dict:
     """K evenly spaced tasks of spatial6-fine, in this process (one core), extrapolated."""
-    from smap_core.engine.compute import build_problem
+    from smap_core.engine.request import MapRequest
     from smap_core.engine.search import _Evaluator, search_task
 
-    problem, _ = build_problem("spatial6-fine", criterion=criterion)
+    problem = MapRequest.from_scenario("spatial6-fine", criterion=criterion).prepare().problem
     ev = _Evaluator(problem)
     tasks = np.unique(np.linspace(0, problem.n_tasks - 1, k).round().astype(int))
     t0 = time.process_time()

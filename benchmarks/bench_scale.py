@@ -35,7 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from smap_core.engine.compute import PruneOptions, assemble_segments, build_problem, make_cloud, pool_results
+from smap_core.engine.compute import assemble_segments, make_cloud, search_tasks
+from smap_core.engine.request import MapRequest, PruneOptions
 from smap_core.engine.search import _volume
 
 SCENARIO = "spatial6-fine"
@@ -53,15 +54,10 @@ def _cpu() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def run_sample(problem, tasks, *, workers=1, dask_local=None):
+def run_sample(problem, tasks, *, backend="process"):
     t0 = time.perf_counter()
     c0 = _cpu()
-    if dask_local:
-        from smap_core.engine.distributed import dask_results
-
-        results = list(dask_results(problem, tasks, local_workers=dask_local))
-    else:
-        results = list(pool_results(problem, tasks, workers=workers))
+    results = search_tasks(problem, tasks, backend=backend)
     wall = time.perf_counter() - t0
     cpu = _cpu() - c0
     evaluated = sum(int(r.evaluated.sum()) for r in results)
@@ -78,9 +74,9 @@ def file_size_per_box(problem, frame, results) -> float:
     lo = np.concatenate([r.lower for r in results])
     hi = np.concatenate([r.upper for r in results])
     st = np.concatenate([r.status for r in results])
-    lo[:, -1], hi[:, -1] = frame["search_lower"][-1], frame["search_upper"][-1]
-    m = SMap(lo, hi, st, joints=frame["robot"].joint_names, search_lower=frame["search_lower"], search_upper=frame["search_upper"],
-             searched=frame["searched"], robot=problem.robot, robot_digest=frame["robot"].digest, criterion=problem.criterion,
+    lo[:, -1], hi[:, -1] = frame.search_lower[-1], frame.search_upper[-1]
+    m = SMap(lo, hi, st, joints=frame.robot.joint_names, search_lower=frame.search_lower, search_upper=frame.search_upper,
+             searched=frame.searched, robot=problem.robot, robot_digest=frame.robot.digest, criterion=problem.criterion,
              epsilon=problem.epsilon, initial_splits=problem.initial_splits)
     with tempfile.TemporaryDirectory() as d:
         path = Path(d) / "sample.h5"
@@ -121,7 +117,7 @@ def assembly_overhead(problem, frame, boxes: int) -> dict:
 def profile_summary(problem, tasks, top: int = 18) -> str:
     prof = cProfile.Profile()
     prof.enable()
-    list(pool_results(problem, tasks, workers=1))
+    search_tasks(problem, tasks, backend="process")
     prof.disable()
     st = pstats.Stats(prof)
     total = sum(v[2] for v in st.stats.values())  # sum of tottime
@@ -129,7 +125,8 @@ def profile_summary(problem, tasks, top: int = 18) -> str:
         "criterion pa (Taylor models of A)": ("certificates.py", "pa"),
         "pre-pass sign change (float det J* at 11 points)": ("probes.py", "sign_change_candidates"),
         "proven_singular (interval det sign at 2 points)": ("probes.py", "proven_singular"),
-        "search_task (bisect, merge, bookkeeping)": ("search.py", "search_task"),
+        "search_unit (bisect, bookkeeping)": ("search.py", "search_unit"),
+        "finish_task (merge, proofs)": ("search.py", "finish_task"),
         "pruning containment": ("pruning.py", "boxes_containing_points"),
     }
     lines = []
@@ -154,7 +151,8 @@ def main() -> None:
     ap.add_argument("--assembly-boxes", type=int, default=2_000_000)
     args = ap.parse_args()
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    problem, frame = build_problem(SCENARIO)
+    prepared = MapRequest.from_scenario(SCENARIO).prepare()
+    problem, frame = prepared.problem, prepared.frame
     stride = args.stride
     tasks = list(range(0, problem.n_tasks, stride))
     if args.quick:
@@ -172,17 +170,17 @@ def main() -> None:
               f"({r['evaluated'] / r['wall'] / cores:5.0f} /s/core wall, {r['evaluated'] / r['cpu']:5.0f} /cpu-s) | stored {r['stored']:>7,} -> full {r['stored'] * scale / 1e6:6.2f} M "
               f"| heuristic {r['heuristic']:>6,} | map volume {100 * r['volume']:.2f}% of sample")
 
-    base = run_sample(problem, tasks, workers=1)
+    base = run_sample(problem, tasks)
     report("1 worker (in-process)", base, 1)
     bpb = file_size_per_box(problem, frame, base["results"])
     print(f"  map file: {bpb:.1f} bytes/box -> full {bpb * base['stored'] * scale / 1e6:.0f} MB "
           f"({bpb * 200_000 / 1e6:.2f} MB per 200k boxes; paper 2.5 MB)")
     if not args.quick:
-        pool2 = run_sample(problem, tasks, workers=2)
+        pool2 = run_sample(problem, tasks, backend="pool:2")
         report("process pool, 2 workers", pool2, 2)
         print(f"    speed-up 1 -> 2 workers: {base['wall'] / pool2['wall']:.2f}x")
         if not args.no_dask:
-            dk = run_sample(problem, tasks, dask_local=2)
+            dk = run_sample(problem, tasks, backend="dask:2")
             report("Dask LocalCluster, 2 workers", dk, 2)
             same = all(np.array_equal(a.lower, b.lower) and np.array_equal(a.status, b.status)
                        for a, b in zip(sorted(pool2["results"], key=lambda r: r.task), sorted(dk["results"], key=lambda r: r.task)))
@@ -190,15 +188,15 @@ def main() -> None:
     t0 = time.perf_counter()
     cloud, pv, cst = make_cloud(problem, PruneOptions(starts=args.prune_starts))
     cloud_s = time.perf_counter() - t0
-    pruned = run_sample(replace(problem, cloud=cloud, prune_volume=pv), tasks, workers=1)
+    pruned = run_sample(replace(problem, cloud=cloud, prune_volume=pv), tasks)
     print(f"  pruning: cloud of {len(cloud):,} points from {args.prune_starts:,} starts in {cloud_s:.1f} s (once, whole region), "
           f"prune volume {pv:.3g} rad^5 (2 levels above epsilon)")
     report("1 worker, pruned", pruned, 1, extra_s=cloud_s)
     print(f"    pruning: {base['wall'] / pruned['wall']:.2f}x faster, {base['evaluated'] / max(1, pruned['evaluated']):.2f}x fewer evaluations, "
           f"map volume x{pruned['volume'] / base['volume']:.2f}")
     if not args.quick:
-        coarse_problem, _ = build_problem(SCENARIO, epsilon=2 * problem.epsilon)
-        coarse = run_sample(coarse_problem, tasks, workers=1)
+        coarse_problem = MapRequest.from_scenario(SCENARIO, epsilon=2 * problem.epsilon).prepare().problem
+        coarse = run_sample(coarse_problem, tasks)
         report(f"1 worker, epsilon {2 * problem.epsilon:.4f}", coarse, 1)
         print(f"    epsilon halved ({2 * problem.epsilon:.4f} -> {problem.epsilon:.4f}): time x{base['wall'] / coarse['wall']:.2f}, "
               f"evaluations x{base['evaluated'] / coarse['evaluated']:.2f}, stored x{base['stored'] / coarse['stored']:.2f}")

@@ -10,14 +10,19 @@ the layers, the path of the data and the paper's equations to functions.
 from __future__ import annotations
 
 from smap_core._version import __version__
+from smap_core.engine.backend import Backend
 from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest, PruneOptions
 from smap_core.errors import SmapError
 from smap_core.maps.planner import PlanResult, guaranteed_path, plan, plan_manipulability
 from smap_core.robot.robot import Robot, load_robot
 from smap_core.maps.smap import SMap, load_map
 
 __all__ = [
+    "Backend",
+    "MapRequest",
     "PlanResult",
+    "PruneOptions",
     "Robot",
     "SMap",
     "SmapError",

@@ -10,16 +10,18 @@ import pytest  # noqa: E402
 def small_spatial_map():
     """The spatial6-small scenario, computed once per test session (a few seconds)."""
     from smap_core.engine.compute import compute_map
+    from smap_core.engine.request import MapRequest
 
-    return compute_map("spatial6-small", workers=1)
+    return compute_map(MapRequest.from_scenario("spatial6-small"), backend="process")
 
 
 @pytest.fixture(scope="session")
 def coarse_planar_map():
     """The planar3 region at a coarser precision (epsilon 0.04, 2^6 initial boxes)."""
     from smap_core.engine.compute import compute_map
+    from smap_core.engine.request import MapRequest
 
-    return compute_map("planar3", epsilon=0.04, initial_splits=6, workers=1)
+    return compute_map(MapRequest.from_scenario("planar3", epsilon=0.04, initial_splits=6), backend="process")
 
 
 def write_case_report(prefix: str, cases) -> None:

@@ -13,6 +13,9 @@ from smap_core.errors import SmapError
 
 def register(sub: argparse._SubParsersAction) -> None:
     from smap_core.engine.certificates import CRITERIA, DEFAULT_CRITERION, DEFAULT_RANK_CRITERION
+    from smap_core.engine.request import UNIT_BUDGET, PruneOptions
+
+    prune = PruneOptions()
 
     p = sub.add_parser("compute", help="compute a certified S-Map and write it to an HDF5 file")
     p.add_argument("scenario", nargs="?", help="scenario name (planar3, spatial6, spatial6-fine, spatial6-small, spatial6-full, spatial7, spatial7-small) or TOML file")
@@ -24,29 +27,32 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--search-last", action="store_true", default=None, help="also search the last joint (default: held; the map holds for all its values)")
     p.add_argument("--criterion", choices=sorted(CRITERIA),
                    help=f"regularity criterion (default {DEFAULT_CRITERION}; for a redundant arm, rank J* < 6, {DEFAULT_RANK_CRITERION})")
-    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
     p.add_argument("--no-prepass", action="store_true", help="skip the float sign-change pre-pass (no 'proven singular' statuses; rank maps have none anyway)")
     p.add_argument("--out", "-o", help="output map file (default: SCENARIO.h5); never overwrites a file that is not a map")
     p.add_argument("--force", action="store_true", help="I know: replace an existing map file at --out, and run even where the engine estimates over 1e9 boxes evaluated")
     g = p.add_argument_group("heuristic pruning (paper III-D; adds boxes of status 1, the free space stays proven free)")
     g.add_argument("--prune", action="store_true", help="declare small boxes containing a near-singular cloud point singular without bisecting them")
-    g.add_argument("--prune-starts", type=int, default=100_000, help="random configurations drawn for the point cloud (default 100000)")
-    g.add_argument("--prune-keep", type=float, default=0.1, help="fraction of the starts with the lowest |det J*| that is descended (default 0.1; square J* only)")
-    g.add_argument("--prune-levels", type=int, default=2, help="boxes at most this many bisections above epsilon may be pruned (default 2)")
+    g.add_argument("--prune-starts", type=int, default=prune.starts, help=f"random configurations drawn for the point cloud (default {prune.starts})")
+    g.add_argument("--prune-keep", type=float, default=prune.keep, help=f"fraction of the starts with the lowest |det J*| that is descended (default {prune.keep:g}; square J* only)")
+    g.add_argument("--prune-levels", type=int, default=prune.levels, help=f"boxes at most this many bisections above epsilon may be pruned (default {prune.levels})")
     g.add_argument("--prune-volume", type=float, help="explicit volume threshold [rad^d], overrides --prune-levels")
-    g.add_argument("--prune-seed", type=int, default=0, help="seed of the random starts (default 0)")
+    g.add_argument("--prune-seed", type=int, default=prune.seed, help=f"seed of the random starts (default {prune.seed})")
     g = p.add_argument_group("checkpoints")
     g.add_argument("--checkpoint", help="checkpoint folder (default: OUT.h5.ckpt beside the output)")
     g.add_argument("--no-checkpoint", action="store_true", help="keep results in memory only")
     g.add_argument("--checkpoint-every", type=float, default=60.0, help="seconds between checkpoint writes (default 60)")
     g.add_argument("--resume", action="store_true", help="continue from the checkpoint of an interrupted run (same options)")
     g.add_argument("--keep-checkpoint", action="store_true", help="keep the checkpoint after the map is written")
-    g = p.add_argument_group("distributed (Dask; docs/distributed.md)")
-    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run the tasks on the Dask cluster of this scheduler")
-    g.add_argument("--dask-local", type=int, metavar="N", help="run the tasks on a local Dask cluster of N worker processes")
+    g = p.add_argument_group("where it runs (the map is the same on every backend; docs/distributed.md)")
+    g.add_argument("--backend", metavar="WHERE", help="process (this process), pool (one worker process per core, the default), "
+                                                      "pool:N, dask:N (a local Dask cluster of N workers) or tcp://HOST:PORT (a Dask scheduler)")
+    g.add_argument("--workers", type=int, help="N worker processes: --backend pool:N (1: this process)")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="deprecated spelling of --backend tcp://HOST:PORT")
+    g.add_argument("--dask-local", type=int, metavar="N", help="deprecated spelling of --backend dask:N")
+    g = p.add_argument_group("search options (docs/conventions.md, 'Computation options')")
     g.add_argument("--task-size", type=int, help="initial boxes per task (default 2^N/16, at least 1 and at most 64)")
     g.add_argument("--attempt-width", type=float, help="try the criterion only on boxes at most this wide, rad (wider ones are bisected untried; default: the scenario's, else all)")
-    g.add_argument("--unit-budget", type=int, help="boxes a work unit evaluates before its open frontier is split into new units (default 32768; the map does not depend on it)")
+    g.add_argument("--unit-budget", type=int, help=f"boxes a work unit evaluates before its open frontier is split into new units (default {UNIT_BUDGET}; the map does not depend on it)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -97,17 +103,46 @@ def check_output(out: Path, *, force: bool) -> None:
     _check_folder(out.parent, "output")
 
 
+def request_from(args: argparse.Namespace):
+    """The ``MapRequest`` of ``smap compute``'s options (the scenario's values where an option is not given)."""
+    from smap_core.engine.compute import request_of
+    from smap_core.engine.request import PruneOptions
+
+    if args.epsilon is not None and not args.epsilon > 0:
+        raise SmapError(f"--epsilon must be positive, got {args.epsilon}")
+    prune = None
+    if args.prune:
+        prune = PruneOptions(starts=args.prune_starts, keep=args.prune_keep, levels=args.prune_levels, volume=args.prune_volume, seed=args.prune_seed)
+    return request_of(
+        args.scenario, robot=args.robot,
+        lower=parse_vector(args.lower, "--lower") if args.lower else None,
+        upper=parse_vector(args.upper, "--upper") if args.upper else None,
+        epsilon=args.epsilon, initial_splits=args.splits, search_last=args.search_last, criterion=args.criterion,
+        prepass=False if args.no_prepass else None, prune=prune, task_size=args.task_size, unit_budget=args.unit_budget,
+        attempt_width=args.attempt_width,
+    )
+
+
+def backend_from(args: argparse.Namespace):
+    """The ``Backend`` of ``--backend`` or of one of its shorthands (``--workers``, ``--scheduler``, ``--dask-local``)."""
+    from smap_core.engine.backend import Backend
+
+    given = [name for name in ("backend", "workers", "scheduler", "dask_local") if getattr(args, name, None) is not None]
+    if len(given) > 1:
+        raise SmapError(f"give one of --backend, --workers, --scheduler, --dask-local (got --{given[0].replace('_', '-')} and --{given[1].replace('_', '-')})")
+    if args.backend is not None:
+        return Backend.parse(args.backend)
+    return Backend.from_options(workers=args.workers, scheduler=getattr(args, "scheduler", None), dask_local=getattr(args, "dask_local", None))
+
+
 def run(args: argparse.Namespace) -> int:
     from smap_core.engine.compute import compute_map, default_output
 
     out = Path(args.out) if args.out else default_output(args.scenario)
     check_output(out, force=args.force)
-    if args.epsilon is not None and not args.epsilon > 0:
-        raise SmapError(f"--epsilon must be positive, got {args.epsilon}")
     if not args.checkpoint_every > 0:  # NaN too
         raise SmapError(f"--checkpoint-every must be positive seconds, got {args.checkpoint_every}")
     from smap_core.engine.checkpoint import default_path
-    from smap_core.engine.compute import PruneOptions
     from smap_core.engine.schedule import MAX_BOXES
 
     ckpt = None if args.no_checkpoint else (Path(args.checkpoint) if args.checkpoint else default_path(out))
@@ -115,11 +150,8 @@ def run(args: argparse.Namespace) -> int:
         raise SmapError("--resume needs a checkpoint (drop --no-checkpoint)")
     if ckpt is not None and not ckpt.is_dir():
         _check_folder(ckpt.parent, "checkpoint")
-    prune = False
-    if args.prune:
-        prune = PruneOptions(starts=args.prune_starts, keep=args.prune_keep, levels=args.prune_levels, volume=args.prune_volume, seed=args.prune_seed)
-    lower = parse_vector(args.lower, "--lower") if args.lower else None
-    upper = parse_vector(args.upper, "--upper") if args.upper else None
+    request = request_from(args)
+    backend = backend_from(args)
     bars: list = []  # the progress bar, made at the first report (so bad input prints one line)
     progress = None
     if not args.quiet:
@@ -138,29 +170,8 @@ def run(args: argparse.Namespace) -> int:
             bar.refresh()
 
     try:
-        smap = compute_map(
-            args.scenario,
-            robot=args.robot,
-            lower=lower,
-            upper=upper,
-            epsilon=args.epsilon,
-            initial_splits=args.splits,
-            search_last=args.search_last,
-            criterion=args.criterion,
-            workers=args.workers,
-            progress=progress,
-            prepass=not args.no_prepass,
-            prune=prune,
-            checkpoint=ckpt,
-            checkpoint_every=args.checkpoint_every,
-            resume=args.resume,
-            scheduler=args.scheduler,
-            dask_local=args.dask_local,
-            task_size=args.task_size,
-            max_boxes=None if args.force else MAX_BOXES,
-            unit_budget=args.unit_budget,
-            attempt_width=args.attempt_width,
-        )
+        smap = compute_map(request, backend=backend, progress=progress, checkpoint=ckpt, checkpoint_every=args.checkpoint_every,
+                           resume=args.resume, max_boxes=None if args.force else MAX_BOXES)
     except KeyboardInterrupt:
         for bar in bars:
             bar.close()

@@ -18,7 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--half-width", type=float, required=True, help="W: the sub-box is [q - W, q + W] on the searched joints [rad]")
     p.add_argument("--epsilon", type=float, required=True, help="the refinement's precision, at most the map's [rad]")
     p.add_argument("--splits", type=int, help="initial splits of the sub-box (default: one per searched joint)")
-    p.add_argument("--workers", type=int, help="worker processes (default: all cores)")
+    p.add_argument("--backend", metavar="WHERE", help="process, pool (the default: one worker process per core), pool:N, dask:N or tcp://HOST:PORT")
+    p.add_argument("--workers", type=int, help="N worker processes: --backend pool:N (1: this process)")
     p.add_argument("--out", "-o", required=True, help="output map file (may be MAP itself; an existing file must be a map)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -46,6 +47,7 @@ def _is_map_file(path: Path) -> bool:
 
 
 def run(args: argparse.Namespace) -> int:
+    from smap_core.engine.backend import Backend
     from smap_core.engine.compute import compute_map
     from smap_core.engine.refine import finish_refinement, refine_request
     from smap_core.maps.smap import load_map
@@ -54,11 +56,14 @@ def run(args: argparse.Namespace) -> int:
     _check_out(out)
     if args.workers is not None and args.workers < 1:
         raise SmapError(f"--workers must be at least 1, got {args.workers}")
+    if args.workers is not None and args.backend is not None:
+        raise SmapError("give one of --backend, --workers")
+    backend = Backend.parse(args.backend) if args.backend is not None else Backend.from_options(workers=args.workers)
     if args.splits is not None and not 0 <= args.splits <= 24:
         raise SmapError(f"--splits must be between 0 and 24, got {args.splits}")
     smap = load_map(args.map)
     around = parse_vector(args.around, "--around", smap.n)
-    request = refine_request(smap, around, args.half_width, args.epsilon, initial_splits=args.splits, workers=args.workers)
+    request = refine_request(smap, around, args.half_width, args.epsilon, initial_splits=args.splits, backend=backend)
     bars: list = []
     progress = None
     if not args.quiet:
@@ -72,7 +77,7 @@ def run(args: argparse.Namespace) -> int:
             bars[0].refresh()
 
     try:
-        fine = compute_map(**request.compute_kwargs, progress=progress)
+        fine = compute_map(request.map, backend=request.backend, progress=progress)
     except KeyboardInterrupt:
         print(f"smap: interrupted; nothing written to {out}", file=sys.stderr)
         return 130

@@ -2,7 +2,8 @@
 
 ``DaskBackend(problem, scheduler="tcp://HOST:PORT")`` connects to a running scheduler;
 ``local_workers=N`` starts a ``LocalCluster`` of N single-threaded worker processes
-instead. The problem is scattered once to every worker; each job (a work unit or a
+instead (``backend.open_backend`` makes it for ``Backend("dask", ...)``: ``compute_map``'s
+``backend="tcp://HOST:PORT"`` or ``backend="dask:N"``). The problem is scattered once to every worker; each job (a work unit or a
 task's finish job, ``smap_core.engine.schedule``) is one Dask task run with an evaluator
 cached per worker process, exactly as the process pool does, so the map is identical box
 for box. Dask retries a job whose worker died (``retries``). See docs/distributed.md for
@@ -131,21 +132,3 @@ class DaskBackend:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
-
-
-def dask_results(problem: SearchProblem, tasks, *, scheduler: str | None = None, local_workers: int | None = None) -> list:
-    """Finished ``TaskResult``s of ``tasks`` computed on a Dask cluster (units and finish jobs)."""
-    from smap_core.engine.schedule import Frontier, drive
-
-    tasks = list(tasks)
-    if not tasks:
-        return []
-    out: list = []
-    backend = DaskBackend(problem, scheduler=scheduler, local_workers=local_workers)
-    ok = False
-    try:
-        drive(Frontier(problem, tasks), backend, on_unit=lambda res: None, on_task=out.append, tick=lambda: None)
-        ok = True
-    finally:
-        backend.close(ok)
-    return out

@@ -9,24 +9,32 @@ fine boxes replace the coarse ones; coarse boxes crossing its faces are clipped 
 outside part; the pieces of proven singular boxes are proven again by the engine's
 ``probes.proven_singular``, ``prove_pieces``).  The two steps are also public
 (``refine_request``, ``finish_refinement``) so that the explorer runs the computation in its
-background process, streams its boxes (``compute_map``'s ``on_boxes``) and merges the result.
+background process, streams its boxes (``compute_map``'s ``on_boxes``) and merges the result::
+
+    request = refine_request(smap, q, 0.05, 0.01, backend="pool:2")
+    merged = refine_map(smap, request, progress=print)
+    # or, in two steps: fine = compute_map(request.map, backend=request.backend); finish_refinement(smap, request, fine)
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
+from smap_core.engine.backend import Backend
+from smap_core.engine.request import MapRequest
 from smap_core.errors import SmapError
 
 
 @dataclass(frozen=True)
 class RefineRequest:
-    """A validated refinement: the sub-box and the ``compute_map`` keywords that map it."""
+    """A validated refinement: the sub-box and the ``MapRequest`` of its fine map."""
 
     lower: np.ndarray
     """(n,) sub-box lower corner (the map's range on unsearched coordinates)."""
@@ -36,7 +44,42 @@ class RefineRequest:
     """(n,) the configuration the sub-box is centred on (before clipping to the search box)."""
     half_width: float
     epsilon: float
-    compute_kwargs: dict
+    map: MapRequest
+    """The fine map's request: the map's robot and criterion, the sub-box, ``epsilon``."""
+    backend: Backend = field(default_factory=Backend)
+    """Where the refinement was planned to run (its default task size is one task per
+    worker); ``refine_map`` runs on it unless given another."""
+
+    @property
+    def compute_kwargs(self) -> dict:
+        """Deprecated: ``compute_map``'s keywords of earlier releases for this refinement;
+        use ``compute_map(request.map, backend=request.backend)``."""
+        warnings.warn("RefineRequest.compute_kwargs is deprecated: call compute_map(request.map, backend=request.backend)",
+                      DeprecationWarning, stacklevel=2)
+        m = self.map
+        kwargs = {"robot": m.robot, "lower": np.array(m.lower), "upper": np.array(m.upper), "epsilon": m.epsilon,
+                  "initial_splits": m.initial_splits, "search_last": m.search_last, "criterion": m.criterion,
+                  "task_size": m.task_size}
+        defaults = MapRequest(robot=m.robot, epsilon=m.epsilon, initial_splits=m.initial_splits)
+        for name in ("prepass", "prune", "unit_budget", "attempt_width", "batch_size"):
+            if getattr(m, name) != getattr(defaults, name):
+                kwargs[name] = getattr(m, name)
+        b = self.backend
+        if b.kind == "process":
+            kwargs["workers"] = 1
+        elif b.kind == "pool" and b.workers is not None:
+            kwargs["workers"] = b.workers
+        elif b.kind == "dask":
+            kwargs["scheduler" if b.address else "dask_local"] = b.address or b.workers
+        return kwargs
+
+
+def _slots(backend: Backend) -> int:
+    """Workers ``backend`` runs (a scheduler's are not known before connecting: one per local core)."""
+    b = backend.resolved()
+    if b.kind == "process":
+        return 1
+    return int(b.workers or os.cpu_count() or 1)
 
 
 def default_splits(lower: np.ndarray, upper: np.ndarray, searched: np.ndarray, epsilon: float) -> int:
@@ -52,8 +95,23 @@ def default_splits(lower: np.ndarray, upper: np.ndarray, searched: np.ndarray, e
 
 
 def refine_request(smap: Any, around: Any, half_width: float, epsilon: float, *,
-                   initial_splits: int | None = None, criterion: str | None = None, **compute_options: Any) -> RefineRequest:
-    """Validate a refinement of ``smap`` around ``around`` (n,); ``SmapError`` (one line) on bad input."""
+                   initial_splits: int | None = None, criterion: str | None = None, backend: Backend | str | None = None,
+                   workers: int | None = None, **options: Any) -> RefineRequest:
+    """Validate a refinement of ``smap`` around ``around`` (n,); ``SmapError`` (one line) on bad input.
+
+    ``initial_splits`` default ``default_splits``; ``criterion`` default the map's;
+    ``backend`` where it is to run (default a pool of all cores; ``workers``: the former
+    spelling, ``workers=1`` this process); ``options``: other ``MapRequest`` fields of the
+    fine map (``task_size``, default one task per worker; ``unit_budget``, ``prune``, ...).
+    """
+    if workers is not None:
+        if backend is not None:
+            raise TypeError("refine_request(): give backend= or workers=, not both")
+        backend = Backend.from_options(workers=workers)
+    backend = Backend.of(backend)
+    unknown = sorted(set(options) - {f.name for f in fields(MapRequest)} - {"robot", "lower", "upper", "epsilon", "scenario"})
+    if unknown or set(options) & {"robot", "lower", "upper", "epsilon", "scenario"}:
+        raise TypeError(f"refine_request() got an unexpected keyword argument {(unknown or sorted(options))[0]!r}")
     if getattr(smap, "region", None) is not None:
         raise SmapError("the map was read for a region only: refine the whole map file")
     n = smap.n
@@ -97,20 +155,19 @@ def refine_request(smap: Any, around: Any, half_width: float, epsilon: float, *,
                         "a refinement would mix two robots")
     splits = default_splits(lo, hi, sub, eps) if initial_splits is None else int(initial_splits)
     held_last = not bool(sub[-1])
-    kwargs = {"robot": smap.robot, "lower": lo, "upper": hi, "epsilon": eps, "initial_splits": splits,
-              "search_last": not held_last, "criterion": criterion or smap.criterion}
+    req_lo, req_hi = lo.copy(), hi.copy()
     if held_last:
-        # compute_map holds the last joint and stores the robot's range; the map's range must match
-        kwargs["lower"], kwargs["upper"] = lo.copy(), hi.copy()
-        kwargs["lower"][-1], kwargs["upper"][-1] = robot.lower[-1], robot.upper[-1]
-    kwargs.update(compute_options)
-    if kwargs.get("task_size") is None:
+        # the search holds the last joint and stores the robot's range; the map's range must match
+        req_lo[-1], req_hi[-1] = robot.lower[-1], robot.upper[-1]
+    if options.get("task_size") is None:
         # one task per worker: each criterion call costs ~0.3 s however small its batch, and a
         # sub-box has few initial boxes (measured on spatial6.h5, W 0.05, epsilon 0.025, 1 worker:
         # 16 tasks of 2 boxes 22 s, 1 task of 32 boxes 6 s; the same 415 boxes)
-        workers = kwargs.get("workers") or os.cpu_count() or 1
-        kwargs["task_size"] = int(max(1, min(64, math.ceil(2 ** splits / int(workers)))))
-    return RefineRequest(lower=lo, upper=hi, around=q, half_width=w, epsilon=eps, compute_kwargs=kwargs)
+        options["task_size"] = int(max(1, min(64, math.ceil(2 ** splits / _slots(backend)))))
+    fine = MapRequest(robot=smap.robot, lower=req_lo, upper=req_hi, epsilon=eps, initial_splits=splits,
+                      search_last=not held_last, criterion=criterion or smap.criterion,
+                      **{k: v for k, v in options.items() if v is not None})
+    return RefineRequest(lower=lo, upper=hi, around=q, half_width=w, epsilon=eps, map=fine, backend=backend)
 
 
 def prove_pieces(smap: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -140,7 +197,7 @@ def prove_pieces(smap: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
 
 
 def finish_refinement(smap: Any, request: RefineRequest, fine: Any) -> Any:
-    """Merge ``fine`` (the map ``request.compute_kwargs`` computed) into ``smap``; a new SMap.
+    """Merge ``fine`` (the map of ``request.map``) into ``smap``; a new SMap.
 
     The clipped pieces of ``smap``'s proven singular boxes keep status 2 where
     ``prove_pieces`` proves them.
@@ -156,21 +213,37 @@ def finish_refinement(smap: Any, request: RefineRequest, fine: Any) -> Any:
                             prove=lambda lo, hi: prove_pieces(smap, lo, hi))
 
 
-def refine_map(smap: Any, *, around: Any, half_width: float, epsilon: float, initial_splits: int | None = None,
-               criterion: str | None = None, **compute_options: Any) -> Any:
-    """A copy of ``smap`` with a finer map of the sub-box around ``around`` merged in.
+_RUN_OPTIONS = ("checkpoint", "checkpoint_every", "resume", "progress", "on_boxes", "max_boxes", "progress_interval")
 
-    ``half_width`` W (rad): the sub-box is ``[q - W, q + W]`` on the searched coordinates,
-    intersected with the search box; ``epsilon`` (rad, at most the map's): the fine map's
-    stop width.  ``initial_splits`` (default ``default_splits``), ``criterion`` (default the
-    map's) and the other keywords (``workers``, ``progress``, ``on_boxes``, ``prune``, ...)
+
+def refine_map(smap: Any, request: RefineRequest | None = None, *, backend: Backend | str | None = None,
+               progress: Callable | None = None, on_boxes: Callable | None = None, **keywords: Any) -> Any:
+    """A copy of ``smap`` with a finer map of ``request``'s sub-box merged in (``refine_request``).
+
+    The fine map runs on ``backend`` (default: the request's); ``progress`` and ``on_boxes``
     go to ``compute_map`` (``on_boxes`` sees the fine map's boxes as they are found, before
-    the merge).  Every singular configuration enclosed by ``smap`` stays enclosed by
-    the result (``smap_core.maps.merge``); its ``stats["refinements"]`` records this run.
+    the merge), as do ``compute_map``'s other run options (``checkpoint``, ...). Every
+    singular configuration enclosed by ``smap`` stays enclosed by the result
+    (``smap_core.maps.merge``); its ``stats["refinements"]`` records this run.
+
+    Deprecated: ``refine_map(smap, around=q, half_width=W, epsilon=E, workers=..., ...)``
+    (``refine_request``'s arguments as keywords) still works for one release, with a
+    ``DeprecationWarning``.
     """
     from smap_core.engine.compute import compute_map
 
-    request = refine_request(smap, around, half_width, epsilon, initial_splits=initial_splits,
-                             criterion=criterion, **compute_options)
-    fine = compute_map(**request.compute_kwargs)
+    run = {k: keywords.pop(k) for k in _RUN_OPTIONS if k in keywords}
+    if request is None or keywords:
+        if request is not None:
+            raise TypeError(f"refine_map(smap, request, ...): {sorted(keywords)[0]} belongs to refine_request")
+        warnings.warn("refine_map(smap, around=..., half_width=..., epsilon=...) is deprecated: "
+                      "call refine_map(smap, refine_request(smap, around, half_width, epsilon), backend=...)",
+                      DeprecationWarning, stacklevel=2)
+        missing = [k for k in ("around", "half_width", "epsilon") if k not in keywords]
+        if missing:
+            raise TypeError(f"refine_map() missing keyword argument {missing[0]!r}")
+        request = refine_request(smap, keywords.pop("around"), keywords.pop("half_width"), keywords.pop("epsilon"),
+                                 backend=backend, **keywords)
+    fine = compute_map(request.map, backend=request.backend if backend is None else backend, progress=progress,
+                       on_boxes=on_boxes, **run)
     return finish_refinement(smap, request, fine)

@@ -34,9 +34,12 @@ from smap_core.errors import SmapError
 UNDECIDED, HEURISTIC, PROVEN = 0, 1, 2
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SearchProblem:
-    """Everything a worker needs to search a range of initial boxes (picklable)."""
+    """Everything a worker needs to search a range of initial boxes (picklable).
+
+    Built by ``MapRequest.prepare`` (``smap_core.engine.request``): the options have no
+    defaults here, the request's fields are their one source."""
 
     robot: str
     """Preset name or spec path, loaded in each worker."""
@@ -47,18 +50,18 @@ class SearchProblem:
     """Coordinates the search bisects. Shape: (n,) bool."""
     epsilon: float
     initial_splits: int
-    criterion: str = cert.DEFAULT_CRITERION
-    batch_size: int = 1024
-    task_size: int = 16
+    task_size: int
     """Initial boxes per task (fixed by the problem, not by the workers)."""
-    prepass: bool = True
+    criterion: str
+    batch_size: int
+    prepass: bool
     cloud: np.ndarray | None = None
     """Heuristic near-singular points (pruning, paper III-D); None for a pure search."""
     prune_volume: float = 0.0
     """Boxes whose searched-volume is below this and contain a cloud point get status 1."""
-    unit_budget: int = 32768
+    unit_budget: int
     """Boxes a work unit evaluates before its open frontier is split into new units."""
-    attempt_width: float = float("inf")
+    attempt_width: float
     """The criterion is tried only on boxes whose widest searched side is at most this;
     wider ones are bisected untried. Always sound (a box is never called free untried); the
     map can only differ where a wider box would have been proven free. For searches whose
@@ -272,68 +275,10 @@ def make_evaluator(problem: SearchProblem) -> _Evaluator:
 
 
 def search_task(problem: SearchProblem, task: int, evaluator: _Evaluator | None = None) -> TaskResult:
-    """Search the initial boxes of one task, breadth-first, and merge full subtrees."""
+    """Search the initial boxes of one task to the end, in this process: its first work unit
+    without a budget (``search_unit``), merged and proven (``finish_task``)."""
     ev = evaluator or _Evaluator(problem)
-    start = task * problem.task_size
-    stop = min(start + problem.task_size, problem.n_initial)
-    lo, hi = initial_boxes(problem, start, stop)
-    total_volume = float(np.sum(_volume(lo, hi, problem.searched)))
-    # Per level: boxes, and per box its outcome (0 regular, 1 stored leaf, 2 split) and status.
-    levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
-    evaluated = []
-    regular_volume = 0.0
-    axes = ev.corner_axes(lo, hi) if len(lo) else None
-    corners = ev.corner_dets(lo, hi, axes) if axes is not None else None
-    while len(lo):
-        regular, leaf, status = ev.classify(lo, hi, corners)
-        outcome = np.where(regular, 0, np.where(leaf, 1, 2)).astype(np.int8)
-        levels.append((lo, hi, outcome, status))
-        evaluated.append(len(lo))
-        regular_volume += float(np.sum(_volume(lo[regular], hi[regular], problem.searched)))
-        split = outcome == 2
-        if corners is not None and np.any(split):
-            corners = ev.child_corner_dets(lo[split], hi[split], corners[split], axes)
-        lo, hi = bisect(lo[split], hi[split], problem.searched) if np.any(split) else (lo[:0], hi[:0])
-    # Bottom-up: a node is "full" if stored, or split with both children full.
-    full_next = None
-    status_next = None
-    fulls, statuses = [], []
-    for lo_l, hi_l, outcome, status in reversed(levels):
-        full = outcome == 1
-        st = status.copy()
-        split_idx = np.flatnonzero(outcome == 2)
-        if split_idx.size:
-            both = full_next[0::2] & full_next[1::2]
-            full[split_idx] = both
-            st[split_idx] = np.maximum(status_next[0::2], status_next[1::2])
-        fulls.append(full)
-        statuses.append(st)
-        full_next, status_next = full, st
-    fulls.reverse()
-    statuses.reverse()
-    # Top-down: output full nodes whose parent is not full.
-    out_lo, out_hi, out_st = [], [], []
-    parent_full = np.zeros(len(levels[0][0]) if levels else 0, dtype=bool)
-    for depth, (lo_l, hi_l, outcome, _) in enumerate(levels):
-        keep = fulls[depth] & ~parent_full
-        out_lo.append(lo_l[keep])
-        out_hi.append(hi_l[keep])
-        out_st.append(statuses[depth][keep])
-        split_idx = np.flatnonzero(outcome == 2)
-        parent_full = np.repeat(fulls[depth][split_idx] | parent_full[split_idx], 2)
-    n = len(problem.lower)
-    cat = lambda parts, shape, dtype: np.concatenate(parts) if parts else np.zeros(shape, dtype)  # noqa: E731
-    lower, upper = cat(out_lo, (0, n), float), cat(out_hi, (0, n), float)
-    status = prove_statuses(problem, ev, lower, upper, cat(out_st, (0,), np.uint8).astype(np.uint8))
-    return TaskResult(
-        task=task,
-        lower=lower,
-        upper=upper,
-        status=status,
-        evaluated=np.array(evaluated, dtype=np.int64),
-        regular_volume=regular_volume,
-        volume=total_volume,
-    )
+    return finish_task(problem, task, [search_unit(problem, task_unit(problem, task), ev)], ev)
 
 
 # --- Frontier splitting: bounded work units, merged back box for box ---------------------

@@ -19,6 +19,7 @@ from smap_core.arith.taylor import TMSpace, variables
 from smap_core.engine import certificates
 from smap_core.engine.boxes import var_axes
 from smap_core.engine.compute import CERTIFIED_FOR, compute_map
+from smap_core.engine.request import MapRequest
 from smap_core.robot import dynamics
 from smap_core.robot.model import _subtree_links, build_model
 from smap_core.robot.urdf import read_urdf
@@ -104,8 +105,9 @@ def test_ulp_perturbations_keep_every_certificate_and_move_det_far_less_than_the
 def test_every_map_says_what_it_certifies(tmp_path) -> None:
     from smap_core.maps.smap import load_map
 
-    smap = compute_map(robot="planar3", lower=[-0.5, -0.5, -0.3], upper=[0.5, 0.5, 0.3], epsilon=0.3,
-                       initial_splits=2, workers=1, search_last=True)
+    request = MapRequest(robot="planar3", lower=[-0.5, -0.5, -0.3], upper=[0.5, 0.5, 0.3], epsilon=0.3,
+                         initial_splits=2, search_last=True)
+    smap = compute_map(request, backend="process")
     assert smap.stats["certified_for"] == CERTIFIED_FOR
     smap.save(tmp_path / "m.h5")
     assert load_map(tmp_path / "m.h5").stats["certified_for"] == CERTIFIED_FOR

@@ -12,15 +12,16 @@ import pytest
 pytest.importorskip("distributed")
 
 from smap_core.engine.compute import compute_map  # noqa: E402
+from smap_core.engine.request import MapRequest  # noqa: E402
 from smap_core.errors import SmapError  # noqa: E402
 
-KW = dict(scenario="spatial6-small", epsilon=0.05)
+REQ = MapRequest.from_scenario("spatial6-small", epsilon=0.05)
 
 
 @pytest.mark.timeout(120)
 def test_local_cluster_gives_the_same_map(tmp_path):
-    pool = compute_map(**KW, workers=1)
-    dask = compute_map(**KW, dask_local=2, checkpoint=tmp_path / "c.ckpt")
+    pool = compute_map(REQ, backend="process")
+    dask = compute_map(REQ, backend="dask:2", checkpoint=tmp_path / "c.ckpt")
     np.testing.assert_array_equal(dask.lower, pool.lower)
     np.testing.assert_array_equal(dask.upper, pool.upper)
     np.testing.assert_array_equal(dask.status, pool.status)
@@ -30,13 +31,17 @@ def test_local_cluster_gives_the_same_map(tmp_path):
 def test_unreachable_scheduler_fails_fast():
     t0 = time.monotonic()
     with pytest.raises(SmapError, match="tcp://127.0.0.1:9"):
-        compute_map(**KW, scheduler="tcp://127.0.0.1:9")
+        compute_map(REQ, backend="tcp://127.0.0.1:9")
     assert time.monotonic() - t0 < 30
 
 
 def test_scheduler_and_local_are_exclusive():
+    from smap_core.engine.backend import Backend
+
     with pytest.raises(SmapError, match="not both"):
-        compute_map(**KW, scheduler="tcp://127.0.0.1:9", dask_local=2)
+        Backend("dask", workers=2, address="tcp://127.0.0.1:9")
+    with pytest.raises(SmapError, match="not both"), pytest.warns(DeprecationWarning):
+        compute_map("spatial6-small", epsilon=0.05, scheduler="tcp://127.0.0.1:9", dask_local=2)
 
 
 def _free_port() -> int:
@@ -77,8 +82,8 @@ def test_scheduler_and_workers_as_separate_processes_give_the_same_map(tmp_path)
             while len(client.scheduler_info()["workers"]) < 2:
                 assert time.monotonic() < deadline, "two dask workers did not register within 120 s: " + (tmp_path / "worker0.log").read_text()[-2000:]
                 time.sleep(0.2)
-        pool = compute_map(**KW, workers=2, unit_budget=32)
-        dask = compute_map(**KW, scheduler=address, unit_budget=32, checkpoint=tmp_path / "c.ckpt")
+        pool = compute_map(REQ.replace(unit_budget=32), backend="pool:2")
+        dask = compute_map(REQ.replace(unit_budget=32), backend=address, checkpoint=tmp_path / "c.ckpt")
         np.testing.assert_array_equal(dask.lower, pool.lower)
         np.testing.assert_array_equal(dask.upper, pool.upper)
         np.testing.assert_array_equal(dask.status, pool.status)

@@ -19,37 +19,45 @@ import pytest
 from conftest import assert_same_map
 
 from smap_core.engine.checkpoint import Checkpoint, default_path
-from smap_core.engine.compute import assemble, build_problem, compute_map, identity
+from reference_search import reference_search_task
+
+from smap_core.engine.compute import _MemoryStore, assemble_segments, compute_map
+from smap_core.engine.request import MapRequest
 from smap_core.engine.schedule import MAX_BOXES, estimate_boxes
 from smap_core.engine.search import merge_leaves, search_task
 from smap_core.errors import SmapError
 from smap_core.maps.smap import load_map
 
-SMALL = dict(scenario="spatial6-small", epsilon=0.05)
+SMALL = MapRequest.from_scenario("spatial6-small", epsilon=0.05)
 
 
-def _unsplit(**kw):
-    """The map of the plain breadth-first search per task (``search_task``), no units."""
-    problem, frame = build_problem(**kw)
-    results = {t: search_task(problem, t) for t in range(problem.n_tasks)}
-    return assemble(problem, frame, results, seconds=0.0, workers=1, scenario=kw.get("scenario"))
+def _unsplit(request: MapRequest, search=reference_search_task):
+    """The map of one whole-task search per task, no units: by default the reference search
+    (``reference_search.reference_search_task``: its own loop and its own merge)."""
+    prepared = request.prepare()
+    problem = prepared.problem
+    store = _MemoryStore()
+    for t in range(problem.n_tasks):
+        store.add(search(problem, t))
+    return assemble_segments(problem, prepared.frame, store.segments, seconds=0.0, workers=1, scenario=request.scenario)
 
 
-@pytest.mark.parametrize("kw, budget", [(dict(scenario="planar3", epsilon=0.1), 64), (SMALL, 16)])
-def test_split_map_equals_the_unsplit_map(kw, budget):
-    ref = _unsplit(**kw)
-    one = compute_map(**kw, workers=1, unit_budget=budget)
-    two = compute_map(**kw, workers=2, unit_budget=budget)
-    n_tasks = build_problem(**kw)[0].n_tasks
+@pytest.mark.parametrize("request_, budget", [(MapRequest.from_scenario("planar3", epsilon=0.1), 64), (SMALL, 16)])
+def test_split_map_equals_the_unsplit_map(request_, budget):
+    ref = _unsplit(request_)
+    one = compute_map(request_.replace(unit_budget=budget), backend="process")
+    two = compute_map(request_.replace(unit_budget=budget), backend="pool:2")
+    n_tasks = request_.prepare().problem.n_tasks
     assert one.stats["units"] > 3 * n_tasks, "the budget did not split the tasks: the test proves nothing"
     for m in (one, two):
         assert_same_map(m, ref)
 
 
 def test_an_unbounded_budget_runs_one_unit_per_task():
-    whole = compute_map(**SMALL, workers=1, unit_budget=10**9)
-    assert whole.stats["units"] == build_problem(**SMALL)[0].n_tasks
-    assert_same_map(whole, _unsplit(**SMALL))
+    whole = compute_map(SMALL.replace(unit_budget=10**9), backend="process")
+    assert whole.stats["units"] == SMALL.prepare().problem.n_tasks
+    assert_same_map(whole, _unsplit(SMALL))
+    assert_same_map(whole, _unsplit(SMALL, search_task))  # search_task: one unbudgeted unit, then finish_task
 
 
 def test_merge_restores_parents_bit_for_bit():
@@ -72,7 +80,7 @@ def test_progress_is_reported_while_units_run():
 
     t0 = time.monotonic()
     interval = 0.05  # short, so that even a fast run spans many intervals
-    smap = compute_map(**SMALL, workers=2, unit_budget=8, progress=progress, progress_interval=interval)
+    smap = compute_map(SMALL.replace(unit_budget=8), backend="pool:2", progress=progress, progress_interval=interval)
     elapsed = time.monotonic() - t0
     assert elapsed > 10 * interval, "the run was too short to show periodic progress"
     before_any_task = [p for p in calls if p.tasks_done == 0 and p.boxes_evaluated > 0]
@@ -86,9 +94,8 @@ def test_progress_is_reported_while_units_run():
 
 
 def test_engine_estimate_is_within_a_factor_of_the_measured_count():
-    problem, _ = build_problem(**SMALL)
-    est = estimate_boxes(problem)
-    measured = compute_map(**SMALL, workers=1).stats["boxes_evaluated"]
+    est = estimate_boxes(SMALL.prepare().problem)
+    measured = compute_map(SMALL, backend="process").stats["boxes_evaluated"]
     assert measured / 3 < est["boxes"] < 3 * measured
 
 
@@ -98,7 +105,7 @@ def _smap(*args: str, cwd: Path, **kw) -> subprocess.Popen:
 
 
 def test_kill_9_with_an_open_frontier_then_resume(tmp_path):
-    ref = compute_map("spatial6-small", workers=1)
+    ref = compute_map(MapRequest.from_scenario("spatial6-small"), backend="process")
     out = tmp_path / "m.h5"
     ck = default_path(out)
     args = ["compute", "spatial6-small", "--unit-budget", "16", "-q", "-o", str(out)]
@@ -110,8 +117,9 @@ def test_kill_9_with_an_open_frontier_then_resume(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
     assert not out.exists()
-    problem, frame = build_problem("spatial6-small", unit_budget=16)
-    saved = Checkpoint.open(ck, identity(problem, frame, "spatial6-small", None))
+    prepared = MapRequest.from_scenario("spatial6-small", unit_budget=16).prepare()
+    problem = prepared.problem
+    saved = Checkpoint.open(ck, prepared.identity())
     open_units = sum(len(v) for v in saved.open_units.values())
     assert open_units > 0, "the checkpoint holds no open frontier"
     assert len(saved.completed) < problem.n_tasks
@@ -124,14 +132,14 @@ def test_kill_9_with_an_open_frontier_then_resume(tmp_path):
 
 def test_resume_across_an_engine_change_is_refused(tmp_path):
     ck = tmp_path / "c.ckpt"
-    compute_map(**SMALL, workers=1, checkpoint=ck)
+    compute_map(SMALL, backend="process", checkpoint=ck)
     with h5py.File(ck / "problem.h5", "r+") as f:
         ident = json.loads(f.attrs["identity"])
         ident["engine_digest"] = "0" * 64
         f.attrs["identity"] = json.dumps(ident, sort_keys=True)
     before = sorted(p.name for p in ck.iterdir())
     with pytest.raises(SmapError, match="another engine version"):
-        compute_map(**SMALL, workers=1, checkpoint=ck, resume=True)
+        compute_map(SMALL, backend="process", checkpoint=ck, resume=True)
     out = tmp_path / "x.h5"
     proc = _smap("compute", "spatial6-small", "--epsilon", "0.05", "--resume", "--checkpoint", str(ck), "-q", "-o", str(out), cwd=tmp_path)
     _, err = proc.communicate(timeout=120)
@@ -147,4 +155,4 @@ def test_an_epsilon_over_a_billion_boxes_is_refused_unless_forced(tmp_path):
     assert "--force" in err and "boxes" in err
     assert not out.exists() and not default_path(out).exists()
     with pytest.raises(SmapError, match="would need about"):
-        compute_map("spatial6-full", epsilon=0.02, workers=1, max_boxes=MAX_BOXES)
+        compute_map(MapRequest.from_scenario("spatial6-full", epsilon=0.02), backend="process", max_boxes=MAX_BOXES)

@@ -8,13 +8,14 @@ import pytest
 
 import smap_core
 from smap_core.robot import dynamics
-from smap_core.engine.compute import PruneOptions, build_problem, compute_map
+from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest, PruneOptions
 from smap_core.arith.dual import Dual, adjugate
 from smap_core.robot.det_gradient import det_and_gradient
 from smap_core.maps.smap import load_map
 from smap_core.engine.pruning import CloudOptions, boxes_containing_points, point_cloud, prune_volume_for_levels
 
-SCENARIO = dict(scenario="spatial6-small", epsilon=0.05)
+REQ = MapRequest.from_scenario("spatial6-small", epsilon=0.05)
 
 
 @pytest.mark.parametrize("name", ["spatial6", "planar3"])
@@ -69,7 +70,7 @@ def test_boxes_containing_points_matches_brute_force():
 
 
 def test_point_cloud_is_near_singular_and_reproducible():
-    problem, _ = build_problem(**SCENARIO)
+    problem = REQ.prepare().problem
     robot = smap_core.load_robot(problem.robot)
     opts = CloudOptions(starts=4000, seed=5)
     res = point_cloud(robot, problem.lower, problem.upper, opts)
@@ -100,8 +101,8 @@ def _covered(inner_lo, inner_hi, outer_lo, outer_hi, searched) -> np.ndarray:
 
 
 def test_pruning_only_adds_boxes(tmp_path):
-    plain = compute_map(**SCENARIO, workers=1)
-    pruned = compute_map(**SCENARIO, workers=1, prune=PruneOptions(starts=20_000, levels=1))
+    plain = compute_map(REQ, backend="process")
+    pruned = compute_map(REQ.replace(prune=PruneOptions(starts=20_000, levels=1)), backend="process")
     assert (pruned.status == 1).any(), "the pruning heuristic never fired: the test proves nothing"
     assert (plain.status != 1).all()
     assert pruned.stats["boxes_evaluated"] < plain.stats["boxes_evaluated"]

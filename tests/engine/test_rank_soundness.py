@@ -23,6 +23,9 @@ from pin_reference import PinocchioRobot
 from scipy.optimize import least_squares
 
 from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest
+
+REQ = MapRequest.from_scenario("spatial7-small")
 from smap_core.maps.smap import SINGULARITY
 
 
@@ -33,7 +36,7 @@ def ref():
 
 @pytest.fixture(scope="module")
 def rank_map():
-    return compute_map("spatial7-small", workers=1)
+    return compute_map(REQ, backend="process")
 
 
 def _in_map(smap, q: np.ndarray) -> np.ndarray:
@@ -90,19 +93,19 @@ def test_certified_free_part_has_full_rank(rank_map, ref):
 
 @pytest.mark.slow
 def test_same_rank_map_for_any_number_of_workers(rank_map):
-    assert_same_map(rank_map, compute_map("spatial7-small", workers=2))
+    assert_same_map(rank_map, compute_map(REQ, backend="pool:2"))
 
 
 def test_prepass_changes_time_not_the_map(rank_map):
     """The rank pre-pass (a sign change of det(J* Q)) only skips boxes ``pr2`` cannot
     certify: without it the map is the same, box for box (on spatial7-small and on a
     region 25 times larger, 101,138 boxes evaluated either way, 5.9 s against 17.2 s)."""
-    assert_same_map(compute_map("spatial7-small", workers=1, prepass=False), rank_map)
+    assert_same_map(compute_map(REQ.replace(prepass=False), backend="process"), rank_map)
 
 
 @pytest.mark.parametrize("criterion", ["pr1", "fr"])
 def test_other_rank_criteria_hold_the_same_points(criterion, rank_map, ref):
-    other = compute_map("spatial7-small", workers=1, criterion=criterion)
+    other = compute_map(REQ.replace(criterion=criterion), backend="process")
     assert other.criterion == criterion and other.singularity == "rank"
     x = _rank_deficient(ref, other.search_lower, other.search_upper, starts=6, seed=3)
     assert len(x) and _in_map(other, np.column_stack([x, np.zeros(len(x))])).all()
@@ -151,8 +154,8 @@ def test_checkpoint_resume_and_refine_keep_the_rank_notion(rank_map, tmp_path):
     from smap_core.engine.refine import refine_map
 
     ck = tmp_path / "c.ckpt"
-    first = compute_map("spatial7-small", workers=1, checkpoint=ck)
-    again = compute_map("spatial7-small", workers=1, checkpoint=ck, resume=True)
+    first = compute_map(REQ, backend="process", checkpoint=ck)
+    again = compute_map(REQ, backend="process", checkpoint=ck, resume=True)
     assert_same_map(first, rank_map)
     assert_same_map(again, rank_map)
     assert again.singularity == "rank"
@@ -171,6 +174,6 @@ def test_checkpoint_resume_and_refine_keep_the_rank_notion(rank_map, tmp_path):
 @pytest.mark.timeout(180)
 def test_dask_local_cluster_gives_the_same_rank_map(rank_map, tmp_path):
     pytest.importorskip("distributed")
-    dask = compute_map("spatial7-small", dask_local=2, checkpoint=tmp_path / "c.ckpt")
+    dask = compute_map(REQ, backend="dask:2", checkpoint=tmp_path / "c.ckpt")
     assert_same_map(dask, rank_map)
     assert dask.singularity == "rank"

@@ -28,7 +28,7 @@ def streamed():
 def refined(small_spatial_map, streamed):
     smap = small_spatial_map
     around = smap.centre[len(smap) // 2].copy()
-    return smap, around, refine_map(smap, around=around, half_width=W, epsilon=E, workers=1, on_boxes=streamed.append)
+    return smap, around, refine_map(smap, refine_request(smap, around, W, E, backend="process"), on_boxes=streamed.append)
 
 
 def _rows(lower, upper, status):
@@ -47,10 +47,10 @@ def test_on_boxes_streams_the_fine_map_box_for_box(small_spatial_map):
     from smap_core.engine.compute import compute_map
 
     smap = small_spatial_map
-    request = refine_request(smap, smap.centre[len(smap) // 3], W, E, workers=1)
-    got = []
     # a small unit budget: many units per task, so leaves stream long before their task ends
-    fine = compute_map(**{**request.compute_kwargs, "task_size": 8, "unit_budget": 64}, on_boxes=got.append)
+    request = refine_request(smap, smap.centre[len(smap) // 3], W, E, backend="process", task_size=8, unit_budget=64)
+    got = []
+    fine = compute_map(request.map, backend=request.backend, on_boxes=got.append)
     finals = [b for b in got if b.final]
     units = [b for b in got if not b.final]
     assert len(units) > len({b.task for b in finals}), "no task streamed leaves before it ended: nothing to test"

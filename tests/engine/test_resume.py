@@ -17,12 +17,13 @@ import pytest
 from conftest import assert_same_map
 
 from smap_core.engine.checkpoint import Checkpoint, default_path
-from smap_core.engine.compute import build_problem, compute_map, identity
+from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest
 from smap_core.errors import SmapError
 from smap_core.maps.smap import load_map
 
 ARGS = ["spatial6-small", "--epsilon", "0.05"]
-KW = dict(scenario="spatial6-small", epsilon=0.05)
+REQ = MapRequest.from_scenario("spatial6-small", epsilon=0.05)
 
 
 def _smap(*args: str, cwd: Path, **kw) -> subprocess.Popen:
@@ -32,7 +33,7 @@ def _smap(*args: str, cwd: Path, **kw) -> subprocess.Popen:
 
 @pytest.fixture(scope="module")
 def reference():
-    return compute_map(**KW, workers=1)
+    return compute_map(REQ, backend="process")
 
 
 def test_kill_9_then_resume_gives_the_same_map(tmp_path, reference):
@@ -46,8 +47,8 @@ def test_kill_9_then_resume_gives_the_same_map(tmp_path, reference):
     os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its pool workers
     proc.wait()
     assert not out.exists()
-    done = len(Checkpoint.open(ck, identity(*build_problem(**KW)[:2], "spatial6-small", None)).completed)
-    assert 0 < done < build_problem(**KW)[0].n_tasks
+    done = len(Checkpoint.open(ck, REQ.prepare().identity()).completed)
+    assert 0 < done < REQ.prepare().problem.n_tasks
     # a run without --resume refuses to overwrite the unfinished checkpoint
     refuse = _smap("compute", *ARGS, "--workers", "1", "-q", "-o", str(out), cwd=tmp_path)
     _, err = refuse.communicate(timeout=120)
@@ -61,13 +62,12 @@ def test_kill_9_then_resume_gives_the_same_map(tmp_path, reference):
 
 def test_foreign_checkpoint_is_refused(tmp_path):
     ck = tmp_path / "c.ckpt"
-    compute_map(**KW, workers=1, checkpoint=ck)
+    compute_map(REQ, backend="process", checkpoint=ck)
     with pytest.raises(SmapError, match="another computation.*epsilon"):
-        compute_map("spatial6-small", epsilon=0.06, workers=1, checkpoint=ck, resume=True)
+        compute_map(REQ.replace(epsilon=0.06), backend="process", checkpoint=ck, resume=True)
     with pytest.raises(SmapError, match="another computation.*scenario"):
-        compute_map("spatial6", workers=1, checkpoint=ck, resume=True)
-    problem, frame = build_problem(**KW)
-    ident = identity(problem, frame, "spatial6-small", None)
+        compute_map(MapRequest.from_scenario("spatial6"), backend="process", checkpoint=ck, resume=True)
+    ident = REQ.prepare().identity()
     for key, value in (("software_version", "0.0.0-other"), ("robot_digest", "0" * 64)):
         with pytest.raises(SmapError, match=f"another computation \\({key}"):
             Checkpoint.open(ck, {**ident, key: value})
@@ -79,17 +79,17 @@ def test_foreign_checkpoint_is_refused(tmp_path):
 
 def test_resume_of_a_finished_checkpoint_recomputes_nothing(tmp_path, reference):
     ck = tmp_path / "c.ckpt"
-    compute_map(**KW, workers=1, checkpoint=ck)
-    again = compute_map(**KW, workers=1, checkpoint=ck, resume=True)
+    compute_map(REQ, backend="process", checkpoint=ck)
+    again = compute_map(REQ, backend="process", checkpoint=ck, resume=True)
     assert_same_map(again, reference)
-    assert again.stats["resumed_tasks"] == build_problem(**KW)[0].n_tasks
+    assert again.stats["resumed_tasks"] == REQ.prepare().problem.n_tasks
 
 
 def test_crashed_worker_is_replaced(tmp_path, monkeypatch, reference):
     flag = tmp_path / "crashed"
     monkeypatch.setenv("SMAP_FAULT_CRASH_TASK", f"3:{flag}")
     with pytest.warns(RuntimeWarning, match="worker process died"):
-        smap = compute_map(**KW, workers=2, checkpoint=tmp_path / "c.ckpt")
+        smap = compute_map(REQ, backend="pool:2", checkpoint=tmp_path / "c.ckpt")
     assert flag.exists(), "the fault was not injected"
     assert_same_map(smap, reference)
 
@@ -99,7 +99,7 @@ def test_a_worker_dying_while_the_main_process_is_busy_is_replaced(tmp_path, mon
     submit meets the broken pool before any lost job is returned, and must restart it too."""
     monkeypatch.setenv("SMAP_FAULT_CRASH_TASK", f"3:{tmp_path / 'crashed'}")
     with pytest.warns(RuntimeWarning, match="worker process died"):
-        smap = compute_map(**KW, workers=2, on_boxes=lambda boxes: time.sleep(0.3))
+        smap = compute_map(REQ, backend="pool:2", on_boxes=lambda boxes: time.sleep(0.3))
     assert (tmp_path / "crashed").exists(), "the fault was not injected"
     assert_same_map(smap, reference)
 
@@ -110,7 +110,7 @@ def test_drive_restarts_a_backend_that_refuses_a_submit():
     from smap_core.engine.schedule import Frontier, LocalBackend, drive
     from smap_core.engine.search import make_evaluator
 
-    problem, _ = build_problem(**KW)
+    problem = REQ.prepare().problem
 
     class Lost(Exception):
         pass
@@ -164,10 +164,11 @@ def test_full_disk_keeps_the_previous_checkpoint(tmp_path, monkeypatch, referenc
 
     monkeypatch.setattr(ckmod, "_atomic_h5", flaky)
     with pytest.warns(RuntimeWarning, match="previous checkpoint is intact"):
-        smap = compute_map(**KW, workers=1, checkpoint=ck, checkpoint_every=0.0)
+        smap = compute_map(REQ, backend="process", checkpoint=ck, checkpoint_every=0.0)
     assert not list(ck.glob(".*.tmp")), "the failed write left a temporary file"
     assert_same_map(smap, reference)
     monkeypatch.setattr(ckmod, "_atomic_h5", real)
-    problem, frame = build_problem(**KW)
-    reopened = Checkpoint.open(ck, identity(problem, frame, "spatial6-small", None))
+    prepared = REQ.prepare()
+    problem = prepared.problem
+    reopened = Checkpoint.open(ck, prepared.identity())
     assert sorted(reopened.completed) == list(range(problem.n_tasks))

@@ -7,7 +7,8 @@ import pytest
 
 from smap_core.engine import certificates, probes, search
 from smap_core.engine.boxes import corner_points
-from smap_core.engine.compute import build_problem, compute_map
+from smap_core.engine.compute import compute_map
+from smap_core.engine.request import BATCH_SIZE, UNIT_BUDGET, MapRequest
 from smap_core.errors import SmapError
 from smap_core.engine.search import SearchProblem, bisect, initial_boxes, search_task
 
@@ -40,8 +41,13 @@ def test_sample_points_lie_in_their_boxes(v):
         assert len(corners) == 2**v and all(np.all((np.array(c) == lo[0]) | (np.array(c) == hi[0])) for c in corners)
 
 
+OPTIONS = dict(criterion=certificates.DEFAULT_CRITERION, batch_size=BATCH_SIZE, task_size=16, prepass=True, unit_budget=UNIT_BUDGET,
+               attempt_width=np.inf)
+"""``SearchProblem``'s options, as ``MapRequest``'s defaults give them."""
+
+
 def _problem(**kw):
-    base = dict(robot="spatial6", lower=np.array([0.0, -1.0, -0.4, 0.0, 0.5, 0.0]), upper=np.array([0.3, -0.8, -0.3, 0.1, 0.9, 0.0]),
+    base = dict(OPTIONS, robot="spatial6", lower=np.array([0.0, -1.0, -0.4, 0.0, 0.5, 0.0]), upper=np.array([0.3, -0.8, -0.3, 0.1, 0.9, 0.0]),
                 searched=np.array([True] * 5 + [False]), epsilon=0.02, initial_splits=5, prepass=False)
     base.update(kw)
     return SearchProblem(**base)
@@ -119,19 +125,19 @@ def test_full_subtrees_merge_into_their_enclosing_box(fake_criterion):
     ],
 )
 def test_compute_map_bad_input(kwargs, match):
-    args = dict(robot="spatial6", lower=[0.0, -1.0, -0.4, 0.0, 0.5, 0.0], upper=[0.3, -0.8, -0.3, 0.1, 0.9, 0.0], epsilon=0.05, initial_splits=2, workers=1)
+    args = dict(robot="spatial6", lower=[0.0, -1.0, -0.4, 0.0, 0.5, 0.0], upper=[0.3, -0.8, -0.3, 0.1, 0.9, 0.0], epsilon=0.05, initial_splits=2)
     args.update(kwargs)
     with pytest.raises(SmapError, match=match):
-        compute_map(**args)
+        compute_map(MapRequest(**args), backend="process")
 
 
 def test_unknown_scenario_and_joint(tmp_path):
     with pytest.raises(SmapError, match="unknown scenario"):
-        compute_map("no-such-scenario")
+        MapRequest.from_scenario("no-such-scenario")
     bad = tmp_path / "bad.toml"
     bad.write_text('[scenario]\nrobot = "spatial6"\nepsilon = 0.1\ninitial_splits = 1\n[search]\npanda_joint3 = [0, 1]\n')
     with pytest.raises(SmapError, match="unknown joint 'panda_joint3'"):
-        compute_map(str(bad))
+        MapRequest.from_scenario(str(bad))
 
 
 def test_statuses_are_valid_codes():
@@ -139,7 +145,7 @@ def test_statuses_are_valid_codes():
 
 
 def _planar_problem(**kw):
-    base = dict(robot="planar3", lower=np.array([-0.6, -1.2, -0.5]), upper=np.array([0.4, 0.2, 0.5]),
+    base = dict(OPTIONS, robot="planar3", lower=np.array([-0.6, -1.2, -0.5]), upper=np.array([0.4, 0.2, 0.5]),
                 searched=np.array([True, True, True]), epsilon=0.05, initial_splits=3, task_size=8)
     base.update(kw)
     return SearchProblem(**base)
@@ -185,10 +191,10 @@ def test_skipping_the_prepass_changes_nothing_but_time(monkeypatch):
     for name, runs in (("ia", False), ("pa2", True)):
         assert search._Evaluator(_problem(criterion=name, prepass=True)).sign_prepass is runs
     kw = dict(robot="planar3", lower=[-1.0, -1.0, -0.6], upper=[1.0, 1.0, 0.6], epsilon=0.06, initial_splits=3,
-              search_last=True, criterion="ia", workers=1)
-    skipped = compute_map(**kw)
+              search_last=True, criterion="ia")
+    skipped = compute_map(MapRequest(**kw), backend="process")
     monkeypatch.setattr(certificates, "SKIP_PREPASS", frozenset())
-    with_prepass = compute_map(**kw)
+    with_prepass = compute_map(MapRequest(**kw), backend="process")
     assert len(skipped.lower) > 10 and np.any(skipped.status == 2)
     for a, b in ((skipped.lower, with_prepass.lower), (skipped.upper, with_prepass.upper), (skipped.status, with_prepass.status)):
         np.testing.assert_array_equal(a, b)
@@ -215,8 +221,8 @@ def test_cascade_proves_exactly_what_pj_or_pa_proves(robot):
 
 
 def test_cascade_map_is_never_larger_than_pa():
-    a = compute_map("spatial6-small", criterion="pa2", workers=1)
-    b = compute_map("spatial6-small", criterion="pc2", workers=1)
+    a = compute_map(MapRequest.from_scenario("spatial6-small", criterion="pa2"), backend="process")
+    b = compute_map(MapRequest.from_scenario("spatial6-small", criterion="pc2"), backend="process")
     assert b.criterion == "pc2"
     vol = lambda m: float(np.prod((m.upper - m.lower)[:, m.searched], axis=1).sum())  # noqa: E731
     assert vol(b) <= vol(a) * (1 + 1e-12) and len(b.lower) > 0
@@ -304,7 +310,7 @@ def test_staged_prepass_gives_the_one_pass_mask_with_fewer_points(width):
 def test_facing_corner_changes_no_decision_of_the_search():
     """The facing corner spares the criterion boxes it would fail on: the same boxes are
     evaluated, stored and proven with it as without it, on spatial6-small's tasks."""
-    problem, _ = build_problem("spatial6-small")
+    problem = MapRequest.from_scenario("spatial6-small").prepare().problem
     with_it, without = search._Evaluator(problem), search._Evaluator(problem)
     without.facing_corner = False
     calls = {id(with_it): 0, id(without): 0}

@@ -13,6 +13,7 @@ from pin_reference import PinocchioRobot
 
 import smap_core
 from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest
 
 
 def _singular_points(ref: PinocchioRobot, a: np.ndarray, b: np.ndarray, samples: int = 48) -> list[np.ndarray]:
@@ -66,7 +67,7 @@ def test_planar_map_encloses_pinocchio_singularities(coarse_planar_map):
 
 
 def test_same_map_for_any_number_of_workers(small_map):
-    other = compute_map("spatial6-small", workers=2)
+    other = compute_map(MapRequest.from_scenario("spatial6-small"), backend="pool:2")
     np.testing.assert_array_equal(small_map.lower, other.lower)
     np.testing.assert_array_equal(small_map.upper, other.upper)
     np.testing.assert_array_equal(small_map.status, other.status)
@@ -109,7 +110,7 @@ def test_shipped_maps_enclose_pinocchio_singularities(name, segments):
 def full_limits_map():
     """spatial6-full (panda_joint1, 2, 4, 5, 6 over their joint limits) at a coarse epsilon,
     its tasks split into many work units: the frontier-split engine on the whole robot."""
-    return compute_map("spatial6-full", epsilon=1.0, initial_splits=6, unit_budget=256, workers=2)
+    return compute_map(MapRequest.from_scenario("spatial6-full", epsilon=1.0, attempt_width=1.0, initial_splits=6, unit_budget=256), backend="pool:2")
 
 
 @pytest.mark.slow  # about 75 s on 2 shared cores
