@@ -44,6 +44,11 @@ def test_info_robot_prints_joints_masses_and_det():
         (("compute", "spatial6-small", "--out", "missing-folder/x.h5"), "does not exist"),
         (("compute", "spatial6-small", "--epsilon", "0", "--out", "x.h5"), "epsilon"),
         (("compute", "--robot", "spatial6", "--lower", "1,0,0,0,0,0", "--upper", "0,1,1,1,1,1", "--epsilon", "0.1", "--splits", "2", "--out", "x.h5"), "inverted"),
+        (("compute", "spatial6-small", "--backend", "threads", "--out", "x.h5"), "bad backend 'threads'"),
+        (("compute", "spatial6-small", "--backend", "pool:0", "--out", "x.h5"), "workers must be at least 1"),
+        (("compute", "spatial6-small", "--backend", "pool:2", "--workers", "2", "--out", "x.h5"), "give one of --backend, --workers"),
+        (("compute", "spatial6-small", "--scheduler", "tcp://127.0.0.1:9", "--dask-local", "2", "--out", "x.h5"), "give one of"),
+        (("compute", "spatial6-small", "--task-size", "0", "--out", "x.h5"), "task size must be at least 1"),
     ],
 )
 def test_bad_input_is_one_line_with_status_2(args, match, tmp_path):
@@ -66,6 +71,24 @@ def test_compute_then_info_round_trip(tmp_path):
     info = smap("info", str(out))
     assert info.returncode == 0 and "spatial6" in info.stdout and "proven singular" in info.stdout
     assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_compute_builds_the_request_and_backend_of_its_options(tmp_path):
+    """``smap compute`` with ``--backend`` gives the map of ``compute_map`` on the same request."""
+    from conftest import assert_same_map
+
+    from smap_core.engine.compute import compute_map
+    from smap_core.engine.request import MapRequest
+    from smap_core.maps.smap import load_map
+
+    out = tmp_path / "m.h5"
+    res = smap("compute", "planar3", "--epsilon", "0.1", "--splits", "4", "--unit-budget", "64", "--backend", "process", "--quiet", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "on 1 worker" in res.stdout
+    want = compute_map(MapRequest.from_scenario("planar3", epsilon=0.1, initial_splits=4, unit_budget=64), backend="process")
+    got = load_map(out)
+    assert got.stats["units"] == want.stats["units"] > 16
+    assert_same_map(got, want)
 
 
 def test_ctrl_c_during_compute_exits_cleanly(tmp_path):

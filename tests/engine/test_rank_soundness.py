@@ -151,7 +151,7 @@ def test_clearance_never_exceeds_the_distance_to_a_rank_deficient_configuration(
 
 
 def test_checkpoint_resume_and_refine_keep_the_rank_notion(rank_map, tmp_path):
-    from smap_core.engine.refine import refine_map
+    from smap_core.engine.refine import refine_map, refine_request
 
     ck = tmp_path / "c.ckpt"
     first = compute_map(REQ, backend="process", checkpoint=ck)
@@ -166,7 +166,7 @@ def test_checkpoint_resume_and_refine_keep_the_rank_notion(rank_map, tmp_path):
     loaded = load_map(path)
     assert loaded.singularity == "rank" and loaded.subset(np.arange(3)).singularity == "rank"
     around = rank_map.centre[len(rank_map) // 2].copy()
-    fine = refine_map(loaded, around=around, half_width=0.02, epsilon=0.015, workers=1)
+    fine = refine_map(loaded, refine_request(loaded, around, 0.02, 0.015, backend="process"))
     assert fine.singularity == "rank" and fine.criterion == "pr2" and not np.any(fine.status == 2)
 
 
