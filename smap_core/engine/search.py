@@ -21,7 +21,7 @@ where it sees a sign change gets no certification attempt.
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -145,7 +145,6 @@ class TaskResult:
     """Volume (searched coordinates) proven regular."""
     volume: float
     """Volume of the task's initial boxes."""
-    extra: dict = field(default_factory=dict)
 
 
 def _volume(lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> np.ndarray:
