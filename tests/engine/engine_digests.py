@@ -35,6 +35,7 @@ CASES: dict[str, dict] = {
     "spatial7-small": dict(scenario="spatial7-small"),
     "ur5-spacecraft-small": dict(scenario="docs/examples/ur5-spacecraft-small.toml"),
     "planar3": dict(scenario="planar3"),
+    "spatial6": dict(scenario="spatial6"),
 }
 """Name -> ``compute_map`` keywords (``prune``: ``PruneOptions`` fields)."""
 

@@ -212,6 +212,8 @@ def test_cli_refine_bad_input_is_one_line(small_spatial_map, tmp_path):
         (["--around", q, "--half-width", "0.1", "--epsilon", "0"], "epsilon"),
         (["--around", q, "--half-width", "0.1", "--epsilon", "0.5"], "larger than"),
         (["--around", "1,2", "--half-width", "0.1", "--epsilon", "0.01"], "needs 6 values"),
+        (["--around", q, "--half-width", "0.1", "--epsilon", "0.01", "--backend", "pool:x"], "bad backend"),
+        (["--around", q, "--half-width", "0.1", "--epsilon", "0.01", "--backend", "pool:2", "--workers", "2"], "give one of"),
     ]
     for extra, what in cases:
         r = _cli(str(path), *extra, "--out", str(tmp_path / "o.h5"))
@@ -228,7 +230,7 @@ def test_cli_refine_writes_a_map(small_spatial_map, tmp_path):
     path = tmp_path / "m.h5"
     small_spatial_map.save(path)
     q = ",".join(f"{v:.6f}" for v in small_spatial_map.centre[len(small_spatial_map) // 3])
-    r = _cli(str(path), "--around", q, "--half-width", "0.012", "--epsilon", "0.01", "--workers", "1", "-q",
+    r = _cli(str(path), "--around", q, "--half-width", "0.012", "--epsilon", "0.01", "--backend", "process", "-q",
              "--out", str(path))
     assert r.returncode == 0, r.stderr
     back = load_map(path)

@@ -19,8 +19,8 @@ from smap_core.engine.compute import compute_map
 from smap_core.engine.request import MapRequest, PruneOptions
 
 DIGESTS = json.loads((Path(__file__).parent / "data" / "engine_14e7a74_digests.json").read_text())
-SLOW = {"planar3"}
-"""The case the CI does not run (the whole planar3 scenario: 508,556 boxes evaluated, 17 s on one core)."""
+SLOW = {"planar3", "spatial6"}
+"""The cases the CI does not run (the shipped maps' scenarios: 17 s and about 30 s on one core)."""
 
 
 def request_of_case(kw: dict) -> MapRequest:
