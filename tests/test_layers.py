@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "smap_core"
-RANK = {"errors": 0, "_version": 0, "resources": 0, "arith": 1, "robot": 2, "maps": 3, "engine": 4, "cli": 5}
+RANK = {"errors": 0, "_version": 0, "resources": 0, "arith": 1, "robot": 2, "maps": 3, "engine": 4, "certify": 5, "cli": 6}
 """Layer of each top-level part of ``smap_core``: a module imports only its own layer or lower."""
 
 

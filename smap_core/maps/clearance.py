@@ -187,3 +187,88 @@ def leave_kernel(a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray
         axis[exit_] = ax
         side[exit_] = np.where(up[rows, ax], 1, -1)
     return leaves, t, axis, side
+
+
+# --------------------------------------------------------------------------- on-demand certificates
+#
+# The values the on-demand proofs (``smap_core.certify``) return. They live here, beside
+# the map's own clearance, so that the planner (this layer) can carry them without
+# importing the engine that proves them.
+
+
+@dataclass(frozen=True)
+class ClearanceCertificate:
+    """A certified interval of the distance from ``q`` to the nearest singular configuration
+    (``smap_core.certify.certify_clearance``).
+
+    Distances are Euclidean over the searched joints (all free joints but the last, on
+    which the singularities do not depend), among the configurations inside the region.
+    """
+
+    r_lo: float
+    """[rad] every configuration within ``r_lo`` of ``q`` inside the region is proven
+    non-singular, rounding included; 0.0 when nothing is proven."""
+    r_hi: float | None
+    """[rad] a singular configuration inside the region is proven to lie within ``r_hi``
+    of ``q`` (two points of one segment with opposite proven signs of det J*); None when
+    none was found, and always for a redundant arm (a rank loss has no sign to prove)."""
+    inside: bool
+    """``q`` lies in the region; when False nothing is certified (``r_lo`` 0, ``r_hi`` None)."""
+    seconds: float
+    """The proof's own time [s]."""
+    boxes: int
+    """Boxes the certificate was tried on (the work done)."""
+    source: str
+    """Which proof gave ``r_lo``: "boxes" (the certificates on a cover of the ball), "map"
+    (the loaded map's certified clearance) or "none"."""
+    message: str
+    """One line for a readout."""
+    witness: tuple[np.ndarray, np.ndarray] | None = None
+    """The two configurations ``(n,)`` of opposite proven det J* signs behind ``r_hi``."""
+
+    @property
+    def certified(self) -> bool:
+        return self.r_lo > 0.0
+
+
+@dataclass(frozen=True)
+class PathCertificate:
+    """The verdict on a polyline in joint space (``smap_core.certify.certify_path``)."""
+
+    verdict: str
+    """"free" (every configuration within ``margin`` of the path, inside the region, is
+    proven non-singular), "crosses" (a singular configuration on the path is proven) or
+    "undecided" (the proof ran out of budget, or the path leaves the region)."""
+    margin: float
+    """[rad] the margin certified for "free" (the one asked); 0.0 otherwise."""
+    segment: int | None
+    """Index of the segment (waypoint ``segment`` to ``segment + 1``) of the proven crossing,
+    or of where the proof ran out; None for "free"."""
+    t: float | None
+    """Parameter in [0, 1] on that segment; None for "free"."""
+    seconds: float
+    """The proof's own time [s]."""
+    boxes: int
+    """Boxes the certificate was tried on."""
+    message: str
+    """One line."""
+    witness: tuple[np.ndarray, np.ndarray] | None = None
+    """For "crosses": the two configurations ``(n,)`` on the segment with opposite proven
+    signs of det J* (a zero lies between them)."""
+
+    @property
+    def free(self) -> bool:
+        return self.verdict == "free"
+
+
+def join_path_certificates(steps: list[PathCertificate], margin: float) -> PathCertificate:
+    """One certificate for a polyline from those of its segments (``steps[k]`` certifies
+    segment ``k`` alone): "free" at ``margin`` when every segment is free at least at
+    ``margin``, else the first that is not, with its index along the polyline."""
+    seconds = float(sum(p.seconds for p in steps))
+    boxes = int(sum(p.boxes for p in steps))
+    for k, p in enumerate(steps):
+        if p.verdict != "free" or p.margin < margin:
+            return PathCertificate(p.verdict, 0.0, k, p.t, seconds, boxes, p.message, p.witness)
+    return PathCertificate("free", float(margin), None, None, seconds, boxes,
+                           f"free: every configuration within {margin:g} rad of the path is proven non-singular")

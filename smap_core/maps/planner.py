@@ -35,10 +35,13 @@ from typing import Any, Literal
 import numpy as np
 
 from smap_core.errors import SmapError
-from smap_core.maps.clearance import clearance_margin
+from smap_core.maps.clearance import PathCertificate, clearance_margin, join_path_certificates
 from smap_core.maps.smap import SMap
 
 CostFn = Callable[[np.ndarray], tuple[float, np.ndarray]]
+StepCertifier = Callable[[np.ndarray, float], PathCertificate]
+"""``(path (m, n), margin) -> PathCertificate``: the path certificate the planner is given
+(``smap_core.certify.certify_path`` bound to a robot, a region and a map)."""
 
 
 @dataclass
@@ -68,6 +71,20 @@ class PlanResult:
     sigma_mins: np.ndarray = field(default_factory=lambda: np.zeros(0))
     """(k+1,) smallest singular value of J* along the iterates (nan without a robot): the float
     measure beside a map of ``rank J* < 6`` (``smap_core.maps.measure``)."""
+    certificate: PathCertificate | None = None
+    """``verify="certificate"``: the path certificate of the iterates' polyline (every step
+    certified free at ``delta``, joined by ``join_path_certificates``); None for the map-only
+    verification."""
+    verify: str = "map"
+    """How the steps were verified: "map" (the paper's: clearance and segment test on the map)
+    or "certificate" (the on-demand path certificate, ``smap_core.certify.certify_path``)."""
+
+    @property
+    def margin(self) -> float:
+        """[rad] The margin certified around the whole polyline: the path certificate's
+        (``verify="certificate"``), else 0.0 (the map-only verification proves every step's
+        segment free and a clearance ``delta`` at the iterates, not a tube)."""
+        return float(self.certificate.margin) if self.certificate is not None else 0.0
 
     @property
     def reason(self) -> str:
@@ -196,10 +213,13 @@ def det_sign_changes(robot: Any, path: np.ndarray, samples: int = 64) -> np.ndar
 
 
 def plan(
-    smap: SMap,
+    smap: SMap | None,
     robot: Any,
     q0: Any,
     *,
+    verify: Literal["map", "certificate"] = "map",
+    certifier: StepCertifier | None = None,
+    away: Callable[[np.ndarray], np.ndarray] | None = None,
     cost: str | CostFn = "joint:3",
     delta: float = 0.03,
     beta_star: float = 0.15,
@@ -230,7 +250,24 @@ def plan(
     ``rank J* < 6`` (a redundant arm) is planned on exactly as one of ``det J* = 0``.
     Bad input (shapes, NaN, Delta < 0, beta_min > beta_max, a start inside the map, a map
     of another robot) raises ``SmapError``.
+
+    ``verify="certificate"`` (``certifier`` required: ``smap_core.certify.plan`` passes the
+    path certificate) replaces the map by the on-demand certificate: a step is accepted
+    when ``certifier([q_k, q_{k+1}], delta)`` proves every configuration within ``delta`` of
+    its segment non-singular; ``smap`` may then be None (the joint limits bound the steps)
+    or any map of the robot (a cache of the certifier, and its search box bounds the steps).
+    ``away(q) -> (n,)``, a direction away from the singular set (``smap_core.certify.plan``
+    gives the float measure's gradient; a heuristic: the certificate decides), lets the
+    descent slide along the singular set as eq. 24 does along the map. The result carries
+    the joined certificate (``PlanResult.certificate``, ``margin``).
     """
+    if verify not in ("map", "certificate"):
+        raise SmapError(f"verify must be 'map' or 'certificate', got {verify!r}")
+    if verify == "certificate":
+        return _plan_certified(smap, robot, q0, certifier, away, cost=cost, delta=delta, beta_min=beta_min,
+                               beta_max=beta_max, mask=mask, max_iter=max_iter, gtol=gtol)
+    if smap is None:
+        raise SmapError("the map-only verification needs a map: give one, or verify with the path certificate")
     n = smap.n
     q = _check_common(smap, robot, q0, delta, beta_min, beta_max, n)
     if not np.isfinite(beta_star) or beta_star < 0:
@@ -294,6 +331,78 @@ def plan(
                       success=status != "max_iter", status=status, message=message, method=method,
                       extra={"delta": delta, "beta_star": beta_star, "beta_min": beta_min, "beta_max": beta_max,
                              "mask": move}, clearances=smap.clearance(it, method))
+
+
+def _plan_certified(smap: SMap | None, robot: Any, q0: Any, certifier: StepCertifier | None,
+                    away: Callable[[np.ndarray], np.ndarray] | None, *, cost: str | CostFn,
+                    delta: float, beta_min: float, beta_max: float, mask: Any, max_iter: int, gtol: float) -> PlanResult:
+    """``plan`` with every step verified by the path certificate (``verify="certificate"``)."""
+    if certifier is None:
+        raise SmapError("verify='certificate' needs the path certificate: use smap_core.plan (smap_core.certify.plan)")
+    if robot is None:
+        raise SmapError("verify='certificate' needs the robot")
+    joints = tuple(robot.joint_names)
+    n = len(joints)
+    q = _check_common(smap, robot, q0, delta, beta_min, beta_max, n)
+    if not delta > 0:
+        raise SmapError(f"delta must be > 0 for the path certificate (its margin), got {delta}")
+    f = make_cost(cost, joints)
+    move = make_mask(mask, n)
+    if smap is not None:
+        move &= ~smap.held
+        lo, hi = _bounds(smap, robot)
+    else:
+        lo, hi = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    if np.any(q < lo) or np.any(q > hi):
+        raise SmapError("q0 lies outside the joint limits" + (" or the map's search box" if smap is not None else ""))
+    first = certifier(np.stack([q, q]), delta)
+    if first.verdict != "free":
+        raise SmapError(f"the start q0 is not certified at clearance Delta = {delta:g} rad ({first.message}); "
+                        "choose a start farther from the singular set or a smaller Delta")
+    iterates, costs, steps, certs = [q], [f(q)[0]], [], []
+    status, message = "max_iter", f"stopped after max_iter = {max_iter} iterations"
+    for _ in range(max_iter):
+        value, grad = f(q)
+        g = np.where(move, grad, 0.0)
+        h = _unit(np.where(move, away(q), 0.0)) if away is not None else np.zeros(n)  # away from the singular set
+        directions = [g]
+        if g @ h > 0:  # the descent approaches the singular set: also slide along it
+            directions.append(g - (g @ h) * h)
+        norms = [float(np.linalg.norm(v)) for v in directions]
+        if norms[0] < gtol:
+            status, message = "gradient", f"gradient {norms[0]:.3g} below gtol {gtol:g}"
+            break
+        beta, accepted = beta_max, None
+        while beta >= beta_min and accepted is None:
+            for v, nv in zip(directions, norms):
+                if nv < gtol:
+                    continue
+                q_new = q - beta * v / nv
+                if np.any(q_new < lo) or np.any(q_new > hi) or not f(q_new)[0] < value:
+                    continue
+                c = certifier(np.stack([q, q_new]), delta)
+                if c.verdict == "free":
+                    accepted = c
+                    break
+            if accepted is None:
+                beta *= 0.5
+        if accepted is None:
+            status, message = "beta_min", f"no certified step of size >= beta_min = {beta_min:g}"
+            break
+        q = q_new
+        iterates.append(q)
+        costs.append(f(q)[0])
+        steps.append(beta)
+        certs.append(accepted)
+    it = np.array(iterates)
+    certificate = join_path_certificates(certs, delta) if certs else first
+    dist = smap.distance(it) if smap is not None else np.full(len(it), np.nan)
+    clear = smap.clearance(it) if smap is not None else np.zeros(0)
+    return PlanResult(x=q, iterates=it, distances=np.asarray(dist), dets=_dets(robot, it), sigma_mins=_sigma_mins(robot, it),
+                      costs=np.array(costs), steps=np.array(steps), nit=len(steps), success=status != "max_iter",
+                      status=status, message=message, method="certificate",
+                      extra={"delta": delta, "beta_min": beta_min, "beta_max": beta_max, "mask": move},
+                      clearances=clear, certificate=certificate, verify="certificate")
 
 
 def plan_manipulability(

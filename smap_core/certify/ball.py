@@ -1,0 +1,278 @@
+"""Certified clearance at one configuration: ``certify_clearance``.
+
+Method (the measurements behind the choices: docs/certify.md)
+-------------------------------------------------------------
+``r_lo`` -- a best-first cover of the ball. The cube ``[q - R, q + R]`` (``R = R_CAP``
+over the searched joints, clipped to the region) is bisected; every round takes the
+``BATCH`` boxes nearest to ``q`` and tries the engine's criterion on them
+(``smap_core.engine.certificates``: ``pc2`` for a square J*, the rank test ``pr2`` for a
+redundant arm) in one call. A proven box is done; a box not proven is bisected along its
+widest searched side. A box wider than ``ATTEMPT_WIDTH`` is bisected untried. Boxes
+outside the region are dropped (nothing is claimed there), and with a map, boxes inside
+the ball the map already certifies. When the budget is spent,
+
+    r_lo = min(distance from q to the nearest box not proven, the cube's unclipped faces),
+
+rounded down (``common.down``). Every point of the region within ``r_lo`` of ``q`` lies
+in the cube (so in the union of the boxes, which the bisection keeps without gaps: both
+children share the float midpoint) and in no unproven box, hence in a proven one.
+Best-first makes ``r_lo`` grow as fast as the criterion allows: the nearest unproven box
+is always the next one refined.
+
+``r_hi`` (square J* only) -- a search heuristic finds sign changes of the float det J*
+along rays from ``q`` (towards the nearest unproven boxes, down the float gradient of
+det J*, and along fixed directions), brackets each by float bisection, and the signs at
+the two bracket points are *proven* (``common.prove_crossing``). Opposite proven signs
+prove a singular configuration on the segment between them, both within ``r_hi`` of ``q``
+(rounded up). A redundant arm gets no ``r_hi``: a rank loss has no sign.
+
+The map, when given, is a cache: its certified clearance (``SMap.certified_clearance``:
+the ball lies in its search box and meets none of its boxes) is taken when larger.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from smap_core.certify.common import (ATTEMPT_WIDTH, BATCH, Setting, box_distance, bracket_sign_change, check_budget,
+                                      down, map_radius, prove_crossing, setting, up)
+from smap_core.errors import SmapError
+from smap_core.maps.clearance import ClearanceCertificate
+
+DEFAULT_BUDGET = 96
+"""Boxes tried by default: about 10-20 ms on spatial6, interactive in the explorer."""
+R_CAP = 2.0
+"""[rad] Half-width of the cube the cover starts from: the largest ``r_lo`` ever given."""
+W0_MAX = 0.09
+"""[rad] Largest half-width of the first box tried: on spatial6 the criterion proves cubes
+up to about 0.08-0.09 rad of half-width far from the singular sheets."""
+W0_FRACTION = 0.45
+"""The first box's half-width as a fraction of the float distance to the nearest sign
+change the ``r_hi`` search saw (single cubes reach 0.4-0.6 of it near a sheet)."""
+SHELL = 0.03
+"""[rad] A round tries the boxes within this of the nearest open box's distance (the
+nearest shell: boxes farther out matter only once the nearer ones are proven)."""
+MIN_WIDTH = 1e-9
+"""[rad] A box this narrow that is not proven is not bisected further."""
+_RAYS = 16
+"""Fixed directions the ``r_hi`` search tries beside the informed ones."""
+_SAMPLES = 48
+"""Float det J* samples along each ray of the ``r_hi`` search."""
+
+
+def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = None,
+                      budget: int | None = None) -> ClearanceCertificate:
+    """A certified interval ``[r_lo, r_hi]`` of the distance from ``q`` to the nearest
+    singular configuration (Euclidean over the searched joints, inside ``region``).
+
+    ``q`` (n,): the robot's full joint vector; ``region`` ``(lo, hi)`` (n,) each, default
+    the joint limits; ``smap`` a loaded map of this robot, used as a cache; ``budget`` the
+    boxes the criterion may be tried on (default ``DEFAULT_BUDGET``; 0: the map only).
+    Outside the region nothing is certified (``inside`` False, ``r_lo`` 0). Bad input
+    (shape, NaN or inf, a map of another robot, a bad budget) raises ``SmapError``.
+    """
+    start = time.perf_counter()
+    st = setting(robot, region, smap)
+    q = check_q(robot, q, "q")
+    budget = check_budget(budget, DEFAULT_BUDGET)
+    if not bool(st.inside(q)):
+        i = int(np.flatnonzero((q < st.lo) | (q > st.hi))[0])
+        msg = (f"outside the region: {robot.joint_names[i]} = {q[i]:.6g} is not in [{st.lo[i]:.6g}, {st.hi[i]:.6g}]; "
+               "nothing is certified")
+        return ClearanceCertificate(0.0, None, False, time.perf_counter() - start, 0, "none", msg)
+    r_map = float(map_radius(st, q[None])[0])
+    r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
+    w0 = min(W0_MAX, W0_FRACTION * r_float)  # the float guess only sizes the first box tried
+    r_box, tried, _ = ball_search(st, q, budget, floor=r_map, w0=w0)
+    r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
+    seconds = time.perf_counter() - start
+    hi_text = "no singular configuration proven" if r_hi is None else f"a singular configuration within {r_hi:.4g} rad"
+    if st.rank:
+        hi_text = "no upper bound (a rank loss has no proof)"
+    msg = f"certified clearance {r_lo:.4g} rad ({source}); {hi_text}; {tried} boxes, {1e3 * seconds:.1f} ms"
+    return ClearanceCertificate(float(r_lo), r_hi, True, seconds, tried, source, msg, witness)
+
+
+def check_q(robot: Any, q: Any, what: str) -> np.ndarray:
+    """``q`` as a float vector ``(n,)``, finite; ``SmapError`` otherwise."""
+    q = robot.check_q(q, what)
+    if q.shape != (robot.n,):
+        raise SmapError(f"{what} must be one configuration of shape ({robot.n},), got shape {q.shape}")
+    return q
+
+
+def _bisect(lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Halve every box along its widest searched side (both children share the float midpoint)."""
+    width = np.where(searched, hi - lo, -np.inf)
+    axis = np.argmax(width, axis=1)
+    rows = np.arange(len(lo))
+    mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
+    lo2, hi2 = np.repeat(lo, 2, axis=0), np.repeat(hi, 2, axis=0)
+    hi2[2 * rows, axis] = mid
+    lo2[2 * rows + 1, axis] = mid
+    return lo2, hi2
+
+
+def _orthants(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes ``(B, n)`` that hold ``q`` cut at ``q`` on every searched joint (``2^k`` children
+    each, empty ones dropped; the children share the cut, so no gaps)."""
+    S = np.flatnonzero(searched)
+    bits = (np.arange(2 ** len(S))[:, None] >> np.arange(len(S))[None, :]) & 1  # (2^k, k)
+    clo = np.repeat(lo, len(bits), axis=0)
+    chi = np.repeat(hi, len(bits), axis=0)
+    upper = np.tile(bits, (len(lo), 1)).astype(bool)
+    clo[:, S] = np.where(upper, q[S], clo[:, S])
+    chi[:, S] = np.where(upper, chi[:, S], q[S])
+    keep = np.all(np.where(searched, chi > clo, True), axis=1)
+    return clo[keep], chi[keep]
+
+
+def _cube(st: Setting, q: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray, float]:
+    """The cube ``[q - r, q + r]`` over the searched joints clipped to the region, and the
+    distance to its faces that the region did not clip (beyond those nothing is proven)."""
+    S = st.searched
+    lo = np.where(S, np.maximum(q - r, st.lo), q)
+    hi = np.where(S, np.minimum(q + r, st.hi), q)
+    faces = np.concatenate([(q - lo)[S & (lo > st.lo)], (hi - q)[S & (hi < st.hi)]])
+    return lo, hi, float(faces.min()) if faces.size else np.inf
+
+
+def _initial_boxes(st: Setting, q: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarray, w0: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """The cube ``[c_lo, c_hi]`` cut at ``q - w0`` and ``q + w0`` on every searched joint: the
+    inner cube ``[q - w0, q + w0]`` (tried first) and up to ``3^k - 1`` cells around it,
+    which share their float cut points (no gaps)."""
+    S = np.flatnonzero(st.searched)
+    edges = []
+    for j in S:
+        e = [c_lo[j]]
+        for cut in (q[j] - w0, q[j] + w0):
+            if e[-1] < cut < c_hi[j]:
+                e.append(cut)
+        e.append(c_hi[j])
+        edges.append(np.array(e))
+    grids = np.meshgrid(*[np.arange(len(e) - 1) for e in edges], indexing="ij")
+    idx = np.stack([g.reshape(-1) for g in grids], axis=1)
+    lo = np.repeat(c_lo[None], len(idx), axis=0)
+    hi = np.repeat(c_hi[None], len(idx), axis=0)
+    for col, (j, e) in enumerate(zip(S, edges)):
+        lo[:, j], hi[:, j] = e[idx[:, col]], e[idx[:, col] + 1]
+    return lo, hi
+
+
+def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
+                r_cap: float = R_CAP, w0: float = 0.09) -> tuple[float, int, np.ndarray]:
+    """Best-first cover of the ball around ``q`` (module docstring).
+
+    Returns ``(r_lo, boxes tried, centres of the nearest unproven boxes (K, n))``; ``r_lo``
+    is rounded down. ``floor``: a radius already certified (the map's): boxes inside that
+    ball are not tried. ``w0``: half-width of the first box tried (``_initial_boxes``).
+    """
+    S = st.searched
+    c_lo, c_hi, face = _cube(st, q, r_cap)
+    if not S.any():  # nothing varies: the point itself
+        ok = bool(st.run(c_lo[None], c_hi[None])[0])
+        return (float(down(face)) if ok and np.isfinite(face) else (float(down(r_cap)) if ok else 0.0)), 1, c_lo[None]
+    lo, hi = _initial_boxes(st, q, c_lo, c_hi, w0)
+    stuck = np.inf
+    tried = 0
+    for _ in range(100_000):
+        if len(lo) == 0 or tried >= budget:
+            break
+        dist = box_distance(q, lo, hi, S)
+        k = min(BATCH, len(lo))
+        pick = np.argpartition(dist, k - 1)[:k] if len(lo) > k else np.arange(len(lo))
+        if dist[pick].min() >= stuck:
+            break  # the nearest open box lies beyond a box that cannot be refined
+        width = np.max(np.where(S, hi[pick] - lo[pick], 0.0), axis=1)
+        wide = pick[width > ATTEMPT_WIDTH]
+        # wide boxes among the nearest are bisected first, without a call; then one full call
+        attempt = pick[width <= ATTEMPT_WIDTH] if wide.size == 0 else pick[:0]
+        attempt = attempt[dist[attempt] <= dist[pick].min() + SHELL][: budget - tried]  # the nearest shell
+        ok = st.run(lo[attempt], hi[attempt]) if attempt.size else np.zeros(0, dtype=bool)
+        tried += int(attempt.size)
+        failed = attempt[~ok]
+        narrow = np.max(np.where(S, hi[failed] - lo[failed], 0.0), axis=1) < MIN_WIDTH
+        if narrow.any():
+            stuck = min(stuck, float(dist[failed[narrow]].min()))
+        split = np.concatenate([wide, failed[~narrow]])
+        at_q = dist[split] == 0  # a box that holds q: cut at q on every searched joint at once
+        clo, chi = _bisect(lo[split[~at_q]], hi[split[~at_q]], S)
+        if at_q.any():
+            olo, ohi = _orthants(q, lo[split[at_q]], hi[split[at_q]], S)
+            clo, chi = np.concatenate([clo, olo]), np.concatenate([chi, ohi])
+        if floor > 0:  # boxes inside the ball the map certifies need no proof
+            far = np.sqrt(np.sum(np.where(S, np.maximum(np.abs(clo - q), np.abs(chi - q)), 0.0) ** 2, axis=1))
+            keep = up(far) < floor
+            clo, chi = clo[~keep], chi[~keep]
+        done = np.zeros(len(lo), dtype=bool)
+        done[wide] = True
+        done[attempt] = True  # proven, bisected, or too narrow (then ``stuck`` bounds r_lo)
+        lo = np.concatenate([lo[~done], clo])
+        hi = np.concatenate([hi[~done], chi])
+    dist = box_distance(q, lo, hi, S) if len(lo) else np.zeros(0)
+    r = min(stuck, float(dist.min()) if dist.size else np.inf, face, r_cap)
+    order = np.argsort(dist)[:4] if dist.size else np.zeros(0, dtype=int)
+    near = 0.5 * (lo[order] + hi[order])
+    return float(down(r)), tried, near
+
+
+def _ray_limit(st: Setting, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """(R,) largest t with ``q + t u`` in the region, for directions ``u`` (R, n)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_hi = np.where(u > 0, (st.hi - q) / u, np.inf)
+        t_lo = np.where(u < 0, (st.lo - q) / u, np.inf)
+    return np.minimum(np.min(t_hi, axis=1), np.min(t_lo, axis=1))
+
+
+def singular_witness(st: Setting, q: np.ndarray, *, reach: float = R_CAP
+                     ) -> tuple[float | None, tuple[np.ndarray, np.ndarray] | None, float]:
+    """``(r_hi, (a, b), r_float)``: a proven singular configuration on the segment ``a -> b``,
+    both within ``r_hi`` of ``q`` (rounded up), or ``(None, None, ...)`` (module docstring);
+    ``r_float`` the float distance of the nearest sign change seen along the rays (inf if
+    none; a guess, never a proof)."""
+    S = st.searched
+    det_fn = st.robot.det_generalized_jacobian
+    d0 = float(det_fn(q))
+    if not np.isfinite(d0) or d0 == 0.0:
+        return None, None, 0.0
+    h = 1e-6
+    probe = q + h * np.eye(len(q))
+    g = (det_fn(probe) - d0) / h  # forward differences: only a direction to look along
+    dirs = [-np.sign(d0) * g]
+    rng = np.random.default_rng(0)
+    dirs += list(rng.normal(size=(_RAYS, len(q))))
+    u = np.where(S, np.array(dirs), 0.0)
+    norm = np.linalg.norm(u, axis=1)
+    u = u[norm > 0] / norm[norm > 0, None]
+    if len(u) == 0:
+        return None, None, np.inf
+    t_max = np.minimum(_ray_limit(st, q, u), reach)
+    t = np.linspace(0.0, 1.0, _SAMPLES + 1)[1:]
+    pts = q + (t[None, :, None] * t_max[:, None, None]) * u[:, None, :]  # (R, S, n)
+    pts = np.clip(pts, st.lo, st.hi)
+    det = det_fn(pts.reshape(-1, len(q))).reshape(pts.shape[:2])
+    change = np.sign(det) != np.sign(d0)
+    rows = np.flatnonzero(change.any(axis=1))
+    if rows.size == 0:
+        return None, None, np.inf
+    first = np.argmax(change[rows], axis=1)
+    r_float = float(np.min(np.linalg.norm(np.where(S, pts[rows, first] - q, 0.0), axis=1)))
+    b = pts[rows, first]
+    a = np.where((first > 0)[:, None], pts[rows, np.maximum(first - 1, 0)], q)
+    best: tuple[float, np.ndarray, np.ndarray] | None = None
+    for pa, pb in (bracket_sign_change(det_fn, a, b, steps=20), (a, b)):
+        ok = prove_crossing(st, pa, pb)
+        if ok.any():
+            r = np.maximum(np.linalg.norm(np.where(S, pa - q, 0.0), axis=1), np.linalg.norm(np.where(S, pb - q, 0.0), axis=1))
+            r = np.where(ok, r, np.inf)
+            i = int(np.argmin(r))
+            if best is None or r[i] < best[0]:
+                best = (float(r[i]), pa[i].copy(), pb[i].copy())
+            break
+    if best is None:
+        return None, None, r_float
+    return float(up(best[0])), (best[1], best[2]), r_float

@@ -1,0 +1,162 @@
+"""What the on-demand proofs share: the region, the input checks, box geometry and the proof
+of a singular configuration between two points.
+
+The *searched* joints are the robot's free joints but the last (the singularities do not
+depend on the last joint: docs/redundant.md, "Why the last joint is not searched"), less
+the coordinates the region holds at one value. Every box handed to a certificate holds
+the other coordinates at a point, as the maps' evaluation boxes do; a proof on such a box
+holds for every value of the last joint.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from smap_core.engine import certificates as cert
+from smap_core.engine import probes
+from smap_core.errors import SmapError
+from smap_core.maps.clearance import clearance_margin
+
+ATTEMPT_WIDTH = 0.2
+"""[rad] Boxes wider than this on a searched side are bisected without a certification
+attempt: on spatial6 the criterion proves boxes up to about 0.2 rad wide away from the
+singular sheets and almost never wider ones (the whole-robot map proved none wider than
+0.22 rad), so those attempts would be wasted. Sound either way (untried is unproven)."""
+
+BATCH = 32
+"""Boxes per call of the criterion: one call costs about 1.5 ms plus 0.1 ms per box
+(spatial6, ``pj2``), so batches amortise the call."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """The robot, the region and the criterion of one proof."""
+
+    robot: Any
+    lo: np.ndarray
+    """(n,) region lower bounds (the joint limits by default)."""
+    hi: np.ndarray
+    searched: np.ndarray
+    """(n,) bool: the coordinates distances are measured over and boxes vary in."""
+    criterion: str
+    rank: bool
+    """A redundant arm (``rank J* < m``): no proof of a singular configuration exists."""
+    smap: Any = None
+
+    def run(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """The criterion on boxes ``(B, n)``, in batches: ``(B,)`` bool, True = proven free."""
+        out = np.zeros(len(lo), dtype=bool)
+        fn = cert.CRITERIA[self.criterion]
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for s in range(0, len(lo), 4 * BATCH):
+                out[s:s + 4 * BATCH] = fn(self.robot.model, lo[s:s + 4 * BATCH], hi[s:s + 4 * BATCH])
+        return out
+
+    def inside(self, q: np.ndarray) -> np.ndarray:
+        """(*batch,) bool: ``q`` (*batch, n) lies in the region."""
+        return np.all((q >= self.lo) & (q <= self.hi), axis=-1)
+
+
+def setting(robot: Any, region: Any, smap: Any) -> Setting:
+    """Check the robot, the region and the map (``SmapError``) and build the ``Setting``."""
+    if not hasattr(robot, "model") or not hasattr(robot, "joint_names"):
+        raise SmapError(f"robot must be a smap_core.Robot (load_robot), got {type(robot).__name__}")
+    n = robot.n
+    if region is None:
+        lo, hi = np.asarray(robot.lower, float), np.asarray(robot.upper, float)
+    else:
+        try:
+            lo, hi = (np.asarray(v, dtype=float) for v in region)
+        except (TypeError, ValueError):
+            raise SmapError(f"region must be a pair (lo, hi) of {n} numbers each") from None
+        if lo.shape != (n,) or hi.shape != (n,):
+            raise SmapError(f"region bounds must have shape ({n},) for joints {', '.join(robot.joint_names)}; "
+                            f"got {lo.shape} and {hi.shape}")
+        if np.any(np.isnan(lo)) or np.any(np.isnan(hi)):
+            raise SmapError("region bounds contain NaN")
+        if np.any(lo > hi):
+            i = int(np.flatnonzero(lo > hi)[0])
+            raise SmapError(f"region inverted at {robot.joint_names[i]}: lower {lo[i]} > upper {hi[i]}")
+    searched = lo < hi
+    searched[-1] = False  # the singularities do not depend on the last joint
+    if smap is not None:
+        check_map(robot, smap)
+    rank = robot.singularity == "rank"
+    # pj2 (not the cascade pc2): the cascade's second test costs 3x per failed box and proves few more
+    return Setting(robot, lo, hi, searched, "pr2" if rank else "pj2", rank, smap)
+
+
+def check_map(robot: Any, smap: Any) -> None:
+    """``SmapError`` where ``smap`` was computed for another robot."""
+    digest = getattr(smap, "robot_digest", "")
+    if digest and digest != robot.digest:
+        raise SmapError(f"the map was computed for another robot (digest {digest[:12]}..., robot {robot.digest[:12]}...)")
+    if tuple(getattr(smap, "joints", ())) != tuple(robot.joint_names):
+        raise SmapError(f"the map's joints {list(smap.joints)} differ from the robot's {list(robot.joint_names)}")
+
+
+def check_budget(budget: Any, default: int) -> int:
+    if budget is None:
+        return default
+    if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
+        raise SmapError(f"budget must be a whole number of boxes >= 0, got {budget!r}")
+    return int(budget)
+
+
+def box_distance(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> np.ndarray:
+    """Float distance from ``q`` (n,) to the nearest point of each box ``(B, n)`` over the
+    searched coordinates (0 inside). Not rounded down: callers subtract ``down``."""
+    gap = np.maximum(np.maximum(lo - q, q - hi), 0.0)
+    return np.sqrt(np.sum(np.where(searched, gap, 0.0) ** 2, axis=-1))
+
+
+def down(r: np.ndarray | float) -> np.ndarray | float:
+    """A float distance (a root of a sum of rounded squares) made a lower bound of the
+    exact one: minus ``clearance_margin`` (``TOL + 16 eps |r|``), at least 0."""
+    return np.maximum(r - clearance_margin(r), 0.0)
+
+
+def up(r: np.ndarray | float) -> np.ndarray | float:
+    """A float distance made an upper bound of the exact one: plus ``clearance_margin``."""
+    return r + clearance_margin(r)
+
+
+def prove_crossing(st: Setting, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(K,) bool: det J* has opposite *proven* signs at ``a[k]`` and ``b[k]`` (K, n), so (it
+    is continuous) a singular configuration lies on the segment between them
+    (``probes.point_det_sign``: interval Gaussian elimination at each point)."""
+    if len(a) == 0 or st.rank:
+        return np.zeros(len(a), dtype=bool)
+    s = probes.point_det_sign(st.robot.model, np.concatenate([a, b]))
+    return (s[: len(a)] * s[len(a):]) < 0
+
+
+def bracket_sign_change(det_fn: Any, a: np.ndarray, b: np.ndarray, steps: int = 40) -> tuple[np.ndarray, np.ndarray]:
+    """Float bisection of segments ``a -> b`` (K, n) whose float det J* signs differ at the
+    ends: ``(a', b')`` on the same segments, ``|b' - a'| = |b - a| 2^-steps``, the signs
+    still different (a search heuristic: the proof is ``prove_crossing``)."""
+    a, b = a.copy(), b.copy()
+    sa = np.sign(det_fn(a))
+    for _ in range(steps):
+        m = 0.5 * (a + b)
+        sm = np.sign(det_fn(m))
+        same = (sm == sa)[:, None]
+        a = np.where(same, m, a)
+        b = np.where(same, b, m)
+    return a, b
+
+
+def map_radius(st: Setting, q: np.ndarray) -> np.ndarray:
+    """(B,) the radius the loaded map certifies around each ``q`` (B, n) (its certified
+    clearance: a ball in its search box that meets none of its boxes), 0 where it certifies
+    nothing -- and everywhere when the map holds a coordinate at one value that this proof
+    varies (its ball then lies in a slice only)."""
+    if st.smap is None or np.any(np.asarray(st.smap.held) & st.searched):
+        return np.zeros(len(q))
+    c = st.smap.certified_clearance(q)
+    return np.where(np.asarray(c.outside), 0.0, np.asarray(c.value, dtype=float))
