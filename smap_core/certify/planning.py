@@ -23,14 +23,15 @@ STEP_BUDGET = 400
 def plan(smap: Any, robot: Any, q0: Any, *, verify: Literal["map", "certificate"] | None = None,
          budget: int = STEP_BUDGET, **options: Any) -> PlanResult:
     """The paper's planner (``smap_core.maps.planner.plan``: same options) with its steps
-    verified by the path certificate (``verify="certificate"``, the default whenever the
-    robot is given) or by the map alone (``verify="map"``, the paper's; the default without
-    a robot). With the certificate ``smap`` may be None: the planner runs over the robot's
-    joint limits, every accepted step certified free at ``delta``; ``PlanResult.certificate``
-    and ``margin`` carry the proof.
+    verified by the path certificate (``verify="certificate"``, the default without a map)
+    or by the map alone (``verify="map"``, the paper's, the default with a map). With the
+    certificate ``smap`` may be None, or any map of the robot, the coarse whole-robot map
+    included (a cache): the planner runs over the joint limits (and the map's search box),
+    every accepted step certified free at ``delta``; ``PlanResult.certificate`` and
+    ``margin`` carry the proof. ``budget``: boxes per step's certificate.
     """
     if verify is None:
-        verify = "certificate" if robot is not None else "map"
+        verify = "map" if smap is not None else "certificate"
     if verify != "certificate":
         return _plan(smap, robot, q0, verify=verify, **options)
     from smap_core.maps.measure import measure_and_gradient

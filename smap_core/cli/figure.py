@@ -108,28 +108,24 @@ def run(args: argparse.Namespace) -> int:
     else:
         from smap_core.cli.plan import _mask
         from smap_core.cli.query import map_robot
-        from smap_core.maps.measure import CROSSING, crossings
-        from smap_core.maps.planner import plan, plan_manipulability
+        from smap_core.maps.measure import CROSSING
+        from smap_core.maps.planner import compare_plans
 
         if args.q0 is None:
             raise SmapError("fig4 needs --q0")
         q0 = parse_vector(args.q0, "--q0", smap.n)
         robot, why = map_robot(smap, args.robot)
         mask = _mask(args.mask, smap.n)
-        res = plan(smap, robot, q0, cost=args.cost, delta=args.delta, beta_star=args.beta_star,
-                   beta_min=args.beta_min, beta_max=args.beta_max, mask=mask)
-        base = cross = None
-        if robot is not None:
-            base = plan_manipulability(robot, q0, cost=args.cost, threshold=args.threshold, beta_min=args.beta_min,
-                                       beta_max=args.beta_max, mask=mask, smap=smap)
-            cross = crossings(robot, base.iterates, smap=smap)
-        else:
+        both = compare_plans(smap, robot, q0, threshold=args.threshold, cost=args.cost, delta=args.delta,
+                             beta_star=args.beta_star, beta_min=args.beta_min, beta_max=args.beta_max, mask=mask)
+        res, base, cross = both.plan, both.baseline, both.crossings
+        if base is None:
             print(f"baseline skipped: {why}")
         fig = figures.plan_figure(smap, res, base, x=x, y=y, half_thickness=args.half_thickness, crossings=cross)
         print(f"S-Map planner: {res.message} after {res.nit} iterations, d_s = {res.distances[-1]:.4g}")
         if base is not None:
             what = CROSSING[smap.singularity].removeprefix("step ")
-            print(f"baseline: {base.message} after {base.nit} iterations; {int(cross.sum())} step(s) {what}")
+            print(f"baseline: {base.message} after {base.nit} iterations; {both.n_crossings} step(s) {what}")
     for path in figures.save_figure(fig, args.out):
         print(f"wrote {path}")
     return 0

@@ -476,6 +476,58 @@ def plan_manipulability(
                       message=message, method="manipulability", extra={"threshold": threshold}, clearances=clear)
 
 
+@dataclass(frozen=True)
+class PlanComparison:
+    """The planner beside the manipulability baseline (Fig. 4), as ``compare_plans`` gives it."""
+
+    plan: PlanResult
+    """The planner's run (map or certificate verified)."""
+    baseline: PlanResult | None
+    """The manipulability-constrained baseline, or None (not asked, or no robot: ``note``)."""
+    crossings: np.ndarray | None
+    """(k,) bool per baseline step: it meets the singular set (float: det J* changes sign along it
+    for a square J*; for a redundant arm it meets the map's boxes, exact segment test), or None
+    (no baseline, or a redundant arm without a map)."""
+    notion: str
+    """The singularity notion of the crossings: "det" or "rank" (``smap_core.maps.measure.CROSSING``)."""
+    note: str = ""
+    """Why the baseline or its crossings are missing; empty otherwise."""
+
+    @property
+    def n_crossings(self) -> int:
+        """Baseline steps that meet the singular set (0 without crossings)."""
+        return 0 if self.crossings is None else int(np.count_nonzero(self.crossings))
+
+
+def compare_plans(smap: SMap | None, robot: Any, q0: Any, *, baseline: bool = True, threshold: float | None = None,
+                  planner: Callable[..., PlanResult] | None = None, **options: Any) -> PlanComparison:
+    """Plan, baseline, crossings: the planner from ``q0`` (``planner``, default :func:`plan`;
+    ``smap_core.plan`` verifies with the path certificate), the manipulability baseline
+    (:func:`plan_manipulability`, the same ``cost``, ``beta_min``, ``beta_max``, ``mask`` and
+    ``max_iter``; ``threshold``) and which of its steps meet the singular set. ``options``
+    go to the planner. Without a robot (or ``baseline=False``) no baseline is run and
+    ``note`` says why.
+    """
+    run = planner or plan
+    res = run(smap, robot, q0, **options)
+    notion = str(getattr(robot, "singularity", getattr(smap, "singularity", "det")))
+    if not baseline:
+        return PlanComparison(res, None, None, notion, "baseline not asked")
+    if robot is None:
+        return PlanComparison(res, None, None, notion, "the baseline needs the robot")
+    shared = {k: options[k] for k in ("cost", "beta_min", "beta_max", "mask", "max_iter", "gtol") if k in options}
+    base = plan_manipulability(robot, q0, threshold=threshold, smap=smap, **shared)
+    if notion == "det":  # the same check as smap_core.maps.measure.crossings (which imports this module)
+        cross = det_sign_changes(robot, base.iterates)
+    elif smap is not None:
+        path = base.iterates
+        cross = (np.asarray(smap.segment_intersects(path[:-1], path[1:]), dtype=bool) if len(path) > 1
+                 else np.zeros(0, dtype=bool))
+    else:
+        return PlanComparison(res, base, None, notion, "a redundant arm's steps are checked against a map: none given")
+    return PlanComparison(res, base, cross, notion)
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     nrm = float(np.linalg.norm(v))
     return v / nrm if nrm > 0 else v
