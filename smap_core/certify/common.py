@@ -160,3 +160,17 @@ def map_radius(st: Setting, q: np.ndarray) -> np.ndarray:
         return np.zeros(len(q))
     c = st.smap.certified_clearance(q)
     return np.where(np.asarray(c.outside), 0.0, np.asarray(c.value, dtype=float))
+
+
+def warm(robot: Any, smap: Any = None) -> None:
+    """Load what the proofs run, once, outside their timing: the criterion's compiled
+    kernels on one small box, the float det J*, the proof of a sign, and the map's index."""
+    st = setting(robot, None, smap)
+    c = 0.5 * (st.lo + st.hi)
+    w = np.where(st.searched, 1e-3, 0.0)
+    st.run((c - w)[None], (c + w)[None])
+    if not st.rank:
+        robot.det_generalized_jacobian(c)
+        probes.point_det_sign(robot.model, c[None])
+    if smap is not None:
+        map_radius(st, c[None])

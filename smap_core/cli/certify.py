@@ -101,7 +101,7 @@ def _num(v: float | None) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     from smap_core.certify import certify_clearance, certify_path
-    from smap_core.certify.common import check_map
+    from smap_core.certify.common import check_map, warm
     from smap_core.robot.robot import load_robot
 
     robot = load_robot(args.robot)
@@ -120,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
 
         smap = load_map(args.map)
         check_map(robot, smap)
+    warm(robot, smap)  # start-up, not the proofs' time
     if args.path:
         if len(configs) < 2:
             raise SmapError(f"{args.path}: a path needs at least 2 waypoints, got {len(configs)}")
