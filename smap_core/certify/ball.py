@@ -4,7 +4,7 @@ Method (the measurements behind the choices: docs/certify.md)
 -------------------------------------------------------------
 ``r_lo`` -- a best-first cover of the ball. The cube ``[q - R, q + R]`` (``R = R_CAP``
 over the searched joints, clipped to the region) is bisected; every round takes the
-``BATCH`` boxes nearest to ``q`` and tries the engine's criterion on them
+boxes nearest to ``q`` (a shell ``SHELL`` thick, at most ``CALL_MAX``) and tries the engine's criterion on them
 (``smap_core.engine.certificates``: ``pc2`` for a square J*, the rank test ``pr2`` for a
 redundant arm) in one call. A proven box is done; a box not proven is bisected along its
 widest searched side. A box wider than ``ATTEMPT_WIDTH`` is bisected untried. Boxes
@@ -37,28 +37,38 @@ from typing import Any
 
 import numpy as np
 
-from smap_core.certify.common import (ATTEMPT_WIDTH, BATCH, Setting, box_distance, bracket_sign_change, check_budget,
+from smap_core.certify.common import (ATTEMPT_WIDTH, Setting, box_distance, bracket_sign_change, check_budget,
                                       down, map_radius, prove_crossing, setting, up)
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import ClearanceCertificate
 
 DEFAULT_BUDGET = 96
-"""Boxes tried by default: about 10-20 ms on spatial6, interactive in the explorer."""
+"""Boxes tried by default with 5 searched joints (spatial6: the 32 orthants and a shell
+around them; interactive in the explorer), doubled per further joint (spatial7: 192)."""
 R_CAP = 2.0
 """[rad] Half-width of the cube the cover starts from: the largest ``r_lo`` ever given."""
-W0_MAX = 0.09
-"""[rad] Largest half-width of the first box tried: on spatial6 the criterion proves cubes
-up to about 0.08-0.09 rad of half-width far from the singular sheets."""
-W0_FRACTION = 0.45
+W0_MAX = 0.12
+"""[rad] Largest half-width of the first cube tried, as its 2^k orthants (``q`` at a
+corner of each): on spatial6 the criterion proves those up to about 0.13-0.17 rad far from
+the singular sheets (a single cube around ``q`` only to about 0.08 rad)."""
+W0_FRACTION = 0.5
 """The first box's half-width as a fraction of the float distance to the nearest sign
-change the ``r_hi`` search saw (single cubes reach 0.4-0.6 of it near a sheet)."""
-SHELL = 0.03
+change the ``r_hi`` search saw (the orthants reach 0.5-0.75 of it near a sheet)."""
+SHELL = 0.04
 """[rad] A round tries the boxes within this of the nearest open box's distance (the
-nearest shell: boxes farther out matter only once the nearer ones are proven)."""
+nearest shell: boxes farther out matter only once the nearer ones are proven), in one
+call of at most ``CALL_MAX`` boxes: a call costs more than its boxes (about 1.5 ms on a
+quiet core, plus 0.1 ms per box), so rounds are few and wide."""
+CALL_MAX = 128
+"""Most boxes one round tries."""
+W0_RANK = 0.06
+"""[rad] The first cube's half-width for a redundant arm (6 searched joints, 64 orthants)."""
 MIN_WIDTH = 1e-9
 """[rad] A box this narrow that is not proven is not bisected further."""
 _RAYS = 16
 """Fixed directions the ``r_hi`` search tries beside the informed ones."""
+_PROVE = 3
+"""Sign changes (the nearest along the rays) whose signs the ``r_hi`` search proves."""
 _SAMPLES = 48
 """Float det J* samples along each ray of the ``r_hi`` search."""
 
@@ -77,7 +87,7 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
     start = time.perf_counter()
     st = setting(robot, region, smap)
     q = check_q(robot, q, "q")
-    budget = check_budget(budget, DEFAULT_BUDGET)
+    budget = check_budget(budget, DEFAULT_BUDGET * 2 ** max(int(st.searched.sum()) - 5, 0))
     if not bool(st.inside(q)):
         i = int(np.flatnonzero((q < st.lo) | (q > st.hi))[0])
         msg = (f"outside the region: {robot.joint_names[i]} = {q[i]:.6g} is not in [{st.lo[i]:.6g}, {st.hi[i]:.6g}]; "
@@ -85,7 +95,8 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         return ClearanceCertificate(0.0, None, False, time.perf_counter() - start, 0, "none", msg)
     r_map = float(map_radius(st, q[None])[0])
     r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
-    w0 = min(W0_MAX, W0_FRACTION * r_float)  # the float guess only sizes the first box tried
+    # the float guess only sizes the first box tried; a redundant arm has none (no sign)
+    w0 = min(W0_MAX, W0_FRACTION * r_float) if not st.rank else W0_RANK
     r_box, tried, _ = ball_search(st, q, budget, floor=r_map, w0=w0)
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
     seconds = time.perf_counter() - start
@@ -177,29 +188,36 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         ok = bool(st.run(c_lo[None], c_hi[None])[0])
         return (float(down(face)) if ok and np.isfinite(face) else (float(down(r_cap)) if ok else 0.0)), 1, c_lo[None]
     lo, hi = _initial_boxes(st, q, c_lo, c_hi, w0)
+    inner = box_distance(q, lo, hi, S) == 0  # the inner cube: tried as its 2^k orthants
+    olo, ohi = _orthants(q, lo[inner], hi[inner], S)
+    lo, hi = np.concatenate([lo[~inner], olo]), np.concatenate([hi[~inner], ohi])
     stuck = np.inf
     tried = 0
-    for _ in range(100_000):
+    for _ in range(10_000):
         if len(lo) == 0 or tried >= budget:
             break
         dist = box_distance(q, lo, hi, S)
-        k = min(BATCH, len(lo))
-        pick = np.argpartition(dist, k - 1)[:k] if len(lo) > k else np.arange(len(lo))
-        if dist[pick].min() >= stuck:
+        d_min = float(dist.min())
+        if d_min >= stuck:
             break  # the nearest open box lies beyond a box that cannot be refined
-        width = np.max(np.where(S, hi[pick] - lo[pick], 0.0), axis=1)
-        wide = pick[width > ATTEMPT_WIDTH]
-        # wide boxes among the nearest are bisected first, without a call; then one full call
-        attempt = pick[width <= ATTEMPT_WIDTH] if wide.size == 0 else pick[:0]
-        attempt = attempt[dist[attempt] <= dist[pick].min() + SHELL][: budget - tried]  # the nearest shell
-        ok = st.run(lo[attempt], hi[attempt]) if attempt.size else np.zeros(0, dtype=bool)
+        shell = dist <= d_min + SHELL
+        width = np.max(np.where(S, hi - lo, 0.0), axis=1)
+        wide = shell & (width > ATTEMPT_WIDTH)
+        if wide.any():  # bisect the wide boxes of the nearest shell, untried, then look again
+            clo, chi = _bisect(lo[wide], hi[wide], S)
+            lo, hi = np.concatenate([lo[~wide], clo]), np.concatenate([hi[~wide], chi])
+            continue
+        cand = np.flatnonzero(shell)
+        attempt = cand[np.argsort(dist[cand], kind="stable")][: min(CALL_MAX, budget - tried)]
+        ok = st.run(lo[attempt], hi[attempt])
         tried += int(attempt.size)
         failed = attempt[~ok]
         narrow = np.max(np.where(S, hi[failed] - lo[failed], 0.0), axis=1) < MIN_WIDTH
         if narrow.any():
             stuck = min(stuck, float(dist[failed[narrow]].min()))
-        split = np.concatenate([wide, failed[~narrow]])
-        at_q = dist[split] == 0  # a box that holds q: cut at q on every searched joint at once
+        split = failed[~narrow]
+        # a box with q strictly inside: cut at q on every searched joint at once
+        at_q = np.all(np.where(S, (lo[split] < q) & (q < hi[split]), True), axis=1)
         clo, chi = _bisect(lo[split[~at_q]], hi[split[~at_q]], S)
         if at_q.any():
             olo, ohi = _orthants(q, lo[split[at_q]], hi[split[at_q]], S)
@@ -209,7 +227,6 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
             keep = up(far) < floor
             clo, chi = clo[~keep], chi[~keep]
         done = np.zeros(len(lo), dtype=bool)
-        done[wide] = True
         done[attempt] = True  # proven, bisected, or too narrow (then ``stuck`` bounds r_lo)
         lo = np.concatenate([lo[~done], clo])
         hi = np.concatenate([hi[~done], chi])
@@ -260,7 +277,10 @@ def singular_witness(st: Setting, q: np.ndarray, *, reach: float = R_CAP
     if rows.size == 0:
         return None, None, np.inf
     first = np.argmax(change[rows], axis=1)
-    r_float = float(np.min(np.linalg.norm(np.where(S, pts[rows, first] - q, 0.0), axis=1)))
+    dist = np.linalg.norm(np.where(S, pts[rows, first] - q, 0.0), axis=1)
+    r_float = float(dist.min())
+    nearest = np.argsort(dist)[:_PROVE]  # the nearest few sign changes only: each proof costs an interval evaluation
+    rows, first = rows[nearest], first[nearest]
     b = pts[rows, first]
     a = np.where((first > 0)[:, None], pts[rows, np.maximum(first - 1, 0)], q)
     best: tuple[float, np.ndarray, np.ndarray] | None = None

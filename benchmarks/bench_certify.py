@@ -1,0 +1,164 @@
+"""On-demand certificates (``smap_core.certify``): clearance at configurations, paths, the redundant arm.
+
+Usage: ``python benchmarks/bench_certify.py [--count 1000] [--budget N] [--paths 5] [--count7 200]``
+
+1. spatial6, ``--count`` configurations drawn uniformly over the full limits of
+   panda_joint1, 2, 4, 5, 6 (panda_joint7 too; the singularities do not depend on it):
+   ``certify_clearance`` time (the proof's own ``seconds``; median, p95), ``r_lo`` against
+   a float estimate of the distance to the nearest singular configuration (the first sign
+   change of the float det J* along ``--rays`` random directions, refined by bisection,
+   inside the limits; reported beside, never used by the certificate), ``r_hi``, and the
+   certified clearance that ``data/spatial6-full.h5`` gives at the same configurations.
+2. ``--paths`` paths of 100 waypoints at margin 0.02 rad across the whole joint space
+   (straight lines between two uniform configurations, resampled): verdict and time.
+3. spatial7 (6x7 J*), ``--count7`` configurations over its limits: ``r_lo`` time, p95.
+
+Runs on one core (``sched_setaffinity`` where available, one thread for BLAS/numba).
+Targets: spatial6 median <= 5 ms, p95 <= 20 ms, r_lo >= half the estimate for >= 90 %;
+a 100-waypoint path in <= 0.5 s; spatial7 p95 <= 50 ms.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+
+def float_distance(robot, q: np.ndarray, rays: int, rng: np.random.Generator, reach: float = 2.0,
+                   samples: int = 200) -> float:
+    """Float estimate of the distance from ``q`` to the nearest singular configuration inside
+    the limits: the first det J* sign change along ``rays`` random directions (searched
+    joints), refined by 30 bisections. inf if none is seen within ``reach``."""
+    n = robot.n
+    searched = np.ones(n, dtype=bool)
+    searched[-1] = False
+    u = rng.normal(size=(rays, n))
+    u[:, ~searched] = 0.0
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    t = np.linspace(0.0, reach, samples + 1)[1:]
+    pts = q + t[None, :, None] * u[:, None, :]
+    inside = np.all((pts >= robot.lower) & (pts <= robot.upper), axis=2)
+    d0 = np.sign(robot.det_generalized_jacobian(q))
+    det = robot.det_generalized_jacobian(np.clip(pts, robot.lower, robot.upper).reshape(-1, n)).reshape(rays, samples)
+    change = (np.sign(det) != d0) & inside
+    rows = np.flatnonzero(change.any(axis=1))
+    if rows.size == 0:
+        return np.inf
+    k = np.argmax(change[rows], axis=1)
+    lo = np.where(k > 0, t[np.maximum(k - 1, 0)], 0.0)
+    hi = t[k]
+    uu = u[rows]
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        same = np.sign(robot.det_generalized_jacobian(q + mid[:, None] * uu)) == d0
+        lo, hi = np.where(same, mid, lo), np.where(same, hi, mid)
+    return float(np.min(hi))
+
+
+def _pct(values, p) -> float:
+    return float(np.percentile(np.asarray(values), p))
+
+
+def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_map: bool) -> None:
+    import smap_core
+    from smap_core.certify.common import warm
+    from smap_core.resources import shipped
+
+    robot = smap_core.load_robot("spatial6")
+    smap = smap_core.load_map(shipped("data") / "spatial6-full.h5") if use_map else None
+    warm(robot, smap)
+    rng = np.random.default_rng(seed)
+    qs = rng.uniform(robot.lower, robot.upper, (count, robot.n))
+    secs, r_lo, r_hi, est, boxes = [], [], [], [], []
+    for q in qs:
+        c = smap_core.certify_clearance(robot, q, budget=budget)
+        secs.append(c.seconds)
+        r_lo.append(c.r_lo)
+        r_hi.append(np.nan if c.r_hi is None else c.r_hi)
+        boxes.append(c.boxes)
+        est.append(float_distance(robot, q, rays, rng))
+    secs, r_lo, r_hi, est = map(np.array, (secs, r_lo, r_hi, est))
+    ratio = r_lo / est
+    print(f"spatial6, {count} uniform configurations, budget {budget if budget is not None else 'default'}")
+    print(f"  certify_clearance    median {1e3 * np.median(secs):.2f} ms, p95 {1e3 * _pct(secs, 95):.2f} ms, "
+          f"max {1e3 * secs.max():.1f} ms; boxes median {np.median(boxes):.0f}")
+    print(f"  float estimate d     median {np.median(est):.3f} rad (p5 {_pct(est, 5):.3f}, p95 {_pct(est, 95):.3f}); "
+          f"no sign change seen: {np.mean(~np.isfinite(est)):.1%}")
+    print(f"  r_lo                 median {np.median(r_lo):.3f} rad; r_lo > 0: {np.mean(r_lo > 0):.1%}")
+    print(f"  r_lo / d             median {np.median(ratio):.2f}; >= 1/2: {np.mean(ratio >= 0.5):.1%}; "
+          f">= 1/4: {np.mean(ratio >= 0.25):.1%}; above 1 (unsound if the estimate were exact): {np.mean(ratio > 1):.1%}")
+    have = np.isfinite(r_hi)
+    print(f"  r_hi                 proven for {np.mean(have):.1%}; r_hi / d median {np.median(r_hi[have] / est[have]):.2f}")
+    if smap is not None:
+        cl = smap.certified_clearance(qs)
+        m = np.where(cl.outside, 0.0, cl.value)
+        mr = m / est
+        print(f"  spatial6-full.h5     clearance median {np.median(m):.3f} rad; 0 for {np.mean(m == 0):.1%}; "
+              f"/ d median {np.median(mr):.2f}; >= 1/2: {np.mean(mr >= 0.5):.1%}; r_lo >= map's: {np.mean(r_lo >= m):.1%}")
+
+
+def bench_paths(count: int, seed: int, budget: int | None) -> None:
+    import smap_core
+    from smap_core.certify.common import warm
+
+    robot = smap_core.load_robot("spatial6")
+    warm(robot)
+    rng = np.random.default_rng(seed)
+    print(f"spatial6, {count} paths of 100 waypoints at margin 0.02 rad (straight lines between uniform configurations)")
+    for _ in range(count):
+        a, b = rng.uniform(robot.lower, robot.upper, (2, robot.n))
+        path = a + np.linspace(0.0, 1.0, 100)[:, None] * (b - a)
+        t = time.perf_counter()
+        c = smap_core.certify_path(robot, path, margin=0.02, budget=budget)
+        wall = time.perf_counter() - t
+        where = "" if c.segment is None else f" at segment {c.segment}, t = {c.t:.3f}"
+        print(f"  length {np.linalg.norm((b - a)[:5]):.2f} rad: {c.verdict}{where}; {c.boxes} boxes, "
+              f"{1e3 * c.seconds:.0f} ms ({1e3 * wall:.0f} ms wall)")
+
+
+def bench_seven(count: int, seed: int, budget: int | None) -> None:
+    import smap_core
+    from smap_core.certify.common import warm
+
+    robot = smap_core.load_robot("spatial7")
+    warm(robot)
+    rng = np.random.default_rng(seed)
+    secs, r_lo = [], []
+    for q in rng.uniform(robot.lower, robot.upper, (count, robot.n)):
+        c = smap_core.certify_clearance(robot, q, budget=budget)
+        secs.append(c.seconds)
+        r_lo.append(c.r_lo)
+    secs, r_lo = np.array(secs), np.array(r_lo)
+    print(f"spatial7 (6x7 J*), {count} uniform configurations: median {1e3 * np.median(secs):.2f} ms, "
+          f"p95 {1e3 * _pct(secs, 95):.2f} ms; r_lo median {np.median(r_lo):.3f} rad, > 0 for {np.mean(r_lo > 0):.1%}")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--count", type=int, default=1000, help="spatial6 configurations (1000)")
+    ap.add_argument("--budget", type=int, help="boxes per certificate (default: the library's)")
+    ap.add_argument("--rays", type=int, default=64, help="directions of the float distance estimate (64)")
+    ap.add_argument("--paths", type=int, default=5, help="100-waypoint paths (5)")
+    ap.add_argument("--count7", type=int, default=200, help="spatial7 configurations (200)")
+    ap.add_argument("--no-map", action="store_true", help="skip the spatial6-full.h5 comparison")
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
+    if args.count:
+        bench_clearance(args.count, args.budget, args.rays, args.seed, not args.no_map)
+    if args.paths:
+        bench_paths(args.paths, args.seed + 1, None)
+    if args.count7:
+        bench_seven(args.count7, args.seed + 2, args.budget)
+
+
+if __name__ == "__main__":
+    main()
