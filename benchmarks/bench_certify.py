@@ -9,8 +9,10 @@ Usage: ``python benchmarks/bench_certify.py [--count 1000] [--budget N] [--paths
    change of the float det J* along ``--rays`` random directions, refined by bisection,
    inside the limits; reported beside, never used by the certificate), ``r_hi``, and the
    certified clearance that ``data/spatial6-full.h5`` gives at the same configurations.
-2. ``--paths`` paths of 100 waypoints at margin 0.02 rad across the whole joint space
-   (straight lines between two uniform configurations, resampled): verdict and time.
+2. ``--paths`` paths of 100 waypoints at margin 0.02 rad across the whole joint space: the
+   certified planner's output (no map, towards the middle of the limits, resampled to 100
+   waypoints at equal arc length) and straight lines between two uniform configurations
+   (most cross a singular sheet): verdict and time.
 3. spatial7 (6x7 J*), ``--count7`` configurations over its limits: ``r_lo`` time, p95.
 
 Runs on one core (``sched_setaffinity`` where available, one thread for BLAS/numba).
@@ -104,6 +106,25 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
               f"/ d median {np.median(mr):.2f}; >= 1/2: {np.mean(mr >= 0.5):.1%}; r_lo >= map's: {np.mean(r_lo >= m):.1%}")
 
 
+def _resample(path: np.ndarray, m: int) -> np.ndarray:
+    """``m`` waypoints at equal arc length along the polyline ``path`` (its corners may be cut)."""
+    arc = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))]
+    s = np.linspace(0.0, arc[-1], m)
+    return np.stack([np.interp(s, arc, path[:, j]) for j in range(path.shape[1])], axis=1)
+
+
+def _report(robot, name: str, path: np.ndarray, budget: int | None) -> None:
+    import smap_core
+
+    t = time.perf_counter()
+    c = smap_core.certify_path(robot, path, margin=0.02, budget=budget)
+    wall = time.perf_counter() - t
+    where = "" if c.segment is None else f" at segment {c.segment}, t = {c.t:.3f}"
+    length = float(np.sum(np.linalg.norm(np.diff(path[:, :5], axis=0), axis=1)))
+    print(f"  {name}, {len(path)} waypoints, length {length:.2f} rad: {c.verdict}{where}; {c.boxes} boxes, "
+          f"{1e3 * c.seconds:.0f} ms ({1e3 * wall:.0f} ms wall)")
+
+
 def bench_paths(count: int, seed: int, budget: int | None) -> None:
     import smap_core
     from smap_core.certify.common import warm
@@ -111,16 +132,25 @@ def bench_paths(count: int, seed: int, budget: int | None) -> None:
     robot = smap_core.load_robot("spatial6")
     warm(robot)
     rng = np.random.default_rng(seed)
-    print(f"spatial6, {count} paths of 100 waypoints at margin 0.02 rad (straight lines between uniform configurations)")
+    print("spatial6, paths at margin 0.02 rad")
+    starts = [np.array([0.3, -0.5, -1.5, 0.4, 1.2, 0.0])]
+    starts += list(rng.uniform(robot.lower, robot.upper, (4 * count, robot.n)))
+    made = 0
+    for q0 in starts:
+        if made == count:
+            break
+        try:  # the certified planner's output, resampled to 100 waypoints
+            res = smap_core.plan(None, robot, q0, cost="goal:" + ",".join(map(str, robot.neutral)), delta=0.02,
+                                 max_iter=60)
+        except smap_core.SmapError:
+            continue  # a start within 0.02 of the singular set
+        if res.nit < 5:
+            continue
+        made += 1
+        _report(robot, f"planner ({res.nit} steps) resampled", _resample(res.iterates, 100), budget)
     for _ in range(count):
         a, b = rng.uniform(robot.lower, robot.upper, (2, robot.n))
-        path = a + np.linspace(0.0, 1.0, 100)[:, None] * (b - a)
-        t = time.perf_counter()
-        c = smap_core.certify_path(robot, path, margin=0.02, budget=budget)
-        wall = time.perf_counter() - t
-        where = "" if c.segment is None else f" at segment {c.segment}, t = {c.t:.3f}"
-        print(f"  length {np.linalg.norm((b - a)[:5]):.2f} rad: {c.verdict}{where}; {c.boxes} boxes, "
-              f"{1e3 * c.seconds:.0f} ms ({1e3 * wall:.0f} ms wall)")
+        _report(robot, "straight line", a + np.linspace(0.0, 1.0, 100)[:, None] * (b - a), budget)
 
 
 def bench_seven(count: int, seed: int, budget: int | None) -> None:
