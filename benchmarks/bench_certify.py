@@ -104,6 +104,8 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
         mr = m / est
         print(f"  spatial6-full.h5     clearance median {np.median(m):.3f} rad; 0 for {np.mean(m == 0):.1%}; "
               f"/ d median {np.median(mr):.2f}; >= 1/2: {np.mean(mr >= 0.5):.1%}; r_lo >= map's: {np.mean(r_lo >= m):.1%}")
+        both = np.maximum(r_lo, m) / est  # what certify_clearance(..., smap=map) gives, at least
+        print(f"  max(r_lo, map's) / d median {np.median(both):.2f}; >= 1/2: {np.mean(both >= 0.5):.1%}")
 
 
 def _resample(path: np.ndarray, m: int) -> np.ndarray:
