@@ -9,13 +9,15 @@ Method
    ``SAMPLE_STEP`` apart, ends included); where its sign changes between two neighbours,
    float bisection brackets the change and the signs at the two bracket points are proven
    (``common.prove_crossing``): opposite proven signs prove a singular configuration on
-   the path between them: "crosses", with the segment and parameter, the two points as
+   the segment between them (the two float points lie on the path to within rounding,
+   about 1e-16 rad): "crosses", with the segment and parameter, the two points as
    the witness. The float values only choose where to look.
 3. *The tube.* Otherwise a branch and bound over the path parameter: each segment is cut
    into pieces whose largest coordinate change is at most ``PIECE``; a piece ``[t0, t1]``
    of segment ``a -> b`` is the box hull of its end points widened by ``margin`` on every
    searched joint (the cube of half-width ``margin`` around each point contains the
-   Euclidean ball of that radius), clipped to the region, the other coordinates held at
+   Euclidean ball of that radius; padded by ``TOL`` and 1e-12 relative, more than the
+   rounding of the float points of the path), clipped to the region, the other coordinates held at
    the piece's midpoint value (the last joint does not matter). The engine's criterion
    runs on all open pieces at once, in batches; a piece not proven is halved in ``t``,
    down to ``margin / 16`` of path length. With a map, a piece whose midpoint has a map
@@ -163,8 +165,10 @@ def tube_search(st: Setting, a: np.ndarray, b: np.ndarray, margin: float, budget
         pa = a[s] + u0[:, None] * (b - a)[s]
         pb = a[s] + u1[:, None] * (b - a)[s]
         mid = 0.5 * (pa + pb)
-        lo = np.where(S, np.minimum(pa, pb) - margin, mid)
-        hi = np.where(S, np.maximum(pa, pb) + margin, mid)
+        # the float end points are within a few ulps of the exact path: pad the margin by more
+        pad = up(margin) + 1e-12 * (1.0 + np.maximum(np.abs(pa), np.abs(pb)))
+        lo = np.where(S, np.minimum(pa, pb) - pad, mid)
+        hi = np.where(S, np.maximum(pa, pb) + pad, mid)
         lo, hi = np.maximum(lo, np.where(S, st.lo, lo)), np.minimum(hi, np.where(S, st.hi, hi))
         ok = st.run(lo, hi)
         tried += len(order)
