@@ -172,6 +172,38 @@ def bench_seven(count: int, seed: int, budget: int | None) -> None:
           f"p95 {1e3 * _pct(secs, 95):.2f} ms; r_lo median {np.median(r_lo):.3f} rad, > 0 for {np.mean(r_lo > 0):.1%}")
 
 
+def bench_weyl(count: int, seed: int) -> None:
+    """The Weyl-type lever, measured: ``sigma_min(J*(q)) > ||J*(p) - J*(q)||_F`` for all ``p``
+    of the cube ``[q - r, q + r]`` (the bound from the order-2 Taylor model of J* on the cube:
+    the sum of its non-constant coefficients' magnitudes, the remainder and the constant's
+    offset from J*(q), per entry), largest such r on a grid. ``sigma_min`` in floats: an
+    optimistic stand-in for a verified lower bound, so a verified bound is smaller still."""
+    import smap_core
+    from smap_core.arith.taylor import TMSpace
+    from smap_core.robot import tm_tape
+
+    robot = smap_core.load_robot("spatial6")
+    rng = np.random.default_rng(seed)
+    S = np.array([True] * 5 + [False])
+    space = TMSpace(5, 2)
+    rs = np.geomspace(1e-4, 1.0, 60)
+    out, cover, est = [], [], []
+    for q in rng.uniform(robot.lower, robot.upper, (count, robot.n)):
+        J = robot.generalized_jacobian(q)
+        smin = np.linalg.svd(J, compute_uv=False)[-1]
+        lo, hi = np.where(S, q - rs[:, None], q), np.where(S, q + rs[:, None], q)
+        coef, rlo, rhi = tm_tape.generalized_jacobian(robot.model, space, lo, hi, list(range(5)))
+        E = np.abs(coef[..., 1:]).sum(-1) + np.maximum(np.abs(rlo), np.abs(rhi)) + np.abs(coef[..., 0] - J)
+        ok = np.sqrt((E ** 2).sum((1, 2))) < smin
+        out.append(rs[ok].max() if ok.any() else 0.0)
+        cover.append(smap_core.certify_clearance(robot, q).r_lo)
+        est.append(float_distance(robot, q, 64, rng))
+    out, cover, est = map(np.array, (out, cover, est))
+    print(f"Weyl-type bound, {count} spatial6 configurations: radius median {np.median(out):.4f} rad "
+          f"(/ d median {np.median(out / est):.3f}); the cover's r_lo median {np.median(cover):.3f} rad "
+          f"(/ d {np.median(cover / est):.2f}); Weyl larger for {np.mean(out > cover):.0%}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=1000, help="spatial6 configurations (1000)")
@@ -179,6 +211,7 @@ def main() -> None:
     ap.add_argument("--rays", type=int, default=64, help="directions of the float distance estimate (64)")
     ap.add_argument("--paths", type=int, default=5, help="100-waypoint paths (5)")
     ap.add_argument("--count7", type=int, default=200, help="spatial7 configurations (200)")
+    ap.add_argument("--weyl", type=int, default=0, help="configurations for the Weyl-type lever's measurement (0: skip)")
     ap.add_argument("--no-map", action="store_true", help="skip the spatial6-full.h5 comparison")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
@@ -190,6 +223,8 @@ def main() -> None:
         bench_paths(args.paths, args.seed + 1, None)
     if args.count7:
         bench_seven(args.count7, args.seed + 2, args.budget)
+    if args.weyl:
+        bench_weyl(args.weyl, args.seed + 3)
 
 
 if __name__ == "__main__":
