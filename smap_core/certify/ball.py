@@ -3,28 +3,33 @@
 Method (the measurements behind the choices: docs/certify.md)
 -------------------------------------------------------------
 ``r_lo`` -- a best-first cover of the ball. The cube ``[q - R, q + R]`` (``R = R_CAP``
-over the searched joints, clipped to the region) is bisected; every round takes the
-boxes nearest to ``q`` (a shell ``SHELL`` thick, at most ``CALL_MAX``) and tries the engine's criterion on them
-(``smap_core.engine.certificates``: ``pc2`` for a square J*, the rank test ``pr2`` for a
-redundant arm) in one call. A proven box is done; a box not proven is bisected along its
-widest searched side. A box wider than ``ATTEMPT_WIDTH`` is bisected untried. Boxes
-outside the region are dropped (nothing is claimed there), and with a map, boxes inside
-the ball the map already certifies. When the budget is spent,
+over the searched joints, clipped to the region) is cut at ``q - w0`` and ``q + w0`` on
+every searched joint; the inner cube enters as its ``2^k`` orthants (``q`` at a corner
+of each: smaller boxes, which the criterion proves further out than one cube around
+``q``). Every round tries the open boxes nearest to ``q`` (a shell ``SHELL`` thick, at
+most ``CALL_MAX``) in one call of the engine's criterion (``pj2`` for a square J*, the
+rank test ``pr2`` for a redundant arm: ``smap_core.engine.certificates``). A proven box
+is done; a box not proven is bisected along its widest searched side (cut at ``q`` on
+every side when it holds ``q`` inside). A box wider than ``ATTEMPT_WIDTH`` is bisected
+untried. Boxes outside the region are dropped (nothing is claimed there), and with a
+map, boxes inside the ball the map already certifies. When the budget is spent,
 
     r_lo = min(distance from q to the nearest box not proven, the cube's unclipped faces),
 
 rounded down (``common.down``). Every point of the region within ``r_lo`` of ``q`` lies
-in the cube (so in the union of the boxes, which the bisection keeps without gaps: both
-children share the float midpoint) and in no unproven box, hence in a proven one.
-Best-first makes ``r_lo`` grow as fast as the criterion allows: the nearest unproven box
-is always the next one refined.
+in the cube, so in the union of the boxes (every cut point is shared by the two sides,
+so they leave no gap), and in no unproven box, hence in a proven one. Best-first makes
+``r_lo`` grow as fast as the criterion allows: the nearest unproven boxes are always
+the next ones refined. ``w0`` comes from the float distance to the nearest sign change
+the ``r_hi`` search saw: a guess that only sizes the first boxes (a bad guess costs
+boxes, never soundness).
 
 ``r_hi`` (square J* only) -- a search heuristic finds sign changes of the float det J*
-along rays from ``q`` (towards the nearest unproven boxes, down the float gradient of
-det J*, and along fixed directions), brackets each by float bisection, and the signs at
-the two bracket points are *proven* (``common.prove_crossing``). Opposite proven signs
-prove a singular configuration on the segment between them, both within ``r_hi`` of ``q``
-(rounded up). A redundant arm gets no ``r_hi``: a rank loss has no sign.
+along rays from ``q`` (down the float gradient of det J* and along fixed directions),
+brackets the nearest few by float bisection, and the signs at the two bracket points are
+*proven* (``common.prove_crossing``). Opposite proven signs prove a singular
+configuration on the segment between them, both within ``r_hi`` of ``q`` (rounded up).
+A redundant arm gets no ``r_hi``: a rank loss has no sign.
 
 The map, when given, is a cache: its certified clearance (``SMap.certified_clearance``:
 the ball lies in its search box and meets none of its boxes) is taken when larger.
@@ -97,7 +102,7 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
     r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
     # the float guess only sizes the first box tried; a redundant arm has none (no sign)
     w0 = min(W0_MAX, W0_FRACTION * r_float) if not st.rank else W0_RANK
-    r_box, tried, _ = ball_search(st, q, budget, floor=r_map, w0=w0)
+    r_box, tried = ball_search(st, q, budget, floor=r_map, w0=w0)
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
     seconds = time.perf_counter() - start
     hi_text = "no singular configuration proven" if r_hi is None else f"a singular configuration within {r_hi:.4g} rad"
@@ -175,18 +180,18 @@ def _initial_boxes(st: Setting, q: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarra
 
 
 def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
-                r_cap: float = R_CAP, w0: float = 0.09) -> tuple[float, int, np.ndarray]:
+                r_cap: float = R_CAP, w0: float = W0_MAX) -> tuple[float, int]:
     """Best-first cover of the ball around ``q`` (module docstring).
 
-    Returns ``(r_lo, boxes tried, centres of the nearest unproven boxes (K, n))``; ``r_lo``
-    is rounded down. ``floor``: a radius already certified (the map's): boxes inside that
-    ball are not tried. ``w0``: half-width of the first box tried (``_initial_boxes``).
+    Returns ``(r_lo, boxes tried)``; ``r_lo`` is rounded down. ``floor``: a radius already
+    certified (the map's): boxes inside that ball are not tried. ``w0``: half-width of the first box tried (``_initial_boxes``).
     """
     S = st.searched
     c_lo, c_hi, face = _cube(st, q, r_cap)
-    if not S.any():  # nothing varies: the point itself
-        ok = bool(st.run(c_lo[None], c_hi[None])[0])
-        return (float(down(face)) if ok and np.isfinite(face) else (float(down(r_cap)) if ok else 0.0)), 1, c_lo[None]
+    if not S.any():  # nothing varies: the ball is the point q itself
+        if budget < 1:
+            return 0.0, 0
+        return (float(down(r_cap)) if bool(st.run(c_lo[None], c_hi[None])[0]) else 0.0), 1
     lo, hi = _initial_boxes(st, q, c_lo, c_hi, w0)
     inner = box_distance(q, lo, hi, S) == 0  # the inner cube: tried as its 2^k orthants
     olo, ohi = _orthants(q, lo[inner], hi[inner], S)
@@ -232,9 +237,7 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         hi = np.concatenate([hi[~done], chi])
     dist = box_distance(q, lo, hi, S) if len(lo) else np.zeros(0)
     r = min(stuck, float(dist.min()) if dist.size else np.inf, face, r_cap)
-    order = np.argsort(dist)[:4] if dist.size else np.zeros(0, dtype=int)
-    near = 0.5 * (lo[order] + hi[order])
-    return float(down(r)), tried, near
+    return float(down(r)), tried
 
 
 def _ray_limit(st: Setting, q: np.ndarray, u: np.ndarray) -> np.ndarray:
