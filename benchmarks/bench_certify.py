@@ -78,9 +78,11 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
     warm(robot, smap)
     rng = np.random.default_rng(seed)
     qs = rng.uniform(robot.lower, robot.upper, (count, robot.n))
-    secs, r_lo, r_hi, est, boxes = [], [], [], [], []
+    secs, cpu, r_lo, r_hi, est, boxes = [], [], [], [], [], []
     for q in qs:
+        t = time.process_time()
         c = smap_core.certify_clearance(robot, q, budget=budget)
+        cpu.append(time.process_time() - t)
         secs.append(c.seconds)
         r_lo.append(c.r_lo)
         r_hi.append(np.nan if c.r_hi is None else c.r_hi)
@@ -91,6 +93,8 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
     print(f"spatial6, {count} uniform configurations, budget {budget if budget is not None else 'default'}")
     print(f"  certify_clearance    median {1e3 * np.median(secs):.2f} ms, p95 {1e3 * _pct(secs, 95):.2f} ms, "
           f"max {1e3 * secs.max():.1f} ms; boxes median {np.median(boxes):.0f}")
+    print(f"  its CPU time         median {1e3 * np.median(cpu):.2f} ms, p95 {1e3 * _pct(cpu, 95):.2f} ms "
+          "(the process's own: less sensitive to other jobs on the machine)")
     print(f"  float estimate d     median {np.median(est):.3f} rad (p5 {_pct(est, 5):.3f}, p95 {_pct(est, 95):.3f}); "
           f"no sign change seen: {np.mean(~np.isfinite(est)):.1%}")
     print(f"  r_lo                 median {np.median(r_lo):.3f} rad; r_lo > 0: {np.mean(r_lo > 0):.1%}")
@@ -162,14 +166,17 @@ def bench_seven(count: int, seed: int, budget: int | None) -> None:
     robot = smap_core.load_robot("spatial7")
     warm(robot)
     rng = np.random.default_rng(seed)
-    secs, r_lo = [], []
+    secs, cpu, r_lo = [], [], []
     for q in rng.uniform(robot.lower, robot.upper, (count, robot.n)):
+        t = time.process_time()
         c = smap_core.certify_clearance(robot, q, budget=budget)
+        cpu.append(time.process_time() - t)
         secs.append(c.seconds)
         r_lo.append(c.r_lo)
-    secs, r_lo = np.array(secs), np.array(r_lo)
+    secs, cpu, r_lo = np.array(secs), np.array(cpu), np.array(r_lo)
     print(f"spatial7 (6x7 J*), {count} uniform configurations: median {1e3 * np.median(secs):.2f} ms, "
-          f"p95 {1e3 * _pct(secs, 95):.2f} ms; r_lo median {np.median(r_lo):.3f} rad, > 0 for {np.mean(r_lo > 0):.1%}")
+          f"p95 {1e3 * _pct(secs, 95):.2f} ms (CPU median {1e3 * np.median(cpu):.2f} ms, p95 {1e3 * _pct(cpu, 95):.2f} ms); "
+          f"r_lo median {np.median(r_lo):.3f} rad, > 0 for {np.mean(r_lo > 0):.1%}")
 
 
 def bench_weyl(count: int, seed: int) -> None:
