@@ -93,7 +93,10 @@ def _print_run(name: str, notion: str, res) -> None:
         beta = f"{res.steps[k - 1]:.4g}" if k else "-"
         print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {clear[k]:>11.5g}  {measure[k]:>12.5g}  "
               f"{beta:>8}  [{', '.join(f'{v:.4f}' for v in q)}]")
-    print("  (d_s: the paper's distance to the boxes; c_s: certified clearance, d_s capped by the search box's faces)")
+    if np.all(np.isnan(np.asarray(res.distances, dtype=float))):
+        print("  (no map: d_s and c_s do not apply; the path certificate below verifies every step)")
+    else:
+        print("  (d_s: the paper's distance to the boxes; c_s: certified clearance, d_s capped by the search box's faces)")
     c = getattr(res, "certificate", None)
     if c is not None:
         print(f"  path certificate: {c.verdict}, margin {c.margin:g} rad: {c.message} ({c.boxes} boxes, "
