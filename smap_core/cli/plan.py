@@ -94,7 +94,7 @@ def _print_run(name: str, notion: str, res) -> None:
         print(f"  {k:>3}  {res.costs[k]:>11.5g}  {res.distances[k]:>11.5g}  {clear[k]:>11.5g}  {measure[k]:>12.5g}  "
               f"{beta:>8}  [{', '.join(f'{v:.4f}' for v in q)}]")
     if np.all(np.isnan(np.asarray(res.distances, dtype=float))):
-        print("  (no map: d_s and c_s do not apply; the path certificate below verifies every step)")
+        print("  (no map: d_s and c_s do not apply)")
     else:
         print("  (d_s: the paper's distance to the boxes; c_s: certified clearance, d_s capped by the search box's faces)")
     c = getattr(res, "certificate", None)
