@@ -1,9 +1,9 @@
-"""The S-Map container: boxes, provenance, queries, and the HDF5 map file (format v1).
+"""The S-Map container: boxes, provenance and queries.
 
 An ``SMap`` is a list of boxes ``lower, upper`` (M, n) in joint space whose union encloses
-every singular configuration of a search box, with a status per box and the provenance
-of the computation.  The file format is specified in docs/conventions.md and detailed
-(with the spatial index beside the boxes) in docs/map-format.md.
+every singular configuration of a search box, with a status per box and the ``Provenance``
+of the computation (``smap_core/maps/provenance.py``).  The map file (HDF5, format 2) is
+written and read by ``smap_core/maps/h5io.py`` and specified in docs/map-format.md.
 
 Coordinates ``i`` with ``searched[i]`` False are *projected out* by the queries: a held
 coordinate (``search_lower == search_upper``) because the map only speaks at the held
@@ -14,24 +14,22 @@ and the answer of the searched subspace.
 
 from __future__ import annotations
 
-import datetime as _dt
 import os
-import tempfile
 import warnings
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
 
 from smap_core.errors import SmapError
+from smap_core.maps import h5io
 from smap_core.maps.clearance import Clearance, SegmentCheck, clearance_kernel, leave_kernel
+from smap_core.maps.h5io import FORMAT, FORMAT_VERSION, ROWS_PER_CHUNK, UncheckedMapWarning
+from smap_core.maps.provenance import KEYWORDS, SINGULARITY, Provenance
 from smap_core.maps.query import BoxIndex, morton_order, warn_without_numba
 
-FORMAT = "smap"
-FORMAT_VERSION = 1
-ROWS_PER_CHUNK = 16384
-"""Rows per HDF5 chunk of the box datasets, and per entry of the coarse index."""
+__all__ = ["FORMAT", "FORMAT_VERSION", "ROWS_PER_CHUNK", "SINGULARITY", "DistanceMethod", "HeldCoordinateWarning",
+           "Provenance", "SMap", "SegmentMethod", "UncheckedMapWarning", "load_map", "synthetic_map"]
 
 DistanceMethod = Literal["exact", "sphere"]
 SegmentMethod = Literal["exact", "paper"]
@@ -39,21 +37,6 @@ SegmentMethod = Literal["exact", "paper"]
 
 class HeldCoordinateWarning(UserWarning):
     """A query's held coordinate differs from the value at which the map was computed."""
-
-
-def _software_version() -> str:
-    try:
-        from smap_core._version import __version__
-
-        return str(__version__)
-    except Exception:  # pragma: no cover - partial installs
-        return "unknown"
-
-
-SINGULARITY = {"det": "det J* = 0", "rank": "rank J* < 6"}
-"""The singularity notions a map may enclose (the file's ``singularity`` attribute; maps
-written before it existed enclose ``det J* = 0``): ``"det"`` for a square J*, ``"rank"``
-for a redundant arm's 6x7 J* (rank J* < task dimension)."""
 
 
 class SMap:
@@ -73,21 +56,27 @@ class SMap:
         search_lower: np.ndarray,
         search_upper: np.ndarray,
         searched: np.ndarray | None = None,
-        robot: str = "",
-        robot_digest: str = "",
-        criterion: str = "",
-        epsilon: float = float("nan"),
-        initial_splits: int = 0,
-        stats: dict[str, Any] | None = None,
-        cloud: np.ndarray | None = None,
-        created: str | None = None,
-        software_version: str | None = None,
+        provenance: Provenance | None = None,
         sort: bool = True,
-        robot_spec: dict[str, str] | None = None,
-        singularity: str = "det",
+        **keywords: Any,
     ) -> None:
-        if singularity not in SINGULARITY:
-            raise SmapError(f"singularity must be one of {sorted(SINGULARITY)}, got {singularity!r}")
+        """Boxes ``lower, upper`` (M, n), ``status`` (M,), coordinates and search box, provenance.
+
+        The provenance is ``provenance`` (a ``Provenance``); the keywords of the older
+        spelling (``robot``, ``robot_digest``, ``robot_spec``, ``singularity``, ``criterion``,
+        ``epsilon``, ``initial_splits``, ``created``, ``software_version``, ``stats``,
+        ``cloud``, and any other ``Provenance`` field) still work: they are applied over
+        ``provenance`` (``Provenance.from_keywords``).  New code passes ``provenance``.
+        """
+        unknown = sorted(set(keywords) - set(KEYWORDS) - set(Provenance.__dataclass_fields__))
+        if unknown:
+            raise TypeError(f"SMap() got unexpected keyword argument(s) {', '.join(map(repr, unknown))}")
+        try:
+            prov = Provenance.from_keywords(provenance, **keywords) if keywords or provenance is None else provenance
+        except SmapError:
+            raise
+        except (TypeError, ValueError) as exc:
+            raise SmapError(f"invalid provenance: {exc}".splitlines()[0]) from None
         search_lower = np.array(search_lower, dtype=np.float64).reshape(-1)
         search_upper = np.array(search_upper, dtype=np.float64).reshape(-1)
         n = search_lower.shape[0]
@@ -128,10 +117,8 @@ class SMap:
             raise SmapError(f"searched must have shape ({n},), got {searched.shape}")
         if np.any(searched & (search_lower == search_upper)):
             raise SmapError("a held coordinate (search_lower == search_upper) cannot be searched")
-        if cloud is not None:
-            cloud = np.array(cloud, dtype=np.float64)
-            if cloud.ndim != 2 or cloud.shape[1] != n:
-                raise SmapError(f"cloud must have shape (P, {n}), got {cloud.shape}")
+        if prov.cloud is not None and prov.cloud.shape[1] != n:
+            raise SmapError(f"cloud must have shape (P, {n}), got {prov.cloud.shape}")
         if sort and m > 1:
             sub = np.flatnonzero(searched)
             order = morton_order(0.5 * (lower + upper)[:, sub], search_lower[sub], search_upper[sub])
@@ -149,22 +136,47 @@ class SMap:
         self.search_upper = search_upper
         self.searched = searched
         """(n,) bool: False for held or unsearched coordinates."""
-        self.robot = str(robot)
-        self.robot_digest = str(robot_digest)
-        self.robot_spec = dict(robot_spec) if robot_spec else None
-        """The robot spec the map was computed for, embedded (``smap_core.maps.robot_spec``), or None."""
-        self.criterion = str(criterion)
-        self.singularity = singularity
-        self.epsilon = float(epsilon)
-        self.initial_splits = int(initial_splits)
-        self.stats = dict(stats or {})
-        self.cloud = cloud
-        self.created = created or _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-        self.software_version = software_version or _software_version()
+        self.provenance = prov
+        """What the map records about its making (robot, criterion, epsilon, statistics, ...)."""
         self.region: tuple[np.ndarray, np.ndarray] | None = None
         """Set by ``read_region``: the sub-box the boxes were read for (None: all)."""
         self._index: BoxIndex | None = None
         self._sorted = bool(sort)
+        self.format_version: int | None = None
+        """The format version of the file the map was read from (None: not read from a file)."""
+
+    # ------------------------------------------------------------------ provenance, by field
+    # The provenance fields read (and, for older callers, set) as attributes of the map;
+    # setting one replaces ``provenance`` by a changed copy.
+    def _prov_field(name: str, doc: str):  # noqa: N805 - a helper run in the class body
+        def get(self):
+            return getattr(self.provenance, name)
+
+        def set_(self, value):
+            self.provenance = Provenance.from_keywords(self.provenance, **{name: value})
+
+        return property(get, set_, doc=doc)
+
+    robot = _prov_field("robot", "Robot preset name or spec path (``Provenance.robot``).")
+    robot_digest = _prov_field("robot_digest", "sha256 of the robot description (``Provenance.robot_digest``).")
+    robot_spec = _prov_field("robot_spec", "The embedded robot spec, or None (``Provenance.robot_spec``).")
+    singularity = _prov_field("singularity", "The enclosed singular set, ``'det'`` or ``'rank'``.")
+    criterion = _prov_field("criterion", "The search's regularity criterion (``Provenance.criterion``).")
+    epsilon = _prov_field("epsilon", "The search's epsilon [rad] (``Provenance.epsilon``).")
+    initial_splits = _prov_field("initial_splits", "log2 of the initial box count (``Provenance.initial_splits``).")
+    created = _prov_field("created", "ISO 8601 UTC creation time (``Provenance.created``).")
+    software_version = _prov_field("software_version", "smap version that computed the map.")
+    cloud = _prov_field("cloud", "(P, n) pruning point cloud, or None (``Provenance.cloud``).")
+    del _prov_field
+
+    @property
+    def stats(self) -> dict[str, Any]:
+        """The run's statistics: ``Provenance.stats`` with ``seconds``, ``workers``, ``scenario`` (a copy)."""
+        return self.provenance.all_stats()
+
+    @stats.setter
+    def stats(self, value: dict[str, Any]) -> None:
+        self.provenance = Provenance.from_keywords(self.provenance, stats=value)
 
     # ------------------------------------------------------------------ basics
     @property
@@ -207,15 +219,19 @@ class SMap:
             f"singularity {SINGULARITY[self.singularity]} ({self.singularity!r})",
             f"criterion   {self.criterion}, epsilon {self.epsilon:g} rad, 2^{self.initial_splits} initial boxes",
             f"encloses    {SINGULARITY[self.singularity]}" + (" (no proof of rank loss: no status 2)" if self.singularity == "rank" else ""),
-            f"created     {self.created}, smap {self.software_version}",
+            f"created     {self.created}, smap {self.software_version}"
+            + (f", scenario {self.provenance.scenario}" if self.provenance.scenario else ""),
             f"volume      {vol / vol_box if vol_box else float('nan'):.4%} of the search box (sum of box volumes)",
             "coordinates name             search lower  search upper",
         ]
         for i, name in enumerate(self.joints):
             tag = "searched" if sub[i] else ("held" if self.held[i] else "not searched (map holds for all values)")
             lines.append(f"  {i + 1}  {name:<16} {self.search_lower[i]:>12.4f}  {self.search_upper[i]:>12.4f}  {tag}")
-        if np.isfinite(float(self.stats.get("seconds", float("nan")))):
-            lines.append(f"stats       {self.stats.get('seconds', float('nan')):.3g} s on {self.stats.get('workers', '?')} workers")
+        if np.isfinite(self.provenance.seconds):
+            lines.append(f"stats       {self.provenance.seconds:.3g} s on {self.provenance.workers or '?'} workers")
+        if self.format_version is not None:
+            checked = "checksummed, boxes SHA-256 checked" if self.format_version >= 2 else "unchecked: no checksums"
+            lines.append(f"file        map format {self.format_version} ({checked})")
         return "\n".join(lines)
 
     @property
@@ -376,10 +392,7 @@ class SMap:
         mask = np.asarray(mask)
         out = SMap(self.lower[mask], self.upper[mask], self.status[mask], joints=self.joints,
                    search_lower=self.search_lower, search_upper=self.search_upper, searched=self.searched,
-                   robot=self.robot, robot_digest=self.robot_digest, criterion=self.criterion,
-                   epsilon=self.epsilon, initial_splits=self.initial_splits, stats=self.stats,
-                   cloud=self.cloud, created=self.created, software_version=self.software_version,
-                   sort=not self._sorted, robot_spec=self.robot_spec, singularity=self.singularity)
+                   provenance=self.provenance, sort=not self._sorted)
         out._sorted = True
         return out
 
@@ -392,271 +405,39 @@ class SMap:
 
     # ------------------------------------------------------------------ files
     def save(self, path: str | os.PathLike) -> None:
-        """Write the map as HDF5 format v1, atomically (temporary file beside it, then rename)."""
-        _save(self, path)
+        """Write the map as HDF5 format 2, atomically (temporary file beside it, then rename)."""
+        h5io.save(self, path)
 
     @staticmethod
     def read_region(path: str | os.PathLike, lower: Any, upper: Any) -> SMap:
         """The boxes of the map file meeting the closed box [lower, upper] (n,), read by chunk.
 
         Only the chunks whose bounding box (stored in the file's ``index`` group) meets the
-        region are read.  The returned map's ``region`` is set; outside it, it is incomplete.
+        region are read, each checked against its digest.  The returned map's ``region`` is
+        set; outside it, it is incomplete.
         """
-        return _read(path, (lower, upper))
+        return _from_parts(h5io.read(path, (lower, upper)), path, region=(lower, upper))
 
 
 def load_map(path: str | os.PathLike) -> SMap:
-    """Read a map file (HDF5 format v1); SmapError for a foreign or other-version file."""
-    return _read(path, None)
+    """Read a map file (HDF5 format 2, or 1 with an ``UncheckedMapWarning``); SmapError if unusable.
+
+    A format 2 file is checked: its datasets' checksums and its boxes' SHA-256 digest.
+    """
+    return _from_parts(h5io.read(path, None), path)
 
 
-# --------------------------------------------------------------------------- HDF5 format v1
-
-_GZIP_LEVEL = 6
-# Column chunks without shuffle: a Morton-sorted dyadic map repeats few distinct values per
-# column, which gzip finds as whole 8-byte matches (measured: ~0.3 MB per 200k 6-D boxes
-# against ~4 MB for row chunks with shuffle; docs/map-format.md).
-
-
-def _save(smap: SMap, path: str | os.PathLike) -> None:
-    import h5py
-
-    path = Path(path)
-    folder = path.parent
-    if not folder.is_dir():
-        raise SmapError(f"output folder {str(folder)!r} does not exist")
-    if path.is_dir():
-        raise SmapError(f"output path {str(path)!r} is a folder")
+def _from_parts(parts: h5io.MapParts, path: str | os.PathLike, region: tuple[Any, Any] | None = None) -> SMap:
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as exc:
-        raise SmapError(f"cannot write in {str(folder)!r}: {exc.strerror or exc}") from exc
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            _write(f, smap)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; a map is an ordinary file
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise SmapError(f"cannot write {str(path)!r}: {exc}".splitlines()[0]) from exc
-        raise
-
-
-def _write(f: Any, smap: SMap) -> None:
-    import h5py
-
-    n, m = smap.n, len(smap)
-    f.attrs["format"] = FORMAT
-    f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-    f.attrs["robot"] = smap.robot
-    f.attrs["robot_digest"] = smap.robot_digest
-    f.attrs.create("joints", np.array(smap.joints, dtype=object), dtype=h5py.string_dtype())
-    f.attrs["criterion"] = smap.criterion
-    f.attrs["singularity"] = smap.singularity
-    f.attrs["epsilon"] = np.float64(smap.epsilon)
-    f.attrs["initial_splits"] = np.int64(smap.initial_splits)
-    f.attrs["created"] = smap.created
-    f.attrs["software_version"] = smap.software_version
-    f.attrs["box_order"] = "morton" if smap._sorted else "as-given"
-    f.create_dataset("search_lower", data=smap.search_lower)
-    f.create_dataset("search_upper", data=smap.search_upper)
-    f.create_dataset("searched", data=smap.searched.astype(np.uint8))
-    rows = max(1, min(ROWS_PER_CHUNK, m))
-    opts = dict(compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=False)
-    if m:
-        f.create_dataset("boxes_lower", data=smap.lower, chunks=(rows, 1), **opts)
-        f.create_dataset("boxes_upper", data=smap.upper, chunks=(rows, 1), **opts)
-        f.create_dataset("boxes_status", data=smap.status, chunks=(rows,), **opts)
-    else:  # no box (the whole search box certified free): HDF5 refuses chunks larger than the data
-        for name, data in (("boxes_lower", smap.lower), ("boxes_upper", smap.upper), ("boxes_status", smap.status)):
-            f.create_dataset(name, data=data)
-    # coarse index: the bounding box of each chunk of rows (docs/map-format.md)
-    g = f.create_group("index")
-    g.attrs["rows_per_chunk"] = np.int64(rows)
-    starts = np.arange(0, m, rows)
-    if m:
-        clo = np.minimum.reduceat(smap.lower, starts, axis=0)
-        chi = np.maximum.reduceat(smap.upper, starts, axis=0)
-    else:
-        clo = chi = np.zeros((0, n))
-    g.create_dataset("chunk_lower", data=clo)
-    g.create_dataset("chunk_upper", data=chi)
-    st = f.create_group("stats")
-    stats = dict(smap.stats)
-    st.create_dataset("boxes_per_level", data=np.asarray(stats.pop("boxes_per_level", []), dtype=np.int64))
-    st.attrs["seconds"] = float(stats.pop("seconds", float("nan")))
-    st.attrs["workers"] = int(stats.pop("workers", 0))
-    st.attrs["criterion"] = str(stats.pop("criterion", smap.criterion))
-    for key, value in stats.items():
-        if isinstance(value, (str, bool, int, float, np.number)):
-            st.attrs[key] = value
-        else:
-            st.create_dataset(key, data=np.asarray(value))
-    if smap.robot_spec:
-        _write_robot_spec(f, smap.robot_spec)
-    if smap.cloud is not None:
-        f.create_dataset("cloud", data=smap.cloud, chunks=(max(1, min(ROWS_PER_CHUNK, len(smap.cloud))), 1),
-                         compression="gzip", compression_opts=_GZIP_LEVEL, shuffle=True)
-
-
-def _write_robot_spec(f: Any, spec: dict[str, str]) -> None:
-    """The optional group ``robot_spec``: texts as string datasets, references as attributes."""
-    import h5py
-
-    g = f.create_group("robot_spec")
-    for key, value in spec.items():
-        if key in ("toml", "urdf"):
-            g.create_dataset(key, data=str(value), dtype=h5py.string_dtype())
-        else:
-            g.attrs[key] = str(value)
-
-
-def _read_robot_spec(f: Any) -> dict[str, str] | None:
-    """The embedded robot spec of an open map file, or None (older files have none)."""
-    try:
-        if "robot_spec" not in f:
-            return None
-        g = f["robot_spec"]
-        spec = {k: _text(v) for k, v in g.attrs.items()}
-        for key in g:
-            spec[key] = _text(g[key][()])
-    except (KeyError, OSError, TypeError, ValueError, AttributeError):  # unreadable: the map without it
-        return None
-    return spec
-
-
-def _text(value: Any) -> str:
-    return value.decode() if isinstance(value, bytes) else str(value)
-
-
-def _damaged(path: Path, what: str, exc: BaseException) -> SmapError:
-    text = str(exc.args[0]) if isinstance(exc, KeyError) and exc.args else str(exc)
-    detail = text.splitlines()[0] if text else type(exc).__name__
-    return SmapError(f"{str(path)!r} is damaged: cannot read {what} ({detail})")
-
-
-def _data(f: Any, name: str, path: Path, sel: Any = ()) -> np.ndarray:
-    """Dataset ``name`` (or rows ``sel`` of it) of an open map file; a missing or unreadable
-    dataset (a failing gzip filter, a broken chunk index) is a one-line ``SmapError``."""
-    try:
-        present = name in f
-    except (OSError, RuntimeError, KeyError, ValueError) as exc:
-        raise _damaged(path, f"dataset {name!r}", exc) from exc
-    if not present:
-        raise SmapError(f"{str(path)!r} lacks the dataset {name!r} of map format v1")
-    try:
-        return f[name][sel]
-    except (OSError, RuntimeError, KeyError, ValueError) as exc:
-        raise _damaged(path, f"dataset {name!r}", exc) from exc
-
-
-def _read(path: str | os.PathLike, region: tuple[Any, Any] | None) -> SMap:
-    import h5py
-
-    path = Path(path)
-    if not path.exists():
-        raise SmapError(f"map file {str(path)!r} does not exist")
-    if path.is_dir():
-        raise SmapError(f"{str(path)!r} is a folder, not a map file")
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        if h5py.is_hdf5(path):
-            raise _damaged(path, "the HDF5 file structure", exc) from exc
-        raise SmapError(f"{str(path)!r} is not an HDF5 file") from exc
-    with f:
-        try:
-            attrs = {k: f.attrs[k] for k in f.attrs}
-        except (OSError, RuntimeError, KeyError, ValueError) as exc:
-            raise _damaged(path, "the file attributes", exc) from exc
-        fmt = _text(attrs.get("format", ""))
-        if fmt != FORMAT:
-            raise SmapError(f"{str(path)!r} is not a smap map file (format attribute {fmt!r}, expected 'smap')")
-        version = attrs.get("format_version", None)
-        if version is None or int(version) != FORMAT_VERSION:
-            raise SmapError(f"{str(path)!r} has map format version {version}, this smap reads version {FORMAT_VERSION}")
-        if "joints" not in attrs:
-            raise SmapError(f"{str(path)!r} lacks the attribute 'joints' of map format v1")
-        search_lower = _data(f, "search_lower", path)
-        search_upper = _data(f, "search_upper", path)
-        searched = _data(f, "searched", path).astype(bool)
-        n = search_lower.shape[0]
-        if region is None:
-            lower, upper, status = (_data(f, k, path) for k in ("boxes_lower", "boxes_upper", "boxes_status"))
-            if "index" in f:  # small; read so that a damaged index is found now, not by a later region read
-                _data(f, "index/chunk_lower", path), _data(f, "index/chunk_upper", path)
-        else:
-            rlo = np.asarray(region[0], dtype=np.float64)
-            rhi = np.asarray(region[1], dtype=np.float64)
-            if rlo.shape != (n,) or rhi.shape != (n,):
-                raise SmapError(f"region bounds must have shape ({n},), got {rlo.shape} and {rhi.shape}")
-            if np.any(rlo > rhi) or not np.all(np.isfinite(rlo)) or not np.all(np.isfinite(rhi)):
-                raise SmapError("region must have finite bounds with lower <= upper")
-            lower, upper, status = _read_rows(f, rlo, rhi)
-            meet = np.all((lower <= rhi) & (upper >= rlo), axis=1)
-            lower, upper, status = lower[meet], upper[meet], status[meet]
-        stats: dict[str, Any] = {}
-        if "stats" in f:
-            try:
-                st = f["stats"]
-                stats.update({k: (v.decode() if isinstance(v, bytes) else v) for k, v in st.attrs.items()})
-                names = list(st)
-            except (OSError, RuntimeError, KeyError, ValueError) as exc:
-                raise _damaged(path, "the group 'stats'", exc) from exc
-            for k in names:
-                stats[k] = _data(f, f"stats/{k}", path)
-        cloud = _data(f, "cloud", path) if "cloud" in f else None
-        try:
-            out = SMap(lower, upper, status, joints=[_text(j) for j in attrs["joints"]],
-                       search_lower=search_lower, search_upper=search_upper, searched=searched,
-                       robot=_text(attrs.get("robot", "")), robot_digest=_text(attrs.get("robot_digest", "")),
-                       criterion=_text(attrs.get("criterion", "")), epsilon=float(attrs.get("epsilon", np.nan)),
-                       initial_splits=int(attrs.get("initial_splits", 0)), stats=stats, cloud=cloud,
-                       created=_text(attrs.get("created", "")) or None,
-                       software_version=_text(attrs.get("software_version", "")) or None, sort=False,
-                       singularity=_text(attrs.get("singularity", "det")))
-        except SmapError as exc:
-            raise SmapError(f"{str(path)!r} is not a valid map: {exc}") from exc
-        out._sorted = _text(attrs.get("box_order", "")) == "morton"
-        out.robot_spec = _read_robot_spec(f)
+        out = SMap(parts.lower, parts.upper, parts.status, joints=parts.joints, search_lower=parts.search_lower,
+                   search_upper=parts.search_upper, searched=parts.searched, provenance=parts.provenance, sort=False)
+    except SmapError as exc:
+        raise SmapError(f"{str(path)!r} is not a valid map: {exc}") from exc
+    out._sorted = parts.morton
+    out.format_version = parts.version
     if region is not None:
-        out.region = (rlo, rhi)
+        out.region = (np.asarray(region[0], dtype=np.float64), np.asarray(region[1], dtype=np.float64))
     return out
-
-
-def _read_rows(f: Any, rlo: np.ndarray, rhi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Rows of the chunks whose bounding box meets [rlo, rhi] (all rows without an index)."""
-    path = Path(f.filename)
-    names = ("boxes_lower", "boxes_upper", "boxes_status")
-    if "index" not in f:
-        return tuple(_data(f, k, path) for k in names)
-    for k in names:
-        _data(f, k, path, np.s_[:0])  # present and of a readable layout
-    m, n = f["boxes_lower"].shape
-    try:
-        rows = int(f["index"].attrs["rows_per_chunk"])
-    except (OSError, RuntimeError, KeyError, ValueError) as exc:
-        raise _damaged(path, "the attribute 'index/rows_per_chunk'", exc) from exc
-    clo, chi = _data(f, "index/chunk_lower", path), _data(f, "index/chunk_upper", path)
-    hit = np.flatnonzero(np.all((clo <= rhi) & (chi >= rlo), axis=1))
-    parts_l, parts_u, parts_s = [], [], []
-    # merge runs of consecutive chunks into one read each
-    runs = np.split(hit, np.flatnonzero(np.diff(hit) != 1) + 1) if len(hit) else []
-    for run in runs:
-        a, b = int(run[0]) * rows, min(m, (int(run[-1]) + 1) * rows)
-        parts_l.append(_data(f, "boxes_lower", path, np.s_[a:b]))
-        parts_u.append(_data(f, "boxes_upper", path, np.s_[a:b]))
-        parts_s.append(_data(f, "boxes_status", path, np.s_[a:b]))
-    if not parts_l:
-        return np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=np.uint8)
-    return np.concatenate(parts_l), np.concatenate(parts_u), np.concatenate(parts_s)
 
 
 # --------------------------------------------------------------------------- synthetic maps

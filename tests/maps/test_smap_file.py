@@ -1,14 +1,16 @@
-"""The SMap container and the HDF5 map file, format version 1."""
+"""The SMap container and the HDF5 map file: format 2 written and checked, format 1 still read."""
 
 from __future__ import annotations
 
+import json
 import os
+import warnings
 
 import h5py
 import numpy as np
 import pytest
 
-import smap_core.maps.smap as smap_module
+from smap_core.maps import h5io
 from smap_core.errors import SmapError
 from smap_core.maps.smap import SMap, load_map, synthetic_map
 
@@ -42,19 +44,28 @@ def test_round_trip(tmp_path) -> None:
     np.testing.assert_array_equal(r.stats["boxes_per_level"], np.arange(7))
     q = np.random.default_rng(1).uniform(0, 1, (50, 4))
     np.testing.assert_array_equal(r.distance(q), m.distance(q))
-    with h5py.File(path) as f:  # the schema of docs/conventions.md
-        assert f.attrs["format"] == "smap" and int(f.attrs["format_version"]) == 1
-        assert list(f.attrs["joints"]) == list(m.joints)
+    assert r.format_version == 2 and "map format 2 (checksummed" in r.summary()
+    with h5py.File(path) as f:  # the schema of docs/map-format.md
+        assert f.attrs["format"] == b"smap" and int(f.attrs["format_version"]) == 2
+        assert sorted(f.attrs) == ["format", "format_version"]
+        header = json.loads(f["header"][()].tobytes())
+        assert header["joints"] == list(m.joints) and header["boxes"] == len(m)
+        prov = json.loads(f["provenance"][()].tobytes())
+        assert prov["robot"] == "spatial6" and prov["criterion"] == "am" and prov["seconds"] == 1.5
+        assert prov["stats"]["evaluated"] == 1234 and prov["created"] == m.created
         assert f["boxes_lower"].compression == "gzip" and f["boxes_lower"].chunks is not None
         assert f["boxes_status"].dtype == np.uint8 and f["searched"].dtype == np.uint8
-        assert f["stats"].attrs["criterion"] == "am"
-        for key in ("robot", "robot_digest", "criterion", "epsilon", "initial_splits", "created",
-                    "software_version"):
-            assert key in f.attrs
+
+        def no_vlen_and_all_checked(name, obj):
+            assert all(getattr(v, "dtype", np.dtype("S1")).kind != "O" for v in obj.attrs.values()), name
+            if isinstance(obj, h5py.Dataset):
+                assert obj.fletcher32 and obj.dtype.kind != "O", name
+
+        f.visititems(no_vlen_and_all_checked)
 
 
 def test_boxes_are_sorted_spatially_and_indexed(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(smap_module, "ROWS_PER_CHUNK", 64)
+    monkeypatch.setattr(h5io, "ROWS_PER_CHUNK", 64)
     m = make_map()
     path = tmp_path / "map.h5"
     m.save(path)
@@ -70,19 +81,19 @@ def test_boxes_are_sorted_spatially_and_indexed(tmp_path, monkeypatch) -> None:
 
 
 def test_read_region_matches_filter_and_reads_few_chunks(tmp_path, monkeypatch) -> None:
-    monkeypatch.setattr(smap_module, "ROWS_PER_CHUNK", 64)
+    monkeypatch.setattr(h5io, "ROWS_PER_CHUNK", 64)
     m = make_map()
     path = tmp_path / "map.h5"
     m.save(path)
     reads = []
-    original = smap_module._read_rows
+    original = h5io._read_rows
 
-    def spy(f, rlo, rhi):
-        out = original(f, rlo, rhi)
+    def spy(f, rlo, rhi, *args, **kw):
+        out = original(f, rlo, rhi, *args, **kw)
         reads.append(len(out[0]))
         return out
 
-    monkeypatch.setattr(smap_module, "_read_rows", spy)
+    monkeypatch.setattr(h5io, "_read_rows", spy)
     rlo, rhi = np.array([0.2, 0.1, 0.3, 0.0]), np.array([0.5, 0.4, 0.45, 1.0])
     r = SMap.read_region(path, rlo, rhi)
     keep = np.all((m.lower <= rhi) & (m.upper >= rlo), axis=1)
@@ -107,7 +118,7 @@ def test_atomic_write_leaves_nothing_on_failure(tmp_path, monkeypatch) -> None:
         f.create_dataset("boxes_lower", data=smap.lower)
         raise RuntimeError("disk on fire")
 
-    monkeypatch.setattr(smap_module, "_write", broken)
+    monkeypatch.setattr(h5io, "_write", broken)
     with pytest.raises(RuntimeError, match="disk on fire"):
         m.save(path)
     assert path.read_bytes() == before  # the old file is untouched
@@ -132,8 +143,8 @@ def test_foreign_and_other_version_files_are_refused(tmp_path) -> None:
         load_map(tmp_path / "b.h5")
     make_map().save(tmp_path / "c.h5")
     with h5py.File(tmp_path / "c.h5", "a") as f:
-        f.attrs["format_version"] = 2
-    with pytest.raises(SmapError, match="version 2"):
+        f.attrs["format_version"] = 3
+    with pytest.raises(SmapError, match="version 3"):
         load_map(tmp_path / "c.h5")
     with pytest.raises(SmapError, match="does not exist"):
         load_map(tmp_path / "none.h5")
@@ -195,3 +206,126 @@ def test_empty_rank_map_round_trip(tmp_path) -> None:
     assert not np.any(r.contains(q))
     part = SMap.read_region(path, np.zeros(n), np.ones(n))
     assert len(part) == 0
+
+
+def _write_format_1(path, m: SMap) -> None:
+    """The layout of map format 1, as smap wrote it before format 2 (text as variable-length strings)."""
+    with h5py.File(path, "w") as f:
+        f.attrs["format"] = "smap"
+        f.attrs["format_version"] = np.int64(1)
+        f.attrs["robot"] = m.robot
+        f.attrs["robot_digest"] = m.robot_digest
+        f.attrs.create("joints", np.array(m.joints, dtype=object), dtype=h5py.string_dtype())
+        for key in ("criterion", "singularity", "created", "software_version"):
+            f.attrs[key] = getattr(m, key)
+        f.attrs["epsilon"] = m.epsilon
+        f.attrs["initial_splits"] = m.initial_splits
+        f.attrs["box_order"] = "morton"
+        f["search_lower"], f["search_upper"], f["searched"] = m.search_lower, m.search_upper, m.searched.astype(np.uint8)
+        f.create_dataset("boxes_lower", data=m.lower, chunks=(64, 1), compression="gzip")
+        f.create_dataset("boxes_upper", data=m.upper, chunks=(64, 1), compression="gzip")
+        f.create_dataset("boxes_status", data=m.status, chunks=(64,), compression="gzip")
+        g = f.create_group("index")
+        g.attrs["rows_per_chunk"] = 64
+        starts = np.arange(0, len(m), 64)
+        g["chunk_lower"] = np.minimum.reduceat(m.lower, starts, axis=0)
+        g["chunk_upper"] = np.maximum.reduceat(m.upper, starts, axis=0)
+        st = f.create_group("stats")
+        st["boxes_per_level"] = np.asarray(m.stats["boxes_per_level"])
+        st.attrs["seconds"], st.attrs["workers"], st.attrs["scenario"] = 1.5, 2, "spatial6"
+        st.attrs["evaluated"] = 1234
+
+
+def test_format_1_still_loads_with_one_warning(tmp_path) -> None:
+    m = make_map()
+    path = tmp_path / "old.h5"
+    _write_format_1(path, m)
+    with pytest.warns(h5io.UncheckedMapWarning, match="format 1, without checksums") as rec:
+        r = load_map(path)
+    assert len([w for w in rec if issubclass(w.category, h5io.UncheckedMapWarning)]) == 1
+    np.testing.assert_array_equal(r.lower, m.lower)
+    np.testing.assert_array_equal(r.status, m.status)
+    assert r.joints == m.joints and r.robot_digest == m.robot_digest and r.created == m.created
+    assert r.provenance.seconds == 1.5 and r.provenance.workers == 2 and r.provenance.scenario == "spatial6"
+    assert r.stats["evaluated"] == 1234 and r.format_version == 1 and "unchecked" in r.summary()
+    with pytest.warns(h5io.UncheckedMapWarning):
+        part = SMap.read_region(path, np.full(4, 0.2), np.full(4, 0.4))
+    keep = np.all((m.lower <= 0.4) & (m.upper >= 0.2), axis=1)
+    assert len(part) == keep.sum() > 0
+    r.save(tmp_path / "new.h5")  # rewritten in format 2: the same boxes and provenance
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = load_map(tmp_path / "new.h5")
+    np.testing.assert_array_equal(again.upper, m.upper)
+    assert again.provenance.to_json() == r.provenance.to_json()
+
+
+def _flip(path, offset: int, count: int = 4) -> None:
+    data = bytearray(path.read_bytes())
+    for i in range(offset, offset + count):
+        data[i] ^= 0x5A
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("dataset", ["boxes_lower", "boxes_status", "provenance", "header", "index/chunk_sha256",
+                                     "search_upper", "cloud"])
+def test_damage_to_any_dataset_is_one_line(tmp_path, dataset) -> None:
+    path = tmp_path / "m.h5"
+    make_map().save(path)
+    with h5py.File(path) as f:
+        chunk = f[dataset].id.get_chunk_info(0)
+    _flip(path, chunk.byte_offset + chunk.size // 2)
+    with pytest.raises(SmapError, match=f"is damaged: cannot read dataset '{dataset}'") as exc:
+        load_map(path)
+    assert "\n" not in str(exc.value)
+
+
+def test_box_digest_is_checked_on_load_and_by_region(tmp_path) -> None:
+    m = make_map()
+    path = tmp_path / "m.h5"
+    m.save(path)
+    other = m.subset(np.arange(len(m)))
+    object.__setattr__(other, "upper", np.array(other.upper))  # a changed bound, written with valid checksums
+    other.upper[3, 1] = np.nextafter(other.upper[3, 1], 2.0)
+    good = h5io._write
+
+    def write_with_old_digest(f, smap):
+        good(f, smap)
+        with h5py.File(path) as old:
+            for name in ("header", "index/chunk_sha256"):
+                del f[name]
+                if name == "header":
+                    h5io.write_text(f, "header", old["header"][()].tobytes().decode())
+                else:
+                    h5io.checked_dataset(f["index"], "chunk_sha256", old[name][()])
+
+    bad = tmp_path / "bad.h5"
+    h5io.save(other, bad, write=write_with_old_digest)
+    with pytest.raises(SmapError, match="bad.h5' is damaged: its boxes do not match their SHA-256 digest"):
+        load_map(bad)
+    with pytest.raises(SmapError, match="boxes of chunk 0 do not match their SHA-256 digest"):
+        SMap.read_region(bad, m.search_lower, m.search_upper)
+
+
+def test_provenance_is_one_value_passed_on(tmp_path) -> None:
+    m = make_map()
+    p = m.provenance
+    assert p.robot == "spatial6" and p.seconds == 1.5 and p.workers == 2 and "seconds" not in p.stats
+    assert m.stats["seconds"] == 1.5 and m.stats["evaluated"] == 1234
+    with pytest.raises(Exception):  # frozen
+        p.robot = "x"  # type: ignore[misc]
+    sub = m.subset(m.status == 2)
+    assert sub.provenance is p
+    same = SMap(m.lower, m.upper, m.status, joints=m.joints, search_lower=m.search_lower,
+                search_upper=m.search_upper, provenance=p)
+    assert same.provenance is p and same.criterion == "am"
+    with pytest.raises(TypeError, match="robbot"):
+        SMap(m.lower, m.upper, joints=m.joints, search_lower=m.search_lower, search_upper=m.search_upper, robbot="x")
+    with pytest.raises(SmapError, match="singularity"):
+        SMap(m.lower, m.upper, joints=m.joints, search_lower=m.search_lower, search_upper=m.search_upper,
+             singularity="maybe")
+    m.save(tmp_path / "m.h5")
+    back = load_map(tmp_path / "m.h5").provenance
+    assert back.to_json() == p.to_json()
+    np.testing.assert_array_equal(back.cloud, p.cloud)
+    np.testing.assert_array_equal(back.stats["boxes_per_level"], p.stats["boxes_per_level"])
