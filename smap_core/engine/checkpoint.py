@@ -23,6 +23,13 @@ renamed (``os.replace``), so a file either exists whole or not at all: a crash, 
 failed segment is deleted, its results stay buffered and are written at the next flush).
 Tasks are keyed by index and are deterministic, so a task found twice is kept once.
 
+Every dataset carries HDF5's Fletcher-32 checksum filter and every part and unit segment
+the SHA-256 digest of its arrays (attribute ``sha256``; no variable-length string is
+stored). A resumed run checks each segment: a damaged or truncated one is reported in one
+line (a ``CheckpointDamageWarning``), deleted, and its tasks or units are computed again;
+it is never merged. Boxes are stored as the map stores them (column chunks, gzip), at a
+few bytes per box.
+
 Results live in memory only between two flushes (every ``every`` seconds, or sooner once
 ``max_rows`` boxes are buffered); the final map is read back segment by segment.
 """
@@ -41,9 +48,18 @@ import numpy as np
 
 from smap_core.errors import SmapError
 from smap_core.engine.search import TaskResult, UnitResult, WorkUnit
+from smap_core.maps.h5io import LIBVER, checked_dataset, digest
 
 FORMAT = "smap-checkpoint"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+_BOX_ROWS = 16384
+"""Rows per chunk of a segment's box datasets."""
+_READ_ERRORS = (OSError, RuntimeError, KeyError, ValueError, TypeError, IndexError, OverflowError, MemoryError,
+                AttributeError, UnicodeDecodeError)
+
+
+class CheckpointDamageWarning(RuntimeWarning):
+    """A checkpoint segment failed its checks: it is deleted and its work done again."""
 _LEVELS = 64
 """Columns of the per-task ``evaluated`` table (levels below the initial split)."""
 
@@ -73,7 +89,7 @@ def _atomic_h5(path: Path, write) -> None:
 
     tmp = path.with_name(f".{path.name}.tmp")
     try:
-        with h5py.File(tmp, "w") as f:
+        with h5py.File(tmp, "w", libver=LIBVER) as f:
             write(f)
         fd = os.open(tmp, os.O_RDONLY)
         try:
@@ -142,11 +158,13 @@ class Checkpoint:
             raise SmapError(f"cannot create checkpoint folder {path}: {exc.strerror or exc}") from None
 
         def write(f):
-            f.attrs["format"] = FORMAT
+            text = json.dumps(identity, sort_keys=True)
+            f.attrs["format"] = np.bytes_(FORMAT)  # fixed-size text: no variable-length string
             f.attrs["format_version"] = np.int64(FORMAT_VERSION)
-            f.attrs["identity"] = json.dumps(identity, sort_keys=True)
-            if cloud is not None:
-                f.create_dataset("cloud", data=cloud)
+            f.attrs["identity"] = np.bytes_(text.encode())
+            if cloud is not None:  # the identity needs no digest: a resumed run's must equal it
+                checked_dataset(f, "cloud", cloud)
+                f.attrs["sha256"] = np.bytes_(digest(cloud))
 
         try:
             _atomic_h5(path / "problem.h5", write)
@@ -165,14 +183,25 @@ class Checkpoint:
             raise SmapError(f"no checkpoint to resume at {path}")
         try:
             with h5py.File(head, "r") as f:
-                if f.attrs.get("format") != FORMAT:
+                version = f.attrs.get("format_version", None)
+                version = int(version) if version is not None and np.size(version) == 1 else -1
+                fmt = f.attrs.get("format", b"") if version == FORMAT_VERSION else b""
+                if _text(fmt) != FORMAT and version == FORMAT_VERSION:
                     raise SmapError(f"{head} is not an smap checkpoint")
-                if int(f.attrs.get("format_version", -1)) != FORMAT_VERSION:
-                    raise SmapError(f"checkpoint {path} was made by another engine version (checkpoint format {int(f.attrs.get('format_version', -1))}, this one {FORMAT_VERSION}): delete it or run without --resume")
-                theirs = json.loads(f.attrs["identity"])
+                if version != FORMAT_VERSION:
+                    raise SmapError(f"checkpoint {path} was made by another engine version (checkpoint format {version}, this one {FORMAT_VERSION}): delete it or run without --resume")
+                text = _text(f.attrs["identity"])
                 cloud = f["cloud"][()] if "cloud" in f else None
-        except OSError as exc:
-            raise SmapError(f"cannot read checkpoint {head}: {exc}".splitlines()[0]) from None
+                stored = _text(f.attrs.get("sha256", b""))
+            theirs = json.loads(text)
+            if not isinstance(theirs, dict):
+                raise ValueError("the identity is not a JSON object")
+        except SmapError:
+            raise
+        except _READ_ERRORS as exc:
+            raise SmapError(f"checkpoint {head} is damaged or unreadable ({exc}); delete the checkpoint to start over".splitlines()[0]) from None
+        if cloud is not None and stored != digest(cloud):
+            raise SmapError(f"checkpoint {head} is damaged (its cloud's SHA-256 digest differs); delete the checkpoint to start over")
         mine = dict(identity)
         mismatch = _identity_mismatch(path, mine, theirs)
         if mismatch:
@@ -199,24 +228,29 @@ class Checkpoint:
             except OSError:
                 pass
         for num, p in self._segments():
-            try:
-                with h5py.File(p, "r") as f:
-                    tasks, rows = f["tasks"][()], f["rows"][()]
-            except OSError as exc:
-                raise SmapError(f"checkpoint segment {p} is unreadable ({exc}); delete the checkpoint to start over".splitlines()[0]) from None
-            for t, r in zip(tasks.tolist(), rows.tolist()):
-                self.completed.setdefault(int(t), (num, int(r)))
             self._next_segment = max(self._next_segment, num + 1)
+            try:
+                seg = _read_segment(p, _PART_KEYS)
+            except _Damaged as exc:
+                _discard(p, str(exc), "its tasks are computed again")
+                continue
+            for t, r in zip(seg["tasks"].tolist(), seg["rows"].tolist()):
+                self.completed.setdefault(int(t), (num, int(r)))
+        units_by_key: dict[tuple[int, ...], UnitResult] = {}
         for num, p in self._segments("units"):
+            self._next_segment = max(self._next_segment, num + 1)
             try:
                 units = _read_units(p)
-            except (OSError, KeyError) as exc:
-                raise SmapError(f"checkpoint segment {p} is unreadable ({exc}); delete the checkpoint to start over".splitlines()[0]) from None
+            except _Damaged as exc:
+                _discard(p, str(exc), "its units are searched again")
+                continue
             self._unit_segments[num] = {u.task for u in units}
-            self._next_segment = max(self._next_segment, num + 1)
             for u in units:
-                if u.task not in self.completed:
-                    self.open_units.setdefault(u.task, []).append(u)
+                units_by_key.setdefault(u.key, u)
+        for key, u in units_by_key.items():
+            # a unit counts only below a chain of units on disk: a child of a lost unit would be found twice
+            if u.task not in self.completed and all(key[:k] in units_by_key for k in range(1, len(key))):
+                self.open_units.setdefault(u.task, []).append(u)
 
     # --- writing ------------------------------------------------------------------------
     def add(self, res: TaskResult) -> None:
@@ -272,17 +306,21 @@ class Checkpoint:
         path = self.path / f"part-{num:06d}.h5"
         n = buf[0].lower.shape[1]
 
+        rows = sum(len(r.status) for r in buf)
+        cat = lambda xs, shape, dtype: np.concatenate(xs).astype(dtype) if rows else np.zeros(shape, dtype)  # noqa: E731
+        arrays = {
+            "tasks": np.array([r.task for r in buf], dtype=np.int64),
+            "rows": np.array([len(r.status) for r in buf], dtype=np.int64),
+            "evaluated": _evaluated(buf),
+            "regular_volume": np.array([r.regular_volume for r in buf], dtype=np.float64),
+            "volume": np.array([r.volume for r in buf], dtype=np.float64),
+            "lower": cat([r.lower for r in buf], (0, n), np.float64),
+            "upper": cat([r.upper for r in buf], (0, n), np.float64),
+            "status": cat([r.status for r in buf], (0,), np.uint8),
+        }
+
         def write(f):
-            f.create_dataset("tasks", data=np.array([r.task for r in buf], dtype=np.int64))
-            f.create_dataset("rows", data=np.array([len(r.status) for r in buf], dtype=np.int64))
-            f.create_dataset("evaluated", data=_evaluated(buf))
-            f.create_dataset("regular_volume", data=np.array([r.regular_volume for r in buf]))
-            f.create_dataset("volume", data=np.array([r.volume for r in buf]))
-            rows = sum(len(r.status) for r in buf)
-            opts = dict(compression="lzf") if rows else {}
-            f.create_dataset("lower", data=np.concatenate([r.lower for r in buf]) if rows else np.zeros((0, n)), **opts)
-            f.create_dataset("upper", data=np.concatenate([r.upper for r in buf]) if rows else np.zeros((0, n)), **opts)
-            f.create_dataset("status", data=np.concatenate([r.status for r in buf]).astype(np.uint8) if rows else np.zeros(0, np.uint8), **opts)
+            _write_segment(f, arrays)
 
         try:
             _atomic_h5(path, write)
@@ -304,15 +342,17 @@ class Checkpoint:
 
     def iter_segments(self, boxes: bool = True) -> Iterator[dict]:
         """Each segment's arrays: ``tasks, rows, evaluated, regular_volume, volume`` and,
-        with ``boxes``, ``lower, upper, status``. Only segments of known tasks are read."""
-        import h5py
+        with ``boxes``, ``lower, upper, status``. Only segments of known tasks are read, each
+        checked (a segment damaged since the scan is a one-line ``SmapError``)."""
 
         wanted = {num for num, _ in self.completed.values()}
         for num, p in self._segments():
             if num not in wanted:
                 continue
-            with h5py.File(p, "r") as f:
-                yield {k: f[k][()] for k in f if boxes or k not in ("lower", "upper", "status")}
+            try:
+                yield _read_segment(p, _PART_KEYS, boxes=boxes)
+            except _Damaged as exc:
+                raise SmapError(f"checkpoint segment {p} was damaged during the run ({exc}); run again with --resume".splitlines()[0]) from None
 
     def remove(self) -> None:
         shutil.rmtree(self.path, ignore_errors=True)
@@ -328,6 +368,17 @@ def _evaluated(results) -> np.ndarray:
 
 def _write_units(f, units: list[UnitResult]) -> None:
     """Finished units, flattened: per unit its key, leaves and statistics; per child unit its roots."""
+    _write_segment(f, _unit_arrays(units))
+
+
+def _unit_arrays(units: list[UnitResult]) -> dict[str, np.ndarray]:
+    out: dict[str, np.ndarray] = {}
+
+    class _Sink:  # the arrays, by the names the segment stores them under
+        def create_dataset(self, name, data):
+            out[name] = np.asarray(data)
+
+    f = _Sink()
     n = units[0].lower.shape[1]
     width = max(len(u.key) for u in units)
     keys = np.full((len(units), width), -1, dtype=np.int64)
@@ -349,13 +400,23 @@ def _write_units(f, units: list[UnitResult]) -> None:
         f.create_dataset(f"child_{k}", data=cat([getattr(c, k) for c in kids], shape, dtype).astype(dtype))
     with_c = [c.corners for c in kids if c.corners is not None]
     f.create_dataset("child_corners", data=cat(with_c, (0, 0), float))
+    return out
 
 
 def _read_units(path: Path) -> list[UnitResult]:
-    import h5py
+    """The units of a unit segment; ``_Damaged`` if it fails a check or does not add up."""
+    d = _read_segment(path, _UNIT_KEYS)
+    try:
+        return _units_of(d)
+    except _READ_ERRORS as exc:
+        raise _Damaged(f"inconsistent arrays ({exc})".splitlines()[0]) from None
 
-    with h5py.File(path, "r") as f:
-        d = {k: f[k][()] for k in f}
+
+def _units_of(d: dict) -> list[UnitResult]:
+    if int(d["rows"].sum()) != len(d["status"]) or int(d["child_count"].sum()) != len(d["child_rows"]):
+        raise ValueError("row counts do not add up")
+    if int(d["child_rows"].sum()) != len(d["child_lower"]):
+        raise ValueError("child row counts do not add up")
     out, row, crow, cidx, corner_row = [], 0, 0, 0, 0
     for i, key in enumerate(d["key"]):
         key = tuple(int(k) for k in key if k >= 0)
@@ -379,3 +440,65 @@ def _read_units(path: Path) -> list[UnitResult]:
         out.append(UnitResult(task=key[0], key=key, lower=d["lower"][sl], upper=d["upper"][sl], status=d["status"][sl], initial=d["initial"][sl],
                               depth=d["depth"][sl], code=d["code"][sl], evaluated=ev, regular_volume=float(d["regular_volume"][i]), children=children))
     return out
+
+
+_PART_KEYS = ("tasks", "rows", "evaluated", "regular_volume", "volume", "lower", "upper", "status")
+_UNIT_KEYS = ("key", "rows", "evaluated", "regular_volume", "lower", "upper", "status", "initial", "depth", "code",
+              "child_count", "child_rows", "child_depth", "child_has_corners", "child_lower", "child_upper",
+              "child_initial", "child_code", "child_corners")
+_BOX_KEYS = {"lower", "upper", "child_lower", "child_upper", "child_corners"}
+
+
+class _Damaged(Exception):
+    """A segment that fails its checks (message: what failed)."""
+
+
+def _text(value) -> str:
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def _write_segment(f, arrays: dict[str, np.ndarray]) -> None:
+    """Checksummed datasets (boxes in column chunks, gzip, as in a map) and the digest of them all."""
+    for name, data in arrays.items():
+        if name in _BOX_KEYS and data.ndim == 2:
+            checked_dataset(f, name, data, chunks=(_BOX_ROWS, 1), compression="gzip", level=4)
+        else:
+            checked_dataset(f, name, data, compression="gzip", level=4)
+    f.attrs["sha256"] = np.bytes_(digest(*arrays.values()))
+
+
+def _read_segment(path: Path, keys: tuple[str, ...], *, boxes: bool = True) -> dict[str, np.ndarray]:
+    """A segment's arrays, each dataset's checksum and (with ``boxes``) the segment's digest checked."""
+    import h5py
+
+    try:
+        with h5py.File(path, "r") as f:
+            stored = _text(f.attrs.get("sha256", b""))
+            missing = [k for k in keys if k not in f]
+            if missing:
+                raise _Damaged(f"no dataset {missing[0]!r}")
+            want = [k for k in keys if boxes or k not in _BOX_KEYS]
+            d = {k: f[k][()] for k in want}
+    except _Damaged:
+        raise
+    except _READ_ERRORS as exc:
+        raise _Damaged(str(exc).splitlines()[0] if str(exc) else type(exc).__name__) from None
+    if boxes and digest(*(d[k] for k in keys)) != stored:
+        raise _Damaged("its SHA-256 digest differs")
+    if "tasks" in d:
+        if d["tasks"].shape != d["rows"].shape or len(d["evaluated"]) != len(d["tasks"]) or np.any(d["rows"] < 0):
+            raise _Damaged("its per-task tables disagree")
+        if boxes and (int(d["rows"].sum()) != len(d["status"]) or d["lower"].shape != d["upper"].shape
+                      or len(d["lower"]) != len(d["status"])):
+            raise _Damaged("its row counts do not add up")
+    return d
+
+
+def _discard(path: Path, why: str, then: str) -> None:
+    """Report a damaged segment in one line and delete it (it is never merged)."""
+    warnings.warn(f"checkpoint segment {path.name} is damaged ({why}): {then}".splitlines()[0],
+                  CheckpointDamageWarning, stacklevel=4)
+    try:
+        path.unlink()
+    except OSError:
+        pass

@@ -91,7 +91,8 @@ def checked_dataset(group: Any, name: str, data: Any, *, chunks: tuple[int, ...]
         opts["shuffle"] = shuffle
     if data.size == 0:  # HDF5 refuses chunks larger than fixed dimensions: the first one grows
         inner = tuple(max(1, s) for s in shape[1:])
-        return group.create_dataset(name, shape=shape, dtype=data.dtype, maxshape=(None,) + shape[1:],
+        maxshape = (None,) + tuple(None if s == 0 else s for s in shape[1:])
+        return group.create_dataset(name, shape=shape, dtype=data.dtype, maxshape=maxshape,
                                     chunks=(1,) + inner, **opts)
     if chunks is None:
         chunks = (min(shape[0], 65536),) + shape[1:]
