@@ -204,6 +204,34 @@ def _select(order, c, axis, lo, hi, kth):
 
 
 @dataclass(frozen=True)
+class Metric:
+    """A signed distance as data (``_distance_one``): elements ``[lower, upper]`` grown by ``radius``.
+
+    The exact distance uses the boxes with radius 0; the paper's sphere distance (eq. 18-19)
+    uses the centres (``lower = upper = c``) with the half diagonals as radii.
+    """
+
+    lower: np.ndarray
+    """(M, k) element lower corners, tree order."""
+    upper: np.ndarray
+    """(M, k) element upper corners, tree order."""
+    radius: np.ndarray
+    """(M,) element radii."""
+    node_lower: np.ndarray
+    """(2P, k) lower corners of each node's element boxes' AABB."""
+    node_upper: np.ndarray
+    """(2P, k) upper corners of that AABB."""
+    node_radius: np.ndarray
+    """(2P,) largest element radius below each node."""
+    depth_cap: float
+    """Largest depth of a point inside an element's box (0 for point elements, inf for boxes)."""
+
+    def args(self, index: BoxIndex) -> tuple:
+        return (self.lower, self.upper, self.radius, index.perm, self.node_lower, self.node_upper,
+                self.node_radius, self.depth_cap, index.n_leaves)
+
+
+@dataclass(frozen=True)
 class BoxIndex:
     """A bounding-volume tree over boxes, in the searched subspace (k coordinates).
 
@@ -267,6 +295,20 @@ class BoxIndex:
                 self.node_lower, self.node_upper, self.node_rmax,
                 self.node_clo, self.node_chi, self.n_leaves)
 
+    def metric(self, method: str) -> Metric:
+        """The distance ``method`` (``"exact"`` or ``"sphere"``) over these boxes, as data."""
+        cache = self.__dict__.setdefault("_metrics", {})
+        if method not in cache:
+            if method == "sphere":  # eq. 18-19: the centres, grown by the half diagonals
+                cache[method] = Metric(self.centre, self.centre, self.radius, self.node_clo, self.node_chi,
+                                       self.node_rmax, 0.0)
+            elif method == "exact":  # the boxes themselves
+                cache[method] = Metric(self.lower, self.upper, np.zeros(self.size), self.node_lower,
+                                       self.node_upper, np.zeros(len(self.node_rmax)), np.inf)
+            else:
+                raise ValueError(f"method must be 'exact' or 'sphere', got {method!r}")
+        return cache[method]
+
     def distance(self, q: np.ndarray, method: str = "exact") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Signed distance, nearest box (caller's index) and unit gradient for ``q`` (B, k).
 
@@ -278,7 +320,7 @@ class BoxIndex:
         d = np.empty(b)
         idx = np.empty(b, dtype=np.int64)
         h = np.zeros((b, k))
-        sphere = method == "sphere"
+        metric = self.metric(method)
         if self.size == 0:
             d[:] = np.inf
             idx[:] = -1
@@ -288,10 +330,10 @@ class BoxIndex:
             order = morton_order(q, self.node_lower[1], self.node_upper[1])
             qs = np.ascontiguousarray(q[order])
             ds, ids, hs = np.empty(b), np.empty(b, dtype=np.int64), np.zeros((b, k))
-            _distance_batch_par(qs, *self._args(), sphere, ds, ids, hs)
+            _distance_batch_par(qs, *metric.args(self), ds, ids, hs)
             d[order], idx[order], h[order] = ds, ids, hs
         else:
-            _distance_batch(q, *self._args(), sphere, d, idx, h)
+            _distance_batch(q, *metric.args(self), d, idx, h)
         return d, idx, h
 
     def segment(self, a: np.ndarray, b: np.ndarray, method: str = "exact") -> np.ndarray:
@@ -355,147 +397,154 @@ def _slab(a, dirv, lo, hi, tol):
 
 
 @_njit
-def _distance_one(q, lo, hi, cen, rad, perm, nlo, nhi, nr, nclo, nchi, n_leaves, sphere, h):
-    """One query; writes the gradient into ``h`` and returns (signed distance, tree position)."""
-    m = lo.shape[0]
+def _node_bound(q, nlo, nhi, nrad, depth_cap, node):
+    """Lower bound of the element values below ``node`` (see ``_distance_one``)."""
+    s = _node_dist2(q, nlo, nhi, node)
+    if s > 0.0:
+        return np.sqrt(s) - nrad[node]
+    depth = np.inf  # q inside the node's box: no element is deeper than the node's box allows
+    for j in range(q.shape[0]):
+        dl = q[j] - nlo[node, j]
+        du = nhi[node, j] - q[j]
+        if dl < depth:
+            depth = dl
+        if du < depth:
+            depth = du
+    return 0.0 - (nrad[node] + min(depth, depth_cap))
+
+
+@_njit
+def _distance_one(q, elo, ehi, erad, perm, nlo, nhi, nrad, depth_cap, n_leaves, h):
+    """One query under a metric given as data; writes the gradient into ``h``.
+
+    Each element ``i`` is a box ``[elo_i, ehi_i]`` grown by ``erad_i``; its value is
+    ``||q - clip(q, elo_i, ehi_i)|| - erad_i`` outside the box and
+    ``-(erad_i + depth_i)`` inside, ``depth_i`` the distance from ``q`` to the box's nearest
+    face.  With the boxes themselves and ``erad = 0`` this is the exact signed distance;
+    with the centres (``elo = ehi = c``) and ``erad`` the half diagonals, eq. 18-19.
+    ``nlo, nhi, nrad`` bound the elements below each node, and ``depth_cap`` bounds
+    ``depth_i`` (0 for point elements).  Returns (the smallest value, its tree position);
+    ties pick the lowest caller's index.
+    """
+    m = elo.shape[0]
     k = q.shape[0]
     st_node = np.empty(_STACK, dtype=np.int64)
     st_lb = np.empty(_STACK)
-    sp = 0
     st_node[0] = 1
     st_lb[0] = -np.inf
     sp = 1
-    best = np.inf  # exact: squared outside distance; sphere: signed sphere distance
+    best = np.inf
     best_i = -1
-    in_depth = -1.0
-    in_i = -1
     while sp > 0:
         sp -= 1
         node = st_node[sp]
-        lb = st_lb[sp]
-        if sphere:
-            if lb > best:
-                continue
-        elif in_i >= 0:
-            if lb > 0.0:
-                continue
-        elif lb > best:
+        if st_lb[sp] > best:
             continue
         if node >= n_leaves:
             start = (node - n_leaves) * LEAF
             stop = min(start + LEAF, m)
             for i in range(start, stop):
-                if sphere:
-                    s = 0.0
-                    for j in range(k):
-                        t = q[j] - cen[i, j]
-                        s += t * t
-                    di = np.sqrt(s) - rad[i]
-                    if di < best or (di == best and perm[i] < perm[best_i]):
-                        best = di
-                        best_i = i
-                    continue
+                r = erad[i]
+                lim = best + r
+                # the partial squared distance already shows v_i > best: skip the element (a
+                # margin of 1e-9 keeps every element whose rounded value could still tie)
+                cut = lim * lim * (1.0 + 1e-9) if lim > 0.0 else 0.0
                 s = 0.0
                 depth = np.inf
                 for j in range(k):
-                    if q[j] < lo[i, j]:
-                        t = lo[i, j] - q[j]
+                    if q[j] < elo[i, j]:
+                        t = elo[i, j] - q[j]
                         s += t * t
-                        if s > best:  # partial distance already beats nothing: skip the box
+                        if s > cut:
                             break
-                    elif q[j] > hi[i, j]:
-                        t = q[j] - hi[i, j]
+                    elif q[j] > ehi[i, j]:
+                        t = q[j] - ehi[i, j]
                         s += t * t
-                        if s > best:
+                        if s > cut:
                             break
                     else:
-                        dl = q[j] - lo[i, j]
-                        du = hi[i, j] - q[j]
+                        dl = q[j] - elo[i, j]
+                        du = ehi[i, j] - q[j]
                         if dl < depth:
                             depth = dl
                         if du < depth:
                             depth = du
-                if s == 0.0:
-                    if depth > in_depth or (depth == in_depth and perm[i] < perm[in_i]):
-                        in_depth = depth
-                        in_i = i
-                elif in_i < 0:
-                    if s < best or (s == best and perm[i] < perm[best_i]):
-                        best = s
-                        best_i = i
+                if s > 0.0:
+                    if s > cut:
+                        continue
+                    v = np.sqrt(s) - r
+                else:
+                    v = 0.0 - (r + depth)  # never -0.0 on a face
+                if v < best or (v == best and perm[i] < perm[best_i]):
+                    best = v
+                    best_i = i
         else:
             c1 = 2 * node
             c2 = c1 + 1
-            if sphere:
-                l1 = np.sqrt(_node_dist2(q, nclo, nchi, c1)) - nr[c1]
-                l2 = np.sqrt(_node_dist2(q, nclo, nchi, c2)) - nr[c2]
-            else:
-                l1 = _node_dist2(q, nlo, nhi, c1)
-                l2 = _node_dist2(q, nlo, nhi, c2)
+            l1 = _node_bound(q, nlo, nhi, nrad, depth_cap, c1)
+            l2 = _node_bound(q, nlo, nhi, nrad, depth_cap, c2)
             if l1 > l2:  # push the farther child first so the nearer one is walked first
                 c1, c2 = c2, c1
                 l1, l2 = l2, l1
-            bound = 0.0 if (in_i >= 0 and not sphere) else best
-            if l2 <= bound:
+            if l2 <= best:
                 st_node[sp] = c2
                 st_lb[sp] = l2
                 sp += 1
-            if l1 <= bound:
+            if l1 <= best:
                 st_node[sp] = c1
                 st_lb[sp] = l1
                 sp += 1
     for j in range(k):
         h[j] = 0.0
-    if sphere:
-        s = 0.0
-        for j in range(k):
-            t = q[j] - cen[best_i, j]
-            s += t * t
-        nrm = np.sqrt(s)
-        if nrm > 0.0:
-            for j in range(k):
-                h[j] = (q[j] - cen[best_i, j]) / nrm
-        elif k > 0:
-            h[0] = 1.0  # at the centre the direction is arbitrary: the first axis
-        return best, best_i
-    if in_i >= 0:
-        # inside (or on the boundary): outward normal of the nearest face
-        bj = 0
-        sign = -1.0
-        bm = np.inf
-        for j in range(k):
-            dl = q[j] - lo[in_i, j]
-            du = hi[in_i, j] - q[j]
-            if dl < bm:
-                bm = dl
-                bj = j
-                sign = -1.0
-            if du < bm:
-                bm = du
-                bj = j
-                sign = 1.0
-        if k > 0:
-            h[bj] = sign
-        return 0.0 - in_depth, in_i  # never -0.0 on a face
-    d = np.sqrt(best)
+    s = 0.0
     for j in range(k):
-        p = min(max(q[j], lo[best_i, j]), hi[best_i, j])
-        h[j] = (q[j] - p) / d
-    return d, best_i
+        p = min(max(q[j], elo[best_i, j]), ehi[best_i, j])
+        s += (q[j] - p) * (q[j] - p)
+    if s > 0.0:  # outside: (q - p)/||q - p||, p the element's closest point
+        nrm = np.sqrt(s)
+        for j in range(k):
+            h[j] = (q[j] - min(max(q[j], elo[best_i, j]), ehi[best_i, j])) / nrm
+        return best, best_i
+    point = True
+    for j in range(k):
+        if ehi[best_i, j] > elo[best_i, j]:
+            point = False
+    if point:
+        if k > 0:
+            h[0] = 1.0  # at a point element (a sphere's centre) the direction is arbitrary: the first axis
+        return best, best_i
+    # inside (or on the boundary): outward normal of the nearest face, lower face first
+    bj = 0
+    sign = -1.0
+    bm = np.inf
+    for j in range(k):
+        dl = q[j] - elo[best_i, j]
+        du = ehi[best_i, j] - q[j]
+        if dl < bm:
+            bm = dl
+            bj = j
+            sign = -1.0
+        if du < bm:
+            bm = du
+            bj = j
+            sign = 1.0
+    if k > 0:
+        h[bj] = sign
+    return best, best_i
 
 
 @_njit
-def _distance_batch(q, lo, hi, cen, rad, perm, nlo, nhi, nr, nclo, nchi, n_leaves, sphere, d, idx, h):
+def _distance_batch(q, elo, ehi, erad, perm, nlo, nhi, nrad, depth_cap, n_leaves, d, idx, h):
     for b in range(q.shape[0]):
-        dd, ii = _distance_one(q[b], lo, hi, cen, rad, perm, nlo, nhi, nr, nclo, nchi, n_leaves, sphere, h[b])
+        dd, ii = _distance_one(q[b], elo, ehi, erad, perm, nlo, nhi, nrad, depth_cap, n_leaves, h[b])
         d[b] = dd
         idx[b] = perm[ii]
 
 
 @_njit_par
-def _distance_batch_par(q, lo, hi, cen, rad, perm, nlo, nhi, nr, nclo, nchi, n_leaves, sphere, d, idx, h):
+def _distance_batch_par(q, elo, ehi, erad, perm, nlo, nhi, nrad, depth_cap, n_leaves, d, idx, h):
     for b in _prange(q.shape[0]):
-        dd, ii = _distance_one(q[b], lo, hi, cen, rad, perm, nlo, nhi, nr, nclo, nchi, n_leaves, sphere, h[b])
+        dd, ii = _distance_one(q[b], elo, ehi, erad, perm, nlo, nhi, nrad, depth_cap, n_leaves, h[b])
         d[b] = dd
         idx[b] = perm[ii]
 

@@ -273,3 +273,55 @@ def test_cli_query_and_segment(tmp_path, capsys) -> None:
     assert main(["query", str(path), "--q", "0.1,0.2"]) == 2
     assert "smap: error:" in capsys.readouterr().err
     assert main(["segment", str(tmp_path / "missing.h5"), "--from", "0,0,0", "--to", "1,1,1"]) == 2
+
+
+# ----------------------------------------------------------------------------- one kernel, two metrics
+
+
+def _ref_values(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, method: str) -> np.ndarray:
+    """Each box's value for the point q (k,): exact signed box distance, or eq. 18's sphere distance."""
+    if method == "exact":
+        return ref_box_distance(q, lo, hi)
+    c = 0.5 * (lo + hi)
+    return np.linalg.norm(q - c, axis=1) - 0.5 * np.linalg.norm(hi - lo, axis=1)
+
+
+@pytest.mark.parametrize("method", ["exact", "sphere"])
+def test_both_metrics_run_one_kernel_to_the_definitions(method) -> None:
+    """Distance, nearest box (lowest index on ties) and gradient of both metrics, against the
+    definitions, at random points, box centres, corners and face midpoints (serial and parallel)."""
+    from smap_core.maps.query import BoxIndex
+
+    m = synthetic_map(3, epsilon=0.1, seed=5)
+    lo, hi = np.asarray(m.lower), np.asarray(m.upper)
+    index = BoxIndex.build(lo, hi)
+    rng = np.random.default_rng(7)
+    pick = rng.choice(len(lo), 40, replace=False)
+    face = 0.5 * (lo + hi)
+    face[:, 0] = lo[:, 0]
+    q = np.concatenate([rng.uniform(-0.2, 1.2, (300, 3)), 0.5 * (lo + hi)[pick], lo[pick], face[pick]])
+    d, idx, h = index.distance(q, method)
+    d_par, idx_par, h_par = index.distance(np.repeat(q, 2, axis=0), method)  # over the parallel threshold
+    np.testing.assert_array_equal(d_par[::2], d)
+    np.testing.assert_array_equal(idx_par[::2], idx)
+    np.testing.assert_array_equal(h_par[::2], h)
+    for b in range(len(q)):
+        v = _ref_values(q[b], lo, hi, method)
+        assert d[b] == pytest.approx(v.min(), abs=1e-12)
+        ties = np.flatnonzero(v <= v.min() + 1e-12)
+        assert idx[b] == ties[0] or (len(ties) > 1 and idx[b] in ties)
+        i = idx[b]
+        if method == "sphere":
+            c = 0.5 * (lo[i] + hi[i])
+            want = (q[b] - c) / np.linalg.norm(q[b] - c) if np.any(q[b] != c) else np.eye(3)[0]
+        elif d[b] > 0:
+            p = np.clip(q[b], lo[i], hi[i])
+            want = (q[b] - p) / np.linalg.norm(q[b] - p)
+        else:
+            gaps = np.stack([q[b] - lo[i], hi[i] - q[b]], axis=1)  # (axis, lower/upper face)
+            j, side = np.unravel_index(np.argmin(gaps), gaps.shape)
+            want = np.zeros(3)
+            want[j] = -1.0 if side == 0 else 1.0
+        np.testing.assert_allclose(h[b], want, atol=1e-12)
+    with pytest.raises(ValueError, match="exact.*sphere"):
+        index.metric("manhattan")
