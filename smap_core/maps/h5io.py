@@ -253,8 +253,16 @@ def _data(f: Any, name: str, path: Path, sel: Any = ()) -> np.ndarray:
         raise _damaged(path, f"dataset {name!r}", exc) from exc
 
 
+def _has(f: Any, name: str, path: Path) -> bool:
+    """Whether the open file has the object ``name``; a damaged link table is a one-line ``SmapError``."""
+    try:
+        return name in f
+    except _READ_ERRORS as exc:
+        raise _damaged(path, f"the object {name!r}", exc) from exc
+
+
 def _json(f: Any, name: str, path: Path) -> dict:
-    if name not in f:
+    if not _has(f, name, path):
         raise SmapError(f"{str(path)!r} lacks the dataset {name!r} of map format v2")
     try:
         out = json.loads(read_text(f, name))
@@ -341,7 +349,7 @@ def _read_v2(f: Any, path: Path, rlo: np.ndarray | None, rhi: np.ndarray | None)
         meet = np.all((lower <= rhi) & (upper >= rlo), axis=1)
         lower, upper, status = lower[meet], upper[meet], status[meet]
     array_stats: dict[str, Any] = {}
-    if "stats" in f:
+    if _has(f, "stats", path):
         try:
             names = list(f["stats"])
         except _READ_ERRORS as exc:
@@ -349,9 +357,9 @@ def _read_v2(f: Any, path: Path, rlo: np.ndarray | None, rhi: np.ndarray | None)
         for k in names:
             array_stats[k] = _data(f, f"stats/{k}", path)
     spec = None
-    if "robot_spec" in f:
+    if _has(f, "robot_spec", path):
         spec = _json(f, "robot_spec", path)
-    cloud = _data(f, "cloud", path) if "cloud" in f else None
+    cloud = _data(f, "cloud", path) if _has(f, "cloud", path) else None
     try:
         prov = provenance_from_json(prov_json, robot_spec=spec, cloud=cloud, array_stats=array_stats)
     except SmapError as exc:
@@ -366,7 +374,11 @@ def _read_rows(f: Any, rlo: np.ndarray, rhi: np.ndarray, path: Path, *, rows: in
     for k in names:
         _data(f, k, path, np.s_[:0])  # present and of a readable layout
     n = len(rlo)
-    if f["boxes_lower"].shape != (m, n) or rows < 1:
+    try:
+        shape = f["boxes_lower"].shape
+    except _READ_ERRORS as exc:
+        raise _damaged(path, "dataset 'boxes_lower'", exc) from exc
+    if shape != (m, n) or rows < 1:
         raise SmapError(f"{str(path)!r} is damaged: the box datasets do not have the header's {m} rows")
     clo, chi = _data(f, "index/chunk_lower", path), _data(f, "index/chunk_upper", path)
     sums = _data(f, "index/chunk_sha256", path)
@@ -412,14 +424,14 @@ def _read_v1(f: Any, path: Path, rlo: np.ndarray | None, rhi: np.ndarray | None)
     searched = _data(f, "searched", path).astype(bool)
     if rlo is None:
         lower, upper, status = (_data(f, k, path) for k in ("boxes_lower", "boxes_upper", "boxes_status"))
-        if "index" in f:  # small; read so that a damaged index is found now, not by a later region read
+        if _has(f, "index", path):  # small; read so that a damaged index is found now, not by a later region read
             _data(f, "index/chunk_lower", path), _data(f, "index/chunk_upper", path)
     else:
         lower, upper, status = _read_rows_v1(f, rlo, rhi, path)
         meet = np.all((lower <= rhi) & (upper >= rlo), axis=1)
         lower, upper, status = lower[meet], upper[meet], status[meet]
     stats: dict[str, Any] = {}
-    if "stats" in f:
+    if _has(f, "stats", path):
         try:
             st = f["stats"]
             stats.update({k: (v.decode() if isinstance(v, bytes) else v) for k, v in st.attrs.items()})
@@ -428,7 +440,7 @@ def _read_v1(f: Any, path: Path, rlo: np.ndarray | None, rhi: np.ndarray | None)
             raise _damaged(path, "the group 'stats'", exc) from exc
         for k in names:
             stats[k] = _data(f, f"stats/{k}", path)
-    cloud = _data(f, "cloud", path) if "cloud" in f else None
+    cloud = _data(f, "cloud", path) if _has(f, "cloud", path) else None
     try:
         joints = tuple(_text(j) for j in attrs["joints"])
         keywords = dict(robot=_text(attrs.get("robot", "")), robot_digest=_text(attrs.get("robot_digest", "")),
@@ -450,12 +462,12 @@ def _read_v1(f: Any, path: Path, rlo: np.ndarray | None, rhi: np.ndarray | None)
 def _read_rows_v1(f: Any, rlo: np.ndarray, rhi: np.ndarray, path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Rows of the chunks whose bounding box meets [rlo, rhi] (all rows without an index)."""
     names = ("boxes_lower", "boxes_upper", "boxes_status")
-    if "index" not in f:
+    if not _has(f, "index", path):
         return tuple(_data(f, k, path) for k in names)
     for k in names:
         _data(f, k, path, np.s_[:0])
-    m, n = f["boxes_lower"].shape
     try:
+        m, n = f["boxes_lower"].shape
         rows = int(f["index"].attrs["rows_per_chunk"])
     except _READ_ERRORS as exc:
         raise _damaged(path, "the attribute 'index/rows_per_chunk'", exc) from exc
