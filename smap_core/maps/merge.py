@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -156,18 +157,14 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
         "software_version": str(fine.software_version),
     }
     entry.update(record or {})
-    stats = dict(coarse.stats)
+    stats = dict(coarse.provenance.stats)
     stats[REFINEMENTS_KEY] = json.dumps(refinements(coarse) + [entry])
     fl = np.asarray(fine.lower, dtype=np.float64)
     fu = np.asarray(fine.upper, dtype=np.float64)
     return SMap(np.concatenate([lo, fl]), np.concatenate([hi, fu]),
                 np.concatenate([status, np.asarray(fine.status, dtype=np.uint8)]),
                 joints=coarse.joints, search_lower=coarse.search_lower, search_upper=coarse.search_upper,
-                searched=coarse.searched, robot=coarse.robot, robot_digest=coarse.robot_digest,
-                criterion=coarse.criterion, epsilon=coarse.epsilon, initial_splits=coarse.initial_splits,
-                stats=stats, cloud=coarse.cloud, created=coarse.created,
-                software_version=coarse.software_version, robot_spec=coarse.robot_spec,
-                singularity=coarse.singularity)
+                searched=coarse.searched, provenance=replace(coarse.provenance, stats=stats))
 
 
 def describe_refinements(smap: Any) -> list[str]:

@@ -151,7 +151,7 @@ def test_foreign_and_other_version_files_are_refused(tmp_path) -> None:
     with h5py.File(tmp_path / "d.h5", "w") as f:
         f.attrs["format"] = "smap"
         f.attrs["format_version"] = 1
-    with pytest.raises(SmapError, match="lacks"):
+    with pytest.raises(SmapError, match="lacks"), pytest.warns(h5io.UncheckedMapWarning):
         load_map(tmp_path / "d.h5")
 
 
