@@ -121,7 +121,8 @@ def digest(*arrays: np.ndarray) -> str:
         a = np.ascontiguousarray(a)
         a = a.astype(a.dtype.newbyteorder("<"), copy=False)
         h.update(f"{a.dtype.str}{a.shape};".encode())
-        h.update(a.tobytes())
+        if a.size:
+            h.update(a.reshape(-1).view(np.uint8))  # no copy
     return h.hexdigest()
 
 
