@@ -118,3 +118,25 @@ def test_checkpoint_is_within_a_few_times_the_map(tmp_path):
     map_bytes = out.stat().st_size
     assert ck_bytes <= 4 * map_bytes, f"checkpoint {ck_bytes / len(smap):.1f} B/box, map {map_bytes / len(smap):.1f} B/box"
     assert np.isfinite(ck_bytes / len(smap))
+
+
+def test_a_lost_unit_segment_reopens_its_units_not_their_children(tmp_path):
+    """A snapshot of a run with open units; one unit segment damaged: the resumed map is the same."""
+    import shutil
+
+    kw = dict(scenario="planar3", epsilon=0.08, initial_splits=4, unit_budget=64)
+    reference = compute_map(**kw, workers=1)
+    ck = tmp_path / "run.ckpt"
+    snap = tmp_path / "snap.ckpt"
+
+    def snapshot(_boxes) -> None:  # the first moment with several unit segments on disk
+        if not snap.exists() and len(list(ck.glob("units-*.h5"))) >= 3:
+            shutil.copytree(ck, snap, ignore=shutil.ignore_patterns(".*"))
+
+    compute_map(**kw, workers=1, checkpoint=ck, checkpoint_every=0.0, on_boxes=snapshot)
+    assert snap.exists(), "no moment with three unit segments: the test proves nothing"
+    units = sorted(snap.glob("units-*.h5"))
+    _flip(units[0], "key")  # the earliest: its units are ancestors of later ones
+    with pytest.warns(CheckpointDamageWarning, match=units[0].name):
+        again = compute_map(**kw, workers=1, checkpoint=snap, resume=True)
+    assert_same_map(again, reference)
