@@ -462,8 +462,8 @@ def _write_segment(f, arrays: dict[str, np.ndarray]) -> None:
     for name, data in arrays.items():
         if name in _BOX_KEYS and data.ndim == 2:
             checked_dataset(f, name, data, chunks=(_BOX_ROWS, 1), compression="gzip", level=4)
-        else:
-            checked_dataset(f, name, data, compression="gzip", level=4)
+        else:  # integers (paths, depths, counts): the shuffle filter lets gzip see their few live bytes
+            checked_dataset(f, name, data, compression="gzip", level=4, shuffle=data.dtype.kind in "iub")
     f.attrs["sha256"] = np.bytes_(digest(*arrays.values()))
 
 
