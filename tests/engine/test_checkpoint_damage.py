@@ -3,8 +3,11 @@ again on resume and never merged; the checkpoint's size per stored box."""
 
 from __future__ import annotations
 
+import os
+import signal
 import subprocess
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -84,17 +87,32 @@ def test_a_truncated_part_and_a_small_change_to_a_bound_are_found(tmp_path, refe
     assert_same_map(again, reference)
 
 
-def test_cli_resume_says_which_part_in_one_line(tmp_path, reference):
-    out, ck = _stopped_run(tmp_path)
-    part = _parts(ck)[1]
-    _flip(part, "rows")
+def test_kill_9_damage_then_cli_resume_says_which_parts_in_one_line(tmp_path, reference):
+    """The real thing: a CLI run killed mid-way, 4 bytes of one part's rows and of another's
+    lower boxes changed, ``--resume``: one warning line per damaged part, the uninterrupted map."""
+    out = tmp_path / "m.h5"
+    ck = default_path(out)
     code = "import sys; from smap_core.cli import main; sys.exit(main(sys.argv[1:]))"
-    proc = subprocess.run([sys.executable, "-c", code, "compute", "spatial6-small", "--epsilon", "0.05", "--workers", "1",
-                           "--resume", "-q", "-o", str(out)], cwd=tmp_path, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
-    lines = [line for line in proc.stderr.splitlines() if "damaged" in line]
-    assert len(lines) == 1 and part.name in lines[0] and lines[0].startswith("smap: warning: checkpoint segment"), proc.stderr
-    assert "Traceback" not in proc.stderr
+    args = [sys.executable, "-c", code, "compute", "spatial6-small", "--epsilon", "0.05"]
+    proc = subprocess.Popen([*args, "--workers", "2", "--checkpoint-every", "0.01", "-q", "-o", str(out)], cwd=tmp_path,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(_parts(ck)) < 2 and proc.poll() is None:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be killed: " + proc.communicate()[1]
+    os.killpg(proc.pid, signal.SIGKILL)  # the CLI and its pool workers
+    proc.wait()
+    parts = _parts(ck)
+    _flip(parts[0], "rows")
+    _flip(parts[1], "lower")
+    resumed = subprocess.run([*args, "--workers", "1", "--resume", "-q", "-o", str(out)], cwd=tmp_path,
+                             capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    lines = [line for line in resumed.stderr.splitlines() if "damaged" in line]
+    assert len(lines) == 2, resumed.stderr
+    assert parts[0].name in lines[0] and parts[1].name in lines[1], lines
+    assert all(line.startswith("smap: warning: checkpoint segment") and "computed again" in line for line in lines)
+    assert "Traceback" not in resumed.stderr
     assert_same_map(load_map(out), reference)
 
 
