@@ -142,7 +142,7 @@ def test_a_lost_unit_segment_reopens_its_units_not_their_children(tmp_path):
     """A snapshot of a run with open units; one unit segment damaged: the resumed map is the same."""
     import shutil
 
-    kw = dict(scenario="planar3", epsilon=0.08, initial_splits=4, unit_budget=64)
+    kw = dict(scenario="planar3", epsilon=0.15, initial_splits=4, unit_budget=64)
     reference = compute_map(**kw, workers=1)
     ck = tmp_path / "run.ckpt"
     snap = tmp_path / "snap.ckpt"

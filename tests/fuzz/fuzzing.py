@@ -144,7 +144,7 @@ def make_targets(folder: Path) -> list[Target]:
                 except OSError:
                     pass
 
-    compute_map("planar3", epsilon=0.08, initial_splits=4, workers=1, checkpoint=ck, checkpoint_every=0.0,
+    compute_map("planar3", epsilon=0.15, initial_splits=4, workers=1, checkpoint=ck, checkpoint_every=0.0,
                 unit_budget=64, on_boxes=keep_units)
     targets.append(Target("ckpt-problem", "problem.h5", (ck / "problem.h5").read_bytes()))
     for p in sorted(ck.glob("part-*.h5"))[:2]:
