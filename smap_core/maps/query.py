@@ -12,7 +12,9 @@ complete binary tree of axis-aligned bounding boxes (AABB) above them (heap layo
 root 1, children ``2i`` and ``2i+1``).  Each node also stores the largest sphere radius
 of its boxes.  A query walks the tree depth-first, nearer child first, and prunes a node
 by a lower bound of the quantity it looks for, so the answer is exact while only a few
-leaves are visited.  The kernels are compiled with numba where available (plain Python
+leaves are visited.  Both distances run one kernel: the metric is data (``Metric``), each
+element a box grown by a radius -- the boxes with radius 0 (exact), or the centres grown by
+the half diagonals (eq. 18-19).  The kernels are compiled with numba where available (plain Python
 otherwise, correct but slow).
 
 Definitions (all in the searched subspace, Euclidean norm)
