@@ -343,7 +343,8 @@ class Report:
 
 def run(count: int, seed: int = 0, *, timeout: float = 5.0, folder: Path | None = None,
         progress=None) -> Report:
-    """``count`` mutations, spread evenly over the targets (``make_targets``), read under the watchdog."""
+    """``count`` mutations, spread evenly over the file kinds and each kind's files (``make_targets``),
+    read under the watchdog."""
     import numpy as np
 
     own = folder is None
@@ -373,8 +374,11 @@ def run(count: int, seed: int = 0, *, timeout: float = 5.0, folder: Path | None 
         rng = np.random.default_rng(seed)
         counts: Counter = Counter()
         findings = []
-        for i in range(count):
-            t = targets[i % len(targets)]
+        kinds = sorted({t.kind for t in targets})
+        by_kind = {k: [t for t in targets if t.kind == k] for k in kinds}
+        for i in range(count):  # the kinds in turn, and each kind's files in turn
+            files = by_kind[kinds[i % len(kinds)]]
+            t = files[(i // len(kinds)) % len(files)]
             data, what = mutate(t.data, rng)
             path = _place(folder / "case", t, data, aux)
             got = worker.read(t.kind, path, aux)
