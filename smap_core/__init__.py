@@ -26,6 +26,7 @@ _LAZY = {
     "plan": "smap_core.certify",
     "ClearanceCertificate": "smap_core.maps.clearance",
     "PathCertificate": "smap_core.maps.clearance",
+    "Provenance": "smap_core.maps.provenance",
     "PlanResult": "smap_core.maps.planner",
     "guaranteed_path": "smap_core.maps.planner",
     "plan_manipulability": "smap_core.maps.planner",
@@ -43,6 +44,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and readers
     from smap_core.engine.compute import compute_map
     from smap_core.engine.request import MapRequest, PruneOptions
     from smap_core.maps.clearance import ClearanceCertificate, PathCertificate
+    from smap_core.maps.provenance import Provenance
     from smap_core.maps.planner import PlanResult, guaranteed_path, plan_manipulability
     from smap_core.maps.smap import SMap, load_map
     from smap_core.robot.robot import Robot, load_robot

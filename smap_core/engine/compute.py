@@ -26,6 +26,7 @@ still works, with a ``DeprecationWarning`` naming the new call.
 
 from __future__ import annotations
 
+import json
 import os
 import time
 import warnings
@@ -319,7 +320,8 @@ def _compute(prepared: PreparedRequest, backend: Backend, *, checkpoint, checkpo
         extra["checkpoint_seconds"] = ck.flush_seconds
     seconds = time.perf_counter() - t0
     parts = ck.iter_segments if ck is not None else memory.segments
-    return assemble_segments(problem, frame, parts, seconds=seconds, workers=runner.slots, scenario=scenario, extra=extra)
+    return assemble_segments(problem, frame, parts, seconds=seconds, workers=runner.slots, scenario=scenario, extra=extra,
+                             request=request, engine_digest=ident["engine_digest"])
 
 
 def search_tasks(problem: SearchProblem, tasks: Iterable[int], *, backend: Backend | str | None = "process") -> list[TaskResult]:
@@ -375,14 +377,20 @@ def _segment_of(parts: list[TaskResult], boxes: bool = True) -> dict:
 
 
 
-def assemble_segments(problem: SearchProblem, frame: MapFrame, segments: Callable[..., Iterable[dict]], *, seconds: float, workers: int, scenario: str | None, extra: dict | None = None):
+def assemble_segments(problem: SearchProblem, frame: MapFrame, segments: Callable[..., Iterable[dict]], *, seconds: float, workers: int, scenario: str | None, extra: dict | None = None,
+                      request: MapRequest | None = None, engine_digest: str = ""):
     """Build the ``SMap`` from result segments (checkpoint files or memory), in task order.
+
+    The map's ``Provenance`` records the run: the robot, criterion, epsilon and split,
+    ``request`` (its JSON, ``MapRequest.to_dict``), the engine's digest, the seconds,
+    workers and scenario, and the engine's other statistics.
 
     ``segments(boxes=...)`` returns a fresh iterator over the segments. Two passes: the
     first reads only the per-task tables (``boxes=False``) and lays out each task's rows;
     the second copies the boxes into preallocated arrays, so no more than one segment's
     boxes are held besides the final map.
     """
+    from smap_core.maps.provenance import Provenance
     from smap_core.maps.robot_spec import capture_robot_spec
     from smap_core.maps.smap import SMap
 
@@ -425,36 +433,33 @@ def assemble_segments(problem: SearchProblem, frame: MapFrame, segments: Callabl
     rob = frame.robot
     stats = {
         "boxes_per_level": per_level,
-        "seconds": float(seconds),
-        "workers": int(workers),
         "criterion": problem.criterion,
         "boxes_evaluated": int(per_level.sum()),
         "certified_fraction": float(regular / total_volume),
-        "scenario": scenario or "",
         "task_size": int(problem.task_size),
         **({"attempt_width": float(problem.attempt_width)} if np.isfinite(problem.attempt_width) else {}),
         "boxes_heuristic": int(np.count_nonzero(status == 1)),
         "certified_for": CERTIFIED_FOR,
     }
     stats.update(extra or {})
-    return SMap(
-        lower,
-        upper,
-        status,
-        joints=rob.joint_names,
-        search_lower=frame.search_lower,
-        search_upper=frame.search_upper,
-        searched=frame.searched,
+    provenance = Provenance(
         robot=str(problem.robot),
         robot_digest=rob.digest,
         robot_spec=capture_robot_spec(rob),  # the spec's content, so the map outlives its files
-        criterion=problem.criterion,
         singularity=rob.singularity,
+        criterion=problem.criterion,
         epsilon=problem.epsilon,
         initial_splits=problem.initial_splits,
+        scenario=scenario or "",
+        engine_digest=engine_digest,
+        request=json.dumps(request.to_dict(), sort_keys=True) if request is not None else "",
+        seconds=float(seconds),
+        workers=int(workers),
         stats=stats,
         cloud=problem.cloud,
     )
+    return SMap(lower, upper, status, joints=rob.joint_names, search_lower=frame.search_lower,
+                search_upper=frame.search_upper, searched=frame.searched, provenance=provenance)
 
 
 def default_output(scenario: str | None) -> Path:
