@@ -52,15 +52,16 @@ from typing import Literal
 import numpy as np
 
 from smap_core.arith import tm_kernels
-from smap_core.robot import dynamics, interval_tape, tm_tape
+from smap_core.robot import dynamics, float_kernels, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import var_axes as _var_axes
+from smap_core.engine.probes import sample_points
 from smap_core.errors import SmapError
 from smap_core.robot.model import ChainModel
 from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pr1", "pr2", "pr3", "fr"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pr1", "pr2", "pr3", "fr"]
 
 
 def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
@@ -235,7 +236,88 @@ def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     return ok
 
 
-CRITERIA: dict[str, Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray]] = {
+SUBDIVISION_DEPTH = 7
+"""Bisections below a box that ``pcs2`` tries (at most ``2^7`` sub-boxes; in 5 searched
+coordinates each side is halved once or twice). Measured on a sample of the stored
+epsilon-wide boxes of ``data/spatial6-full.h5`` (``benchmarks/bench_subdivision.py``):
+depth 3, 5, 7, 9 prove about 45 %, 60 %, 65 %, 67 % of their volume, at about 4, 7, 10
+and 12 times ``pc2``'s cost per box."""
+
+
+def _bisect_widest(lo: np.ndarray, hi: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Halve every box along its widest side among ``axes``: box ``i`` -> ``2i``, ``2i + 1``."""
+    rows = np.arange(len(lo))
+    axis = axes[np.argmax((hi - lo)[:, axes], axis=1)]
+    mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
+    lo2, hi2 = np.repeat(lo, 2, axis=0), np.repeat(hi, 2, axis=0)
+    hi2[2 * rows, axis] = mid
+    lo2[2 * rows + 1, axis] = mid
+    return lo2, hi2
+
+
+def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray],
+               *, depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+    """True where every sub-box of a local subdivision of the box is proven by ``test``.
+
+    The boxes are bisected along their widest varying side, level by level, down to
+    ``depth`` bisections; at each level ``test`` runs on the sub-boxes not yet proven, and
+    a box is proven when every leaf of its subdivision tree is (the union of the sub-boxes
+    is the box, so ``det J* != 0`` on each of them is ``det J* != 0`` on the box: the proof
+    rests on ``test`` alone). A box is given up as soon as the float ``det J*`` changes sign
+    among the sample points of one of its sub-boxes (``probes.sample_points``: a zero of
+    ``det J*`` inside, so no subdivision can succeed), or when a sub-box at the last level
+    fails. The float values only decide where to stop trying, never what is proven.
+    Shape: (B,).
+    """
+    B = len(lo)
+    alive = np.ones(B, dtype=bool)
+    axes = np.asarray(_var_axes(lo, hi), dtype=np.int64)
+    if B == 0 or axes.size == 0 or depth < 1:
+        return np.zeros(B, dtype=bool)
+    owner = np.arange(B)
+    for level in range(1, depth + 1):
+        lo, hi = _bisect_widest(lo, hi, axes)
+        owner = np.repeat(owner, 2)
+        pts = sample_points(lo, hi)
+        det = float_kernels.det_generalized_jacobian(model, pts.reshape(-1, pts.shape[-1])).reshape(pts.shape[:2])
+        alive[owner[(det.max(axis=1) > 0) & (det.min(axis=1) < 0)]] = False
+        keep = alive[owner]
+        lo, hi, owner = lo[keep], hi[keep], owner[keep]
+        if not len(lo):
+            break
+        failed = ~test(model, lo, hi)
+        if level == depth:
+            alive[owner[failed]] = False
+            break
+        lo, hi, owner = lo[failed], hi[failed], owner[failed]
+        keep = alive[owner]  # a box with a failed sibling at this level is still open
+        lo, hi, owner = lo[keep], hi[keep], owner[keep]
+        if not len(lo):
+            break
+    return alive
+
+
+def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, final: np.ndarray | None = None,
+        depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+    """Ours: ``pc`` and, where it fails, ``pj`` on a local subdivision of the box (:func:`subdivided`).
+
+    A cascade by width: the cheap test first, the stronger one only on the boxes it fails,
+    and (with ``final``, a bool array ``(B,)``: the boxes the search stores when they are
+    not proven, those at epsilon) only on the boxes that would otherwise stay in the map;
+    a wider box is bisected by the search anyway. Without ``final`` every box that ``pc``
+    fails is subdivided. A box ``pc`` proves is proven here, so the map is contained in
+    ``pc``'s: never larger. This proves boxes below the map's resolution ``epsilon``
+    without storing the finer boxes: the map keeps epsilon-wide boxes, only fewer.
+    """
+    ok = pc(model, lo, hi, order=order)
+    rest = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
+    idx = np.flatnonzero(rest)
+    if idx.size:
+        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=order), depth=depth)
+    return ok
+
+
+CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "ia": ia,
     "tm": tm,
     "cf": cf,
@@ -246,11 +328,15 @@ CRITERIA: dict[str, Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray]] 
     "pj2": lambda model, lo, hi: pj(model, lo, hi, order=2),
     "pj3": lambda model, lo, hi: pj(model, lo, hi, order=3),
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
+    "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
     "fr": fr,
 }
+FINAL_AWARE = frozenset({"pcs2"})
+"""Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
+not proven) and spend their stronger test only there."""
 DEFAULT_CRITERION = "pc2"
 """The default for a square J* (``det J* = 0``)."""
 DEFAULT_RANK_CRITERION = "pr2"

@@ -246,7 +246,9 @@ class _Evaluator:
             warnings.simplefilter("ignore", RuntimeWarning)
             for s in range(0, len(todo), p.batch_size):
                 idx = todo[s : s + p.batch_size]
-                regular[idx] = self.criterion(self.robot.model, lo[idx], hi[idx])
+                # A criterion of cert.FINAL_AWARE spends its stronger test on the boxes stored if not proven.
+                kw = {"final": at_eps[idx]} if p.criterion in cert.FINAL_AWARE else {}
+                regular[idx] = self.criterion(self.robot.model, lo[idx], hi[idx], **kw)
         leaf = ~regular & (at_eps | heuristic)
         return regular, leaf, status
 
