@@ -1,0 +1,106 @@
+"""The criterion ``pcs2``: ``pc2`` then ``pj2`` on a local subdivision of the boxes it fails.
+
+Soundness is checked independently: the boxes it proves and ``pc2`` does not show no sign
+change of ``det J*`` computed with pinocchio at dense samples. Its maps are never larger
+than ``pc2``'s.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from pin_reference import PinocchioRobot
+
+import smap_core
+from smap_core.engine import certificates as cert
+from smap_core.engine.compute import compute_map
+
+
+@pytest.fixture(scope="module")
+def spatial():
+    return smap_core.load_robot("spatial6")
+
+
+@pytest.fixture(scope="module")
+def wide_boxes(spatial):
+    """Boxes 0.18 rad wide over the whole robot's joint space (the last joint held at 0)."""
+    rng = np.random.default_rng(5)
+    lo_s = np.array([-2.8973, -1.7628, -3.0718, -2.8973, -0.0175, 0.0])
+    hi_s = np.array([2.8973, 1.7628, -0.0698, 2.8973, 3.7525, 0.0])
+    width = np.array([0.18, 0.11, 0.18, 0.18, 0.12, 0.0])
+    lo = rng.uniform(lo_s, hi_s - width, size=(48, 6))
+    return lo, lo + width
+
+
+def _quiet(fn, *args, **kw):
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return fn(*args, **kw)
+
+
+def test_pcs2_proves_what_pc2_proves_and_more(spatial, wide_boxes):
+    lo, hi = wide_boxes
+    base = _quiet(cert.CRITERIA["pc2"], spatial.model, lo, hi)
+    strong = _quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi)
+    assert np.all(strong[base]), "pcs2 must prove every box pc2 proves"
+    assert np.count_nonzero(strong & ~base) >= 5, "the subdivision proves nothing more than pc2 on wide boxes"
+
+
+def test_pcs2_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
+    lo, hi = wide_boxes
+    base = _quiet(cert.CRITERIA["pc2"], spatial.model, lo, hi)
+    strong = _quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi)
+    gained = np.flatnonzero(strong & ~base)[:8]
+    assert gained.size, "no box proven by the subdivision alone: the check proves nothing"
+    ref = PinocchioRobot("spatial6")
+    rng = np.random.default_rng(11)
+    for b in gained:
+        corners = np.array(np.meshgrid(*[[lo[b, i], hi[b, i]] for i in range(6)], indexing="ij")).reshape(6, -1).T
+        pts = np.concatenate([corners, lo[b] + rng.random((40, 6)) * (hi[b] - lo[b])])
+        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
+        assert np.all(dets > 0) or np.all(dets < 0), f"box {b} called free, but pinocchio's det J* changes sign in it"
+
+
+def test_final_mask_limits_the_subdivision(spatial, wide_boxes):
+    lo, hi = wide_boxes
+    base = _quiet(cert.CRITERIA["pc2"], spatial.model, lo, hi)
+    none = _quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi, final=np.zeros(len(lo), bool))
+    np.testing.assert_array_equal(none, base)
+    half = np.arange(len(lo)) % 2 == 0
+    some = _quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi, final=half)
+    full = _quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi)
+    np.testing.assert_array_equal(some[half], full[half])
+    np.testing.assert_array_equal(some[~half], base[~half])
+
+
+def test_subdivided_gives_up_where_det_changes_sign(spatial):
+    """A box around a singular configuration is never proven, whatever the test says;
+    a box far from it is proven exactly when every sub-box passes the test."""
+    # A zero of det J* on a segment (bisection on the float det J*).
+    det = spatial.det_generalized_jacobian
+    a, b = np.array([0.3, -1.0, -0.30, 0.05, 0.7, 0.0]), np.array([0.3, -1.0, -0.45, 0.05, 0.7, 0.0])
+    assert det(a) * det(b) < 0
+    for _ in range(50):
+        m = 0.5 * (a + b)
+        a, b = (m, b) if det(m) * det(b) < 0 else (a, m)
+    q = 0.5 * (a + b)
+    w = np.array([0.05, 0.05, 0.05, 0.05, 0.05, 0.0])
+    lo, hi = np.stack([q - w, q + 4 * w]), np.stack([q + w, q + 5 * w])
+    always = lambda m, x, y: np.ones(len(x), dtype=bool)  # noqa: E731
+    never = lambda m, x, y: np.zeros(len(x), dtype=bool)  # noqa: E731
+    out = _quiet(cert.subdivided, spatial.model, lo, hi, always, depth=4)
+    assert not out[0], "a box with a zero of det J* inside was called free"
+    assert out[1], "a box whose sub-boxes all pass the test was not proven"
+    assert not _quiet(cert.subdivided, spatial.model, lo, hi, never, depth=4).any()
+
+
+def test_pcs2_map_never_larger_than_pc2(small_spatial_map):
+    strong = compute_map("spatial6-small", criterion="pcs2", workers=1)
+    s = strong.searched
+    vol = lambda m: float(np.sum(np.prod((m.upper - m.lower)[:, s], axis=1)))  # noqa: E731
+    assert vol(strong) < vol(small_spatial_map), "pcs2 freed nothing on spatial6-small"
+    rng = np.random.default_rng(2)
+    pts = strong.lower[:, None] + rng.random((len(strong.lower), 4, 6)) * (strong.upper - strong.lower)[:, None]
+    assert small_spatial_map.contains(pts.reshape(-1, 6)).all(), "a point of the pcs2 map lies outside the pc2 map"
