@@ -16,7 +16,7 @@ import warnings
 from smap_core.errors import SmapError
 
 # Subcommand modules, in the order ``smap --help`` lists them.
-_COMMANDS = ("info", "compute", "query", "segment", "plan", "figure", "refine")
+_COMMANDS = ("info", "compute", "query", "segment", "plan", "figure", "refine", "warm")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -12,7 +12,7 @@ from smap_core.errors import SmapError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from smap_core.engine.certificates import CRITERIA, DEFAULT_CRITERION, DEFAULT_RANK_CRITERION
+    from smap_core.engine.criterion_names import DEFAULT_CRITERION, DEFAULT_RANK_CRITERION, NAMES as CRITERIA
 
     p = sub.add_parser("compute", help="compute a certified S-Map and write it to an HDF5 file")
     p.add_argument("scenario", nargs="?", help="scenario name (planar3, spatial6, spatial6-fine, spatial6-small, spatial6-full, spatial7, spatial7-small) or TOML file")

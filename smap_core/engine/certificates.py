@@ -55,6 +55,7 @@ from smap_core.arith import tm_kernels
 from smap_core.robot import dynamics, float_kernels, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import var_axes as _var_axes
+from smap_core.engine.criterion_names import DEFAULT_CRITERION, DEFAULT_RANK_CRITERION, NAMES
 from smap_core.engine.probes import sample_points
 from smap_core.errors import SmapError
 from smap_core.robot.model import ChainModel
@@ -337,10 +338,8 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
 FINAL_AWARE = frozenset({"pcs2"})
 """Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
 not proven) and spend their stronger test only there."""
-DEFAULT_CRITERION = "pc2"
-"""The default for a square J* (``det J* = 0``)."""
-DEFAULT_RANK_CRITERION = "pr2"
-"""The default for a redundant arm (``rank J* < m``)."""
+if tuple(CRITERIA) != NAMES:  # the command line offers NAMES without importing this module
+    raise ImportError("smap_core.engine.criterion_names.NAMES must list the names of CRITERIA, in order")
 
 RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "fr"})
 """Criteria that prove ``rank J* = m`` (any ``n >= m``); the others prove ``det != 0`` of
