@@ -5,7 +5,9 @@
 # installed package. Exits non-zero on the first failure.
 # Measured on 2 cores shared with other jobs: 4.4 min at load 6, 9.4 min at load 16, of
 # which 1.1 min CPU; the rest is disk: the install from pip's warm cache (the dependencies
-# are large: pin, viser, dask, numba) and deleting the 1.6 GB venv.
+# are large: pin, viser, dask, numba) and deleting the 1.6 GB venv. It prints the start-up
+# and cold-start figures of the fresh install (SMAP_SMOKE_COLD=1 adds a search with an
+# empty kernel cache, before the post-install `smap warm`).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
@@ -49,9 +51,24 @@ print(f"installed package {pkg}; the explorer's default map {path.name}")
 EOF
 DATA="$("$BIN/python" -c 'from smap_core.resources import shipped; print(shipped("data"))')"
 echo "wheel smoke test: installed after $((SECONDS - start)) s"
+# Cold start, measured on the fresh install: wall seconds of each step (uptime beside them).
+timed() {
+    local label="$1" t0 t1
+    shift
+    t0=$(date +%s.%N)
+    "$@" >/dev/null
+    t1=$(date +%s.%N)
+    echo "wheel smoke test: $label: $("$BIN/python" -c "print(f'{$t1 - $t0:.2f}')") s (load $(cut -d' ' -f1 /proc/loadavg))"
+}
 "$BIN/smap" info spatial6 >/dev/null
-"$BIN/smap" info "$DATA/spatial6.h5" >/dev/null
+timed "smap info spatial6.h5 (start-up)" "$BIN/smap" info "$DATA/spatial6.h5"
 "$BIN/smap" info "$DATA/planar3.h5" >/dev/null
-"$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny.h5
+if [ -n "${SMAP_SMOKE_COLD:-}" ]; then  # also the first search without the post-install step (a minute of CPU)
+    timed "first tiny compute, empty kernel cache" env NUMBA_CACHE_DIR="$WORK/cold-cache" \
+        "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out cold.h5
+fi
+# The post-install step: compile the kernels once into the cache (beside the package here).
+timed "smap warm (post-install compile)" "$BIN/smap" warm
+timed "first tiny compute after smap warm" "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny.h5
 "$BIN/smap" info tiny.h5 >/dev/null
 echo "wheel smoke test: passed in $((SECONDS - start)) s"

@@ -31,6 +31,12 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
+* ``pcs2`` — ours: ``pc2``, then, on the boxes it fails and the search would store (those
+  at epsilon), ``pj2`` on a local subdivision of the box (:func:`subdivided`: up to
+  ``SUBDIVISION_DEPTH`` bisections, given up at the first float sign change): it proves
+  boxes below the map's resolution without storing finer boxes, and its map is contained
+  in ``pc2``'s.
+
 Speed: ``pa1``, ``pa2``, ``pj1``, ``pj2`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
 selects the numpy ``TaylorModel`` path, the reference): the matrix is the generic
 ``dynamics.a_matrix`` / ``generalized_jacobian`` recorded once per model and replayed on
@@ -239,10 +245,10 @@ def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
 
 SUBDIVISION_DEPTH = 7
 """Bisections below a box that ``pcs2`` tries (at most ``2^7`` sub-boxes; in 5 searched
-coordinates each side is halved once or twice). Measured on a sample of the stored
-epsilon-wide boxes of ``data/spatial6-full.h5`` (``benchmarks/bench_subdivision.py``):
-depth 3, 5, 7, 9 prove about 45 %, 60 %, 65 %, 67 % of their volume, at about 4, 7, 10
-and 12 times ``pc2``'s cost per box."""
+coordinates each side is halved once or twice). Measured on 3,000 epsilon-wide boxes drawn
+by volume from the stored boxes of ``data/spatial6-full.h5`` (``benchmarks/bench_subdivision.py``):
+depth 3, 5, 7, 9 prove 47 %, 62 %, 67 %, 68 % of their volume (pc2: none; a float sign
+change is seen in 30 %), at 2.9, 5.2, 6.5 and 8.3 times ``pc2``'s CPU time on those boxes."""
 
 
 def _bisect_widest(lo: np.ndarray, hi: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
