@@ -61,6 +61,8 @@ timed() {
     echo "wheel smoke test: $label: $("$BIN/python" -c "print(f'{$t1 - $t0:.2f}')") s (load $(cut -d' ' -f1 /proc/loadavg))"
 }
 "$BIN/smap" info spatial6 >/dev/null
+# (pip ran with --no-compile: the first command also writes the .pyc files of what it imports.)
+timed "smap info spatial6.h5, first command" "$BIN/smap" info "$DATA/spatial6.h5"
 timed "smap info spatial6.h5 (start-up)" "$BIN/smap" info "$DATA/spatial6.h5"
 "$BIN/smap" info "$DATA/planar3.h5" >/dev/null
 if [ -n "${SMAP_SMOKE_COLD:-}" ]; then  # also the first search without the post-install step (a minute of CPU)
