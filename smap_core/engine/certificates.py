@@ -344,6 +344,12 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
 FINAL_AWARE = frozenset({"pcs2"})
 """Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
 not proven) and spend their stronger test only there."""
+GRID_PROOF = frozenset({"pcs2"})
+"""Criteria whose maps prove their singular boxes from a grid of samples
+(``probes.proven_singular_grid``, a superset of ``probes.proven_singular``): after
+``pcs2`` the boxes left undecided mostly hold a sign change of ``det J*`` that the centre and
+face centres miss (on spatial6-full's, 56 % proven singular from those, 90 % from the grid)."""
+
 if tuple(CRITERIA) != NAMES:  # the command line offers NAMES without importing this module
     raise ImportError("smap_core.engine.criterion_names.NAMES must list the names of CRITERIA, in order")
 

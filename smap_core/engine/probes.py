@@ -243,3 +243,45 @@ def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: C
 
 _POINT_CHUNK = 4096
 """Points per interval evaluation in ``proven_singular`` (larger batches gain nothing)."""
+
+
+def grid_points(lo: np.ndarray, hi: np.ndarray, per_axis: int = 3) -> np.ndarray:
+    """The regular grid of ``per_axis`` points along each varying coordinate of each box
+    (ends included: ``per_axis = 3`` gives the corners, the face centres, the centre and
+    the edge midpoints). Shape: (B, per_axis^v, n)."""
+    axes = var_axes(lo, hi)
+    t = np.linspace(0.0, 1.0, per_axis)
+    steps = np.stack(np.meshgrid(*[t] * len(axes), indexing="ij"), axis=-1).reshape(-1, len(axes))  # (S, v)
+    pts = np.repeat(0.5 * (lo + hi)[:, None], len(steps), axis=1)
+    pts[:, :, axes] = lo[:, None, axes] + steps[None] * (hi - lo)[:, None, axes]
+    return pts
+
+
+def proven_singular_grid(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray],
+                         *, per_axis: int = 3) -> np.ndarray:
+    """``proven_singular`` or, where it does not prove, the same proof from the samples of
+    :func:`grid_points`: True where the box provably contains a singular configuration.
+
+    The float ``det J*`` at the grid (``per_axis^v`` points, 243 for 5 varying coordinates)
+    picks the two extreme samples where it changes sign; their signs are proven by
+    ``point_det_sign`` (interval Gaussian elimination at the point), and opposite proven
+    signs prove a zero of ``det J*`` inside the connected box, as in ``proven_singular``.
+    More samples find sign changes the centre and face centres miss (a sheet that crosses
+    near an edge or a corner). Shape: (B,).
+    """
+    out = proven_singular(model, lo, hi, det_fn)
+    rest = np.flatnonzero(~out)
+    if rest.size:
+        pts = grid_points(lo[rest], hi[rest], per_axis)
+        B, S, n = pts.shape
+        det = det_fn(pts.reshape(-1, n)).reshape(B, S)
+        rows = np.arange(B)
+        i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
+        cand = np.flatnonzero((det[rows, i_max] > 0) & (det[rows, i_min] < 0))
+        if cand.size:
+            both = np.concatenate([pts[cand, i_max[cand]], pts[cand, i_min[cand]]])
+            signs = np.concatenate([point_det_sign(model, both[s : s + _POINT_CHUNK]) for s in range(0, len(both), _POINT_CHUNK)])
+            k = cand.size
+            out[rest[cand]] = (signs[:k] > 0) & (signs[k:] < 0)
+    return out
+

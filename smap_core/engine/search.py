@@ -503,7 +503,8 @@ def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, up
         undecided = np.flatnonzero(status == UNDECIDED)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+            prove = probes.proven_singular_grid if problem.criterion in cert.GRID_PROOF else probes.proven_singular
+            proven = prove(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
         status[undecided[proven]] = PROVEN
     return status
 

@@ -104,3 +104,28 @@ def test_pcs2_map_never_larger_than_pc2(small_spatial_map):
     rng = np.random.default_rng(2)
     pts = strong.lower[:, None] + rng.random((len(strong.lower), 4, 6)) * (strong.upper - strong.lower)[:, None]
     assert small_spatial_map.contains(pts.reshape(-1, 6)).all(), "a point of the pcs2 map lies outside the pc2 map"
+
+
+def test_grid_proof_of_singular_boxes(spatial):
+    """``proven_singular_grid`` proves what ``proven_singular`` proves and more; each box it
+    proves has a pinocchio sign change between two of its grid points."""
+    from smap_core.engine import probes
+
+    from smap_core.resources import shipped
+
+    det = spatial.det_generalized_jacobian
+    # Undecided boxes of the shipped whole-robot map: proven_singular did not prove them.
+    smap = smap_core.load_map(shipped("data") / "spatial6-full.h5")
+    pick = np.flatnonzero(smap.status == 0)[::2000][:60]
+    lo, hi = smap.lower[pick].copy(), smap.upper[pick].copy()
+    lo[:, ~smap.searched] = hi[:, ~smap.searched] = 0.0  # the unsearched joint, held as in the search
+    base = _quiet(probes.proven_singular, spatial.model, lo, hi, det)
+    grid = _quiet(probes.proven_singular_grid, spatial.model, lo, hi, det)
+    assert np.all(grid[base])
+    gained = np.flatnonzero(grid & ~base)
+    assert gained.size, "the grid proved no box the sample points do not: the test proves nothing"
+    ref = PinocchioRobot("spatial6")
+    for b in gained[:5]:
+        pts = probes.grid_points(lo[b : b + 1], hi[b : b + 1])[0]
+        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
+        assert dets.max() > 0 > dets.min(), f"box {b} proven singular, but pinocchio's det J* keeps its sign on the grid"
