@@ -104,6 +104,10 @@ def test_pcs2_map_never_larger_than_pc2(small_spatial_map):
     rng = np.random.default_rng(2)
     pts = strong.lower[:, None] + rng.random((len(strong.lower), 4, 6)) * (strong.upper - strong.lower)[:, None]
     assert small_spatial_map.contains(pts.reshape(-1, 6)).all(), "a point of the pcs2 map lies outside the pc2 map"
+    # Independently: the singular configurations pinocchio finds on random segments lie in it.
+    from test_soundness import _check
+
+    assert _check(strong, "spatial6", segments=60, seed=4) >= 10
 
 
 def test_grid_proof_of_singular_boxes(spatial):
