@@ -15,7 +15,9 @@ sign among the box's corners and 200 uniform random points (a witness of a singu
 no sound criterion can free those). The estimated map volume after the stronger criterion
 is ``map volume x (1 - proven fraction)`` of the search box: an estimate from a sample, the
 binomial standard error is printed beside it; merging of full subtrees changes the box
-count, never the volume.
+count, never the volume. Last, on the drawn boxes ``pcs2`` leaves, the fraction proven
+singular (status 2) by ``probes.proven_singular`` (centre and face centres) and by
+``probes.proven_singular_grid`` (3^v grid), beside the fraction witnessed singular.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 
 import smap_core
 from smap_core.engine import certificates as cert
+from smap_core.engine import probes
 from smap_core.engine.boxes import corner_points, var_axes
 
 
@@ -107,6 +110,19 @@ def main() -> None:
         ratio = f"{dt / base_time:.1f}" if base_time else "-"
         print(f"| {label} | {100 * p:.1f} % | {100 * per[0]:.1f} % | {100 * per[2]:.1f} % | {int(np.sum(ok & floor))} | {1e3 * dt:.3f} | {ratio} | "
               f"{100 * map_volume * (1 - p):.1f} % +- {100 * map_volume * se:.1f} |")
+        if label.startswith("pcs2"):
+            left = ~ok
+    if "pcs2" in args.criteria.split(",") and left.any():
+        det = robot.det_generalized_jacobian
+        t0 = time.process_time()
+        a = probes.proven_singular(model, lo[left], hi[left], det)
+        ta = (time.process_time() - t0) / left.sum()
+        t0 = time.process_time()
+        b = probes.proven_singular_grid(model, lo[left], hi[left], det)
+        tb = (time.process_time() - t0) / left.sum()
+        print(f"boxes the last pcs2 leaves: {int(left.sum())} ({100 * left.mean():.1f} % of the drawn volume), witnessed singular "
+              f"{100 * floor[left].mean():.1f} %; proven singular by proven_singular {100 * a.mean():.1f} % ({1e3 * ta:.2f} ms / box), "
+              f"by proven_singular_grid {100 * b.mean():.1f} % ({1e3 * tb:.2f} ms / box)")
 
 
 if __name__ == "__main__":
