@@ -12,7 +12,7 @@ from smap_core.errors import SmapError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from smap_core.engine.certificates import CRITERIA, DEFAULT_CRITERION, DEFAULT_RANK_CRITERION
+    from smap_core.engine.criterion_names import DEFAULT_CRITERION, DEFAULT_RANK_CRITERION, NAMES as CRITERIA
     from smap_core.engine.request import UNIT_BUDGET, PruneOptions
 
     prune = PruneOptions()

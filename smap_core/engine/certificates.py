@@ -31,6 +31,12 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
+* ``pcs2`` — ours: ``pc2``, then, on the boxes it fails and the search would store (those
+  at epsilon), ``pj2`` on a local subdivision of the box (:func:`subdivided`: up to
+  ``SUBDIVISION_DEPTH`` bisections, given up at the first float sign change): it proves
+  boxes below the map's resolution without storing finer boxes, and its map is contained
+  in ``pc2``'s.
+
 Speed: ``pa1``, ``pa2``, ``pj1``, ``pj2`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
 selects the numpy ``TaylorModel`` path, the reference): the matrix is the generic
 ``dynamics.a_matrix`` / ``generalized_jacobian`` recorded once per model and replayed on
@@ -52,15 +58,17 @@ from typing import Literal
 import numpy as np
 
 from smap_core.arith import tm_kernels
-from smap_core.robot import dynamics, interval_tape, tm_tape
+from smap_core.robot import dynamics, float_kernels, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import var_axes as _var_axes
+from smap_core.engine.criterion_names import DEFAULT_CRITERION, DEFAULT_RANK_CRITERION, NAMES
+from smap_core.engine.probes import sample_points
 from smap_core.errors import SmapError
 from smap_core.robot.model import ChainModel
 from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pr1", "pr2", "pr3", "fr"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pr1", "pr2", "pr3", "fr"]
 
 
 def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
@@ -235,7 +243,88 @@ def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     return ok
 
 
-CRITERIA: dict[str, Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray]] = {
+SUBDIVISION_DEPTH = 7
+"""Bisections below a box that ``pcs2`` tries (at most ``2^7`` sub-boxes; in 5 searched
+coordinates each side is halved once or twice). Measured on 3,000 epsilon-wide boxes drawn
+by volume from the stored boxes of ``data/spatial6-full.h5`` (``benchmarks/bench_subdivision.py``):
+depth 3, 5, 7, 9 prove 47 %, 62 %, 67 %, 68 % of their volume (pc2: none; a float sign
+change is seen in 30 %), at 2.9, 5.2, 6.5 and 8.3 times ``pc2``'s CPU time on those boxes."""
+
+
+def _bisect_widest(lo: np.ndarray, hi: np.ndarray, axes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Halve every box along its widest side among ``axes``: box ``i`` -> ``2i``, ``2i + 1``."""
+    rows = np.arange(len(lo))
+    axis = axes[np.argmax((hi - lo)[:, axes], axis=1)]
+    mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
+    lo2, hi2 = np.repeat(lo, 2, axis=0), np.repeat(hi, 2, axis=0)
+    hi2[2 * rows, axis] = mid
+    lo2[2 * rows + 1, axis] = mid
+    return lo2, hi2
+
+
+def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray],
+               *, depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+    """True where every sub-box of a local subdivision of the box is proven by ``test``.
+
+    The boxes are bisected along their widest varying side, level by level, down to
+    ``depth`` bisections; at each level ``test`` runs on the sub-boxes not yet proven, and
+    a box is proven when every leaf of its subdivision tree is (the union of the sub-boxes
+    is the box, so ``det J* != 0`` on each of them is ``det J* != 0`` on the box: the proof
+    rests on ``test`` alone). A box is given up as soon as the float ``det J*`` changes sign
+    among the sample points of one of its sub-boxes (``probes.sample_points``: a zero of
+    ``det J*`` inside, so no subdivision can succeed), or when a sub-box at the last level
+    fails. The float values only decide where to stop trying, never what is proven.
+    Shape: (B,).
+    """
+    B = len(lo)
+    alive = np.ones(B, dtype=bool)
+    axes = np.asarray(_var_axes(lo, hi), dtype=np.int64)
+    if B == 0 or axes.size == 0 or depth < 1:
+        return np.zeros(B, dtype=bool)
+    owner = np.arange(B)
+    for level in range(1, depth + 1):
+        lo, hi = _bisect_widest(lo, hi, axes)
+        owner = np.repeat(owner, 2)
+        pts = sample_points(lo, hi)
+        det = float_kernels.det_generalized_jacobian(model, pts.reshape(-1, pts.shape[-1])).reshape(pts.shape[:2])
+        alive[owner[(det.max(axis=1) > 0) & (det.min(axis=1) < 0)]] = False
+        keep = alive[owner]
+        lo, hi, owner = lo[keep], hi[keep], owner[keep]
+        if not len(lo):
+            break
+        failed = ~test(model, lo, hi)
+        if level == depth:
+            alive[owner[failed]] = False
+            break
+        lo, hi, owner = lo[failed], hi[failed], owner[failed]
+        keep = alive[owner]  # a box with a failed sibling at this level is still open
+        lo, hi, owner = lo[keep], hi[keep], owner[keep]
+        if not len(lo):
+            break
+    return alive
+
+
+def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, final: np.ndarray | None = None,
+        depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+    """Ours: ``pc`` and, where it fails, ``pj`` on a local subdivision of the box (:func:`subdivided`).
+
+    A cascade by width: the cheap test first, the stronger one only on the boxes it fails,
+    and (with ``final``, a bool array ``(B,)``: the boxes the search stores when they are
+    not proven, those at epsilon) only on the boxes that would otherwise stay in the map;
+    a wider box is bisected by the search anyway. Without ``final`` every box that ``pc``
+    fails is subdivided. A box ``pc`` proves is proven here, so the map is contained in
+    ``pc``'s: never larger. This proves boxes below the map's resolution ``epsilon``
+    without storing the finer boxes: the map keeps epsilon-wide boxes, only fewer.
+    """
+    ok = pc(model, lo, hi, order=order)
+    rest = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
+    idx = np.flatnonzero(rest)
+    if idx.size:
+        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=order), depth=depth)
+    return ok
+
+
+CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "ia": ia,
     "tm": tm,
     "cf": cf,
@@ -246,15 +335,23 @@ CRITERIA: dict[str, Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray]] 
     "pj2": lambda model, lo, hi: pj(model, lo, hi, order=2),
     "pj3": lambda model, lo, hi: pj(model, lo, hi, order=3),
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
+    "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
     "fr": fr,
 }
-DEFAULT_CRITERION = "pc2"
-"""The default for a square J* (``det J* = 0``)."""
-DEFAULT_RANK_CRITERION = "pr2"
-"""The default for a redundant arm (``rank J* < m``)."""
+FINAL_AWARE = frozenset({"pcs2"})
+"""Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
+not proven) and spend their stronger test only there."""
+GRID_PROOF = frozenset({"pcs2"})
+"""Criteria whose maps prove their singular boxes from a grid of samples
+(``probes.proven_singular_grid``, a superset of ``probes.proven_singular``): after
+``pcs2`` the boxes left undecided mostly hold a sign change of ``det J*`` that the centre and
+face centres miss (on spatial6-full's, 56 % proven singular from those, 90 % from the grid)."""
+
+if tuple(CRITERIA) != NAMES:  # the command line offers NAMES without importing this module
+    raise ImportError("smap_core.engine.criterion_names.NAMES must list the names of CRITERIA, in order")
 
 RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "fr"})
 """Criteria that prove ``rank J* = m`` (any ``n >= m``); the others prove ``det != 0`` of

@@ -248,7 +248,9 @@ class _Evaluator:
             warnings.simplefilter("ignore", RuntimeWarning)
             for s in range(0, len(todo), p.batch_size):
                 idx = todo[s : s + p.batch_size]
-                regular[idx] = self.criterion(self.robot.model, lo[idx], hi[idx])
+                # A criterion of cert.FINAL_AWARE spends its stronger test on the boxes stored if not proven.
+                kw = {"final": at_eps[idx]} if p.criterion in cert.FINAL_AWARE else {}
+                regular[idx] = self.criterion(self.robot.model, lo[idx], hi[idx], **kw)
         leaf = ~regular & (at_eps | heuristic)
         return regular, leaf, status
 
@@ -445,7 +447,8 @@ def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, up
         undecided = np.flatnonzero(status == UNDECIDED)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+            prove = probes.proven_singular_grid if problem.criterion in cert.GRID_PROOF else probes.proven_singular
+            proven = prove(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
         status[undecided[proven]] = PROVEN
     return status
 
