@@ -17,16 +17,19 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
 from smap_core.errors import SmapError
 from smap_core.maps import h5io
-from smap_core.maps.clearance import Clearance, SegmentCheck, clearance_kernel, leave_kernel
 from smap_core.maps.h5io import FORMAT, FORMAT_VERSION, ROWS_PER_CHUNK, UncheckedMapWarning
 from smap_core.maps.provenance import KEYWORDS, SINGULARITY, Provenance
-from smap_core.maps.query import BoxIndex, morton_order, warn_without_numba
+
+if TYPE_CHECKING:  # the query kernels are imported where they are used: numba costs about 0.4 s of
+    # start-up that a command which only reads a map (``smap info``) never needs
+    from smap_core.maps.clearance import Clearance, SegmentCheck
+    from smap_core.maps.query import BoxIndex
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "ROWS_PER_CHUNK", "SINGULARITY", "DistanceMethod", "HeldCoordinateWarning",
            "Provenance", "SMap", "SegmentMethod", "UncheckedMapWarning", "load_map", "synthetic_map"]
@@ -121,6 +124,8 @@ class SMap:
             raise SmapError(f"cloud must have shape (P, {n}), got {prov.cloud.shape}")
         if sort and m > 1:
             sub = np.flatnonzero(searched)
+            from smap_core.maps.query import morton_order  # lazy: see the imports
+
             order = morton_order(0.5 * (lower + upper)[:, sub], search_lower[sub], search_upper[sub])
             lower, upper, status = lower[order], upper[order], status[order]
         for a in (lower, upper, status, search_lower, search_upper, searched):
@@ -238,6 +243,8 @@ class SMap:
     def index(self) -> BoxIndex:
         """The spatial index over the boxes (searched coordinates), built on first use."""
         if self._index is None:
+            from smap_core.maps.query import BoxIndex, warn_without_numba  # lazy: see the imports
+
             warn_without_numba()
             sub = self.searched
             self._index = BoxIndex.build(self.lower[:, sub], self.upper[:, sub])
@@ -339,6 +346,8 @@ class SMap:
         """
         if method not in ("exact", "sphere"):
             raise SmapError(f"method must be 'exact' or 'sphere', got {method!r}")
+        from smap_core.maps.clearance import Clearance, clearance_kernel  # lazy: see the imports
+
         qs, batch = self._project(q)
         d, _, hs = self.index.distance(qs, method)
         sub = self.searched
@@ -367,6 +376,8 @@ class SMap:
         (``t_leave``, ``leave_axis``, ``leave_side`` say where), which no map certifies.
         ``free`` holds only for a segment that meets no box and stays in the search box.
         """
+        from smap_core.maps.clearance import SegmentCheck, leave_kernel  # lazy: see the imports
+
         hit = np.asarray(self.segment_hit(q_from, q_to, method))
         a, _ = self._project(np.broadcast_to(np.asarray(q_from, dtype=np.float64), hit.shape + (self.n,)), "q_from")
         b, _ = self._project(np.broadcast_to(np.asarray(q_to, dtype=np.float64), hit.shape + (self.n,)), "q_to")
