@@ -24,9 +24,11 @@ import numpy as np
 
 from smap_core.errors import SmapError
 from smap_core.maps.measure import CROSSING, MEASURE, run_measure
+from smap_core.maps.palette import BASELINE_RGB, PLAN_RGB, STATUS_RGB, hex_color
 from smap_core.maps.smap import SINGULARITY, SMap
 
-_STATUS_COLOURS = {0: "#d62728", 1: "#ff7f0e", 2: "#7f0000"}
+_STATUS_COLOURS = {k: hex_color(rgb) for k, rgb in enumerate(STATUS_RGB)}
+_PLAN, _BASELINE = hex_color(PLAN_RGB), hex_color(BASELINE_RGB)
 _STATUS_LABELS = {0: "undecided at epsilon", 1: "heuristic", 2: "proven singular"}
 
 
@@ -134,9 +136,9 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
     fig, (a0, a1, a2) = plt.subplots(1, 3, figsize=(15, 4.6), constrained_layout=True)
     vals = {j: float(q0[j]) for j in range(smap.n) if j not in (x, y) and smap.searched[j]}
     _draw_boxes(a0, smap, smap.slice_mask(vals, half_thickness), x, y)
-    a0.plot(result.iterates[:, x], result.iterates[:, y], "o-", color="#1f77b4", ms=4, label="S-Map planner")
+    a0.plot(result.iterates[:, x], result.iterates[:, y], "o-", color=_PLAN, ms=4, label="S-Map planner")
     if baseline is not None:
-        a0.plot(baseline.iterates[:, x], baseline.iterates[:, y], "s--", color="#2ca02c", ms=4,
+        a0.plot(baseline.iterates[:, x], baseline.iterates[:, y], "s--", color=_BASELINE, ms=4,
                 label="manipulability constraint")
         if crossings is not None and crossings.any():
             k = np.flatnonzero(crossings)
@@ -145,16 +147,16 @@ def plan_figure(smap: SMap, result: Any, baseline: Any | None = None, *, x: int 
     a0.plot([q0[x]], [q0[y]], "k*", ms=10, label="q0")
     a0.legend(fontsize=8)
     a0.set_title(f"slice through q0, +-{half_thickness:g} rad", fontsize=9)
-    a1.plot(run_measure(result, notion), "o-", label="S-Map planner")
+    a1.plot(run_measure(result, notion), "o-", color=_PLAN, label="S-Map planner")
     if baseline is not None:
-        a1.plot(run_measure(baseline, notion), "s--", label="manipulability constraint")
+        a1.plot(run_measure(baseline, notion), "s--", color=_BASELINE, label="manipulability constraint")
     a1.axhline(0.0, color="k", lw=0.8)
     a1.set_xlabel("iteration")
     a1.set_ylabel(MEASURE[notion])
     a1.legend(fontsize=8)
-    a2.plot(result.distances, "o-", label=f"S-Map planner ({result.method} distance)")
+    a2.plot(result.distances, "o-", color=_PLAN, label=f"S-Map planner ({result.method} distance)")
     if baseline is not None and np.any(np.isfinite(baseline.distances)):
-        a2.plot(baseline.distances, "s--", label="manipulability constraint")
+        a2.plot(baseline.distances, "s--", color=_BASELINE, label="manipulability constraint")
     delta = result.extra.get("delta")
     if delta is not None:
         a2.axhline(delta, color="grey", ls=":", label="Delta")
