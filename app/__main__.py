@@ -12,6 +12,13 @@ import errno
 import sys
 import time
 
+from app.logic.maps import default_map_path, prepare
+from app.review.cli import main as review_main
+from app.server import Explorer, check_port
+from smap_core.errors import SmapError
+
+__all__ = ["build_parser", "main"]
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse's own errors: one line, status 2
@@ -29,8 +36,6 @@ def _port(text: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from app.maps import default_map_path
-
     p = _Parser(prog="smap-explorer", description="Browse certified singularity maps in the browser.")
     p.add_argument("--map", default=str(default_map_path()), help="map file (default: %(default)s)")
     p.add_argument("--robot", default=None, help="robot preset or spec TOML (default: the map's robot)")
@@ -41,37 +46,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def prepare(map_path: str, robot_name: str | None):
-    """Load the robot and the map and check them; ``SmapError`` with one line on bad input."""
-    from smap_core import load_robot
-    from smap_core.errors import SmapError
-    from smap_core.maps.smap import load_map
-
-    from app.maps import MapEntry, check_compatible
-
-    t0 = time.perf_counter()
-    smap = load_map(map_path)
-    name = robot_name or smap.robot
-    if not name:
-        raise SmapError(f"{map_path!r} does not name its robot; pass --robot")
-    if robot_name is None and getattr(smap, "robot_spec", None):  # the map's robot, else its embedded spec
-        from smap_core.maps.robot_spec import map_robot
-
-        robot = map_robot(smap)[0]
-    else:
-        try:
-            robot = load_robot(name)
-        except SmapError:
-            raise
-        except (OSError, ValueError) as exc:
-            raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
-    check_compatible(smap, robot)
-    from pathlib import Path
-
-    path = Path(map_path).expanduser().resolve()
-    return MapEntry.from_smap(smap, path.name, path, t0=t0), robot
-
-
 def _fail(message: str) -> int:
     print(f"smap-explorer: error: {message.splitlines()[0] if message else 'failed'}", file=sys.stderr)
     return 2
@@ -79,14 +53,9 @@ def _fail(message: str) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    if argv[:1] == ["review"]:  # smap-explorer review MAP --out DIR: the static review folder (app/review.py)
-        from app.review import main as review_main
-
+    if argv[:1] == ["review"]:  # smap-explorer review MAP --out DIR: the static review folder (app/review/)
         return review_main(argv[1:])
     args = build_parser().parse_args(argv)
-    from smap_core.errors import SmapError
-
-    from app.server import Explorer, check_port
 
     def listen_error(exc: OSError) -> int:
         reason = "the port is in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))

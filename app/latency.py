@@ -14,6 +14,11 @@ import time
 import weakref
 from typing import Any
 
+try:  # viser's internal message type: another viser may not have it (the probe then falls back)
+    from viser._messages import GuiUpdateMessage
+except ImportError:  # pragma: no cover - another viser
+    GuiUpdateMessage = None
+
 _PROBES: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _LOCK = threading.Lock()
 
@@ -25,8 +30,8 @@ class LatencyProbe:
         self._arrivals: dict[int, float] = {}
         self.installed = False
         try:
-            from viser._messages import GuiUpdateMessage
-
+            if GuiUpdateMessage is None:
+                raise ImportError("viser._messages.GuiUpdateMessage")
             ws = server._websock_server
             ws.register_handler(GuiUpdateMessage, self._on_message)
             handlers = ws._incoming_handlers[GuiUpdateMessage]

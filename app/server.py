@@ -9,7 +9,11 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from app.maps import MapEntry
+import viser
+
+from app.logic.maps import MapEntry
+from app.session import Session
+from smap_core.errors import SmapError
 
 
 def check_port(host: str, port: int) -> None:
@@ -19,8 +23,6 @@ def check_port(host: str, port: int) -> None:
     ``SmapError`` for a port outside 0..65535 (0: the system picks a free one); ``OSError``
     when ``host`` cannot be resolved or ``(host, port)`` is in use.
     """
-    from smap_core.errors import SmapError
-
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise SmapError(f"port must be an integer in 1..65535 (or 0 for a free one), got {port!r}")
     if port == 0:
@@ -41,8 +43,6 @@ class Explorer:
 
     def __init__(self, entry: MapEntry, robot: Any, *, host: str = "0.0.0.0", port: int = 8080,
                  visual: bool = False, verbose: bool = False):
-        import viser
-
         self.robot = robot
         self.entry = entry
         self.visual = visual
@@ -88,8 +88,6 @@ class Explorer:
         return entry
 
     def _on_connect(self, client: Any) -> None:
-        from app.session import Session
-
         try:
             session = Session(client, self, self.entry)
         except Exception as exc:  # a failing client must not take the server down

@@ -16,15 +16,21 @@ from typing import Any
 
 import numpy as np
 
-from app.gizmo import GizmoPanel
+from app.gui.compute_panel import ComputePanel
+from app.gui.gizmo import GizmoPanel
+from app.gui.map_panel import MapFilePanel
+from app.gui.planner_panel import PlannerPanel
 from app.latency import probe_for
-from app.map_view import MapView
-from app.maps import MapEntry
-from app.panels import ComputePanel, MapFilePanel, PlannerPanel
-from app.robot_view import RobotView
-from app.slicing import STATUS_COLORS, STATUS_NAMES, ViewFrame
-from app.state import (BasePose, SliceState, default_axes, integrate_base, joint_bounds, readout, set_axis,
-                       start_configuration)
+from app.logic.configuration import joint_bounds, start_configuration
+from app.logic.maps import MapEntry
+from app.logic.pose import BasePose, integrate_base
+from app.logic.readout import readout
+from app.logic.slice_state import SliceState, default_axes, set_axis
+from app.logic.slicing import ViewFrame
+from app.logic.worker import LatestWorker
+from app.scene.map_view import MARKER_COLOR, NEAREST_COLOR, MapView
+from app.scene.robot_view import RobotView
+from smap_core.maps.palette import STATUS_NAMES, STATUS_RGB, css_color
 
 
 class Session:
@@ -45,8 +51,6 @@ class Session:
         self.computed: list[MapEntry] = []
         """Maps computed in this session (listed in the Map tab)."""
         self.worker_errors: list[str] = []
-        from app.state import LatestWorker
-
         self.worker = LatestWorker(f"session-{client.client_id}", on_error=self._worker_error)
         self.entry = entry
         self.q = start_configuration(self.robot, entry.smap)
@@ -110,11 +114,11 @@ class Session:
                 self.max_cubes = gui.add_number("max cubes (then points)", initial_value=self.map_view.max_cubes,
                                                 min=0, max=1_000_000, step=100)
                 self.max_cubes.on_update(self._on_max_cubes)
-                legend = " ".join(f"<span style='color:rgb{tuple(int(c) for c in STATUS_COLORS[k])}'>&#9632;</span> {STATUS_NAMES[k]}"
+                legend = " ".join(f"<span style='color:{css_color(STATUS_RGB[k])}'>&#9632;</span> {STATUS_NAMES[k]}"
                                   for k in (2, 1, 0))
                 gui.add_html(f"<div style='font-size:0.8em;padding:0 0.5em'>{legend}; "
-                             "<span style='color:rgb(40,200,90)'>&#9633;</span> nearest box; "
-                             "<span style='color:rgb(20,90,230)'>&#9679;</span> configuration</div>")
+                             f"<span style='color:{css_color(NEAREST_COLOR)}'>&#9633;</span> nearest box; "
+                             f"<span style='color:{css_color(MARKER_COLOR)}'>&#9679;</span> configuration</div>")
                 self.slice_md = gui.add_markdown("")
         with tabs.add_tab("Planner"):
             self.planner = PlannerPanel(self)

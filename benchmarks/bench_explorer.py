@@ -1,8 +1,8 @@
 """Server-side timings of the explorer: slicing, opening a large map, the readout rate.
 
-    python -m app.bench                 # 186k- and 372k-box maps, readout rate on data/spatial6.h5
-    python -m app.bench --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
-    python -m app.bench --clients 5       # only: 5 headless Chromium pages dragging sliders at once
+    python benchmarks/bench_explorer.py                   # 186k- and 372k-box maps, readout rate on data/spatial6.h5
+    python benchmarks/bench_explorer.py --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
+    python benchmarks/bench_explorer.py --clients 5       # only: 5 headless Chromium pages dragging sliders at once
 
 ``--clients N``: the explorer on data/spatial6.h5 and N pages of Debian's chromium, each
 dragging its panda_joint4 slider with the mouse (button held, moved back and forth) for
@@ -20,17 +20,34 @@ on the server between a slider move and the message leaving.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import os
+import sys
 import tempfile
 import time
+from pathlib import Path
 
+import msgspec
 import numpy as np
+import viser
+import websockets
+from viser._messages import GuiUpdateMessage, ViewerCameraMessage
+
+import smap_core
+from app.logic.configuration import joint_bounds, start_configuration
+from app.logic.maps import DATA_DIR, MapEntry, prepare
+from app.logic.readout import readout
+from app.logic.slicing import ViewFrame, slice_coords
+from app.scene.map_view import MapView
+from app.server import Explorer
+from smap_core.maps.smap import SMap, load_map, synthetic_map
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "app"))  # the browser helpers of the tests
+from helpers.browser import chromium_path, open_pages, wait_for  # noqa: E402
 
 
 def tiled_map(boxes: int, seed: int = 1):
     """A synthetic 5-D map of at least ``boxes`` boxes: copies of one sheet side by side along q_1."""
-    from smap_core.maps.smap import SMap, synthetic_map
-
     base = synthetic_map(5, epsilon=0.09, initial_splits=5, seed=seed)
     k = max(1, int(np.ceil(boxes / len(base))))
     shift = np.zeros((k, 1, 5))
@@ -46,9 +63,6 @@ def tiled_map(boxes: int, seed: int = 1):
 
 def time_slices(entry, target, *, slices: int = 40, seed: int = 0) -> dict[str, float]:
     """Median and max time of ``slices`` random slices drawn into ``target``'s scene (ms), and sizes."""
-    from app.map_view import MapView
-    from app.slicing import ViewFrame, slice_coords
-
     smap = entry.smap
     view = MapView(target)
     axes = (0, 1, 2) if smap.search_upper[0] - smap.search_lower[0] <= 1.0 else (1, 2, 3)
@@ -70,11 +84,6 @@ def time_slices(entry, target, *, slices: int = 40, seed: int = 0) -> dict[str, 
 
 def readout_rate(path: str, seconds: float = 3.0) -> dict[str, float]:
     """Readouts (distance exact and sphere, nearest box, det J*, manipulability) per second along a drag."""
-    import smap_core
-    from smap_core.maps.smap import load_map
-
-    from app.state import readout, start_configuration
-
     smap = load_map(path)
     robot = smap_core.load_robot(smap.robot)
     q = start_configuration(robot, smap)
@@ -91,12 +100,7 @@ def readout_rate(path: str, seconds: float = 3.0) -> dict[str, float]:
 
 def multi_client(clients: int = 5, seconds: float = 20.0, *, width: int = 800, height: int = 500) -> dict[str, float]:
     """Latency percentiles (ms) with ``clients`` browsers dragging a slider at once (see the module docstring)."""
-    from playwright.sync_api import sync_playwright
-
-    from app.__main__ import prepare
-    from app.maps import DATA_DIR
-    from app.server import Explorer
-    from app.testing import chromium_path, open_pages
+    from playwright.sync_api import sync_playwright  # only this mode drives Chromium
 
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
@@ -143,19 +147,6 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     ``GuiUpdateMessage``s for its own panda_joint4 slider at ``rate_hz`` (a browser slider
     sends at most about 20 per second), the value swept back and forth.
     """
-    import asyncio
-
-    import msgspec
-    import viser
-    import websockets
-    from viser._messages import GuiUpdateMessage, ViewerCameraMessage
-
-    from app.__main__ import prepare
-    from app.maps import DATA_DIR
-    from app.server import Explorer
-    from app.state import joint_bounds
-    from app.testing import wait_for
-
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     sessions: list = []
@@ -215,12 +206,7 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
 
 
 def main(argv: list[str] | None = None) -> int:
-    import viser
-
-    from app.maps import DATA_DIR, MapEntry
-    from smap_core.maps.smap import load_map
-
-    p = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python benchmarks/bench_explorer.py", description=__doc__.splitlines()[0])
     p.add_argument("--large", type=int, default=0, help="also time a map of this many boxes (e.g. 10000000)")
     p.add_argument("--clients", type=int, default=0, help="only: this many browsers dragging sliders at once")
     p.add_argument("--seconds", type=float, default=20.0, help="how long the clients drag (default %(default)s)")

@@ -1,4 +1,4 @@
-"""Regenerate docs/screenshots/ in headless Chromium: ``python -m app.screenshots``.
+"""Regenerate docs/screenshots/ in headless Chromium: ``python scripts/screenshots.py``.
 
 Views: the explorer on data/spatial6.h5 (robot, slice, readout), the planner tab after a
 run (iterates in the map view, uPlot plots), a computation in progress, data/planar3.h5
@@ -11,12 +11,24 @@ grows), and "Refine here" while its boxes stream into the slice.  ``--only gizmo
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+from playwright.sync_api import sync_playwright
 
-OUT = Path(__file__).resolve().parent.parent / "docs" / "screenshots"
+from app.logic.configuration import joint_bounds
+from app.logic.maps import DATA_DIR, prepare
+from app.logic.pose import pose_from_matrix
+from app.scene.map_view import VIEW_ORIGIN
+from app.server import Explorer
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests" / "app"))  # the browser helpers of the tests
+from helpers.browser import canvas_variance, chromium_path, drag_gizmo, open_page, wait_for  # noqa: E402
+
+OUT = ROOT / "docs" / "screenshots"
 
 
 class _Skip(Exception):
@@ -25,12 +37,6 @@ class _Skip(Exception):
 
 def gizmo_shot(browser, out: Path) -> None:
     """The gizmo dragged from a configuration near the singular sheet into it (no keep-clear)."""
-    from app.__main__ import prepare
-    from app.maps import DATA_DIR
-    from app.server import Explorer
-    from app.state import joint_bounds, pose_from_matrix
-    from app.testing import drag_gizmo, open_page, wait_for
-
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     try:
@@ -62,12 +68,6 @@ def gizmo_shot(browser, out: Path) -> None:
 def refine_shot(browser, out: Path) -> None:
     """"Refine here" (W 0.15, epsilon 0.012) on data/spatial6.h5 once 2,000 of the boxes found so far
     meet the slice: the coarse slice with the sub-box left out, those boxes in it; then cancelled."""
-    from app.__main__ import prepare
-    from app.map_view import VIEW_ORIGIN
-    from app.maps import DATA_DIR
-    from app.server import Explorer
-    from app.testing import open_page, wait_for
-
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     try:
@@ -94,14 +94,7 @@ def refine_shot(browser, out: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from playwright.sync_api import sync_playwright
-
-    from app.__main__ import prepare
-    from app.maps import DATA_DIR
-    from app.server import Explorer
-    from app.testing import canvas_variance, chromium_path, open_page, wait_for
-
-    p = argparse.ArgumentParser(prog="python -m app.screenshots")
+    p = argparse.ArgumentParser(prog="python scripts/screenshots.py")
     p.add_argument("--out", default=str(OUT))
     p.add_argument("--only", choices=["spatial6", "planar3", "gizmo", "refine"], action="append",
                    help="only these views (repeatable; default all)")

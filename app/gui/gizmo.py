@@ -24,8 +24,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from app.state import BasePose, _rotation_from_wxyz, _wxyz_from_rotation, integrate_base, joint_bounds
+from app.logic.configuration import joint_bounds
+from app.logic.pose import BasePose, integrate_base, rotation_from_wxyz, wxyz_from_rotation
+from smap_core.maps.keep_clear import keep_clear_step
 from smap_core.robot.resolved_rate import pose_twist, resolved_rate_step
 
 
@@ -50,7 +53,7 @@ class DragStats:
 def ee_world(robot: Any, q: np.ndarray, base: BasePose) -> tuple[np.ndarray, np.ndarray]:
     """(position (3,), rotation (3, 3)) of the end effector in the world, the spacecraft at ``base``."""
     p_e, R_e = robot.end_effector_pose(q)
-    R_b = _rotation_from_wxyz(base.wxyz).as_matrix()
+    R_b = rotation_from_wxyz(base.wxyz).as_matrix()
     return base.position + R_b @ p_e, R_b @ R_e
 
 
@@ -116,10 +119,8 @@ class GizmoPanel:
         if self.chasing:
             return
         p, R = ee_world(self.s.robot, q, base)
-        from scipy.spatial.transform import Rotation
-
         self.handle.position = p
-        self.handle.wxyz = _wxyz_from_rotation(Rotation.from_matrix(R))
+        self.handle.wxyz = wxyz_from_rotation(Rotation.from_matrix(R))
 
     # ------------------------------------------------------------------ the chase (worker thread)
     def chase(self) -> None:
@@ -128,7 +129,7 @@ class GizmoPanel:
             goal = self.goal
             if goal is None or not self.chasing:
                 return
-        p_goal, R_goal = goal[0], _rotation_from_wxyz(goal[1]).as_matrix()
+        p_goal, R_goal = goal[0], rotation_from_wxyz(goal[1]).as_matrix()
         with s.lock:
             q, base, floating, smap = s.q.copy(), s.base.copy(), s.floating, s.entry.smap
         lo, hi = joint_bounds(s.robot, smap)
@@ -141,7 +142,7 @@ class GizmoPanel:
         for _ in range(self.steps_per_job):
             p, R = ee_world(s.robot, q, base)
             nu_w = pose_twist(p, R, p_goal, R_goal, max_linear=lin, max_angular=ang)
-            R_b = _rotation_from_wxyz(base.wxyz).as_matrix()
+            R_b = rotation_from_wxyz(base.wxyz).as_matrix()
             nu_s = np.concatenate([R_b.T @ nu_w[:3], R_b.T @ nu_w[3:]])  # world axes -> S axes
             step = resolved_rate_step(s.robot, q, nu_s, lam, kind=kind, mask=move, lower=lo, upper=hi)
             dq = step.dq
@@ -150,8 +151,6 @@ class GizmoPanel:
                 dq = dq * (0.1 / big)
             projected, push = False, 0.0
             if keep and len(smap):  # after the cap, so that the push of eq. 26 is taken in full
-                from smap_core.maps.keep_clear import keep_clear_step
-
                 kc = keep_clear_step(smap, q, dq, beta_star=float(self.beta_star.value), delta=float(self.delta.value),
                                      mask=move)
                 dq, projected, push = kc.dq, kc.projected, kc.push

@@ -1,12 +1,12 @@
 """What a panel running a background computation shares: Start / Cancel, progress, the job's ends.
 
 ``JobPanel`` holds the controls (a start and a cancel button, a progress bar, a status
-line) and the job (``app.compute_job.ComputeJob``): ``run`` starts it, progress goes to
+line) and the job (``app.jobs.compute_job.ComputeJob``): ``run`` starts it, progress goes to
 the bar and the status line, and exactly one of the three ends follows: the result
 (``finished``, which a subclass defines: it loads the saved map and says what to show),
 an error (one line in the status and a red notification) or a cancel.  A client that went
-away stops its job at the next message.  The Compute tab (``app.panels.ComputePanel``) and
-"Refine here" (``app.refine_panel.RefinePanel``) are its two subclasses.
+away stops its job at the next message.  The Compute tab (``app.gui.compute_panel.ComputePanel``) and
+"Refine here" (``app.gui.refine_panel.RefinePanel``) are its two subclasses.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from app.compute_job import BoxBatch, ComputeJob, JobProgress
+from app.jobs.compute_job import BoxBatch, ComputeJob, JobProgress
 
 
 def one_line(exc: BaseException) -> str:

@@ -1,6 +1,6 @@
 """The Map tab's list of maps (shipped and computed in this session) and its Screenshot button.
 
-* ``shipped_maps()``: the ``*.h5`` files of ``app.maps.DATA_DIR``, the maps shipped with the
+* ``shipped_maps()``: the ``*.h5`` files of ``app.logic.maps.DATA_DIR``, the maps shipped with the
   package.
 * ``MapList``: a dropdown of the shipped maps, the maps computed in this browser session
   (kept in memory) and the files saved from it; "Open selected" shows any of them
@@ -19,8 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from PIL import Image
 
-from app.maps import DATA_DIR, MapEntry
+from app.logic.maps import DATA_DIR, MapEntry
 
 
 def shipped_maps() -> list[Path]:
@@ -35,8 +36,6 @@ def screenshot_dir() -> Path:
 
 def take_screenshot(client: Any, folder: Path | None = None, *, timeout: float = 30.0) -> Path:
     """Render the client's current view (its canvas size) to a PNG under ``folder``; returns the path."""
-    from PIL import Image
-
     folder = screenshot_dir() if folder is None else Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     h = int(getattr(client.camera, "image_height", 0) or 720)

@@ -2,8 +2,8 @@
 
 The panel validates the request with ``smap_core.engine.refine.refine_request`` (the sub-box
 ``[q - W, q + W]`` on the map's searched joints, epsilon at most the map's), runs the fine
-``compute_map`` in the explorer's background process (``app.compute_job.ComputeJob``, driven
-by ``app.job_panel.JobPanel``: progress, ETA, Cancel) and, when it ends, merges it into the
+``compute_map`` in the explorer's background process (``app.jobs.compute_job.ComputeJob``, driven
+by ``app.gui.job_panel.JobPanel``: progress, ETA, Cancel) and, when it ends, merges it into the
 open map with ``finish_refinement`` (inside the sub-box the fine boxes replace the coarse
 ones; the merged map records both provenances).  The view keeps its configuration, axes
 and slice, which then shows the finer boxes.
@@ -26,10 +26,12 @@ from typing import Any
 
 import numpy as np
 
-from app.compute_job import STREAM_INTERVAL_S, BoxBatch, StreamedBoxes
-from app.job_panel import JobPanel, one_line
-from app.map_view import Stream
-from app.maps import MapEntry
+from app.gui.job_panel import JobPanel, one_line
+from app.jobs.compute_job import STREAM_INTERVAL_S, BoxBatch, StreamedBoxes
+from app.logic.maps import MapEntry
+from app.scene.map_view import Stream
+from smap_core.engine.refine import finish_refinement, refine_request
+from smap_core.maps.smap import load_map
 
 DEFAULT_HALF_WIDTH = 0.15
 """W, rad: a sub-box a few boxes wide for a whole-robot map at epsilon 0.2."""
@@ -80,8 +82,6 @@ class RefinePanel(JobPanel):
 
     def start(self) -> None:
         """Validate and start the refinement around the current configuration."""
-        from smap_core.engine.refine import refine_request
-
         if self.running:
             return
         s = self.s
@@ -147,9 +147,6 @@ class RefinePanel(JobPanel):
 
     # ------------------------------------------------------------------ the job's ends
     def finished(self, path: Path):
-        from smap_core.engine.refine import finish_refinement
-        from smap_core.maps.smap import load_map
-
         self._event("done")
         fine = load_map(path)
         base = self._base

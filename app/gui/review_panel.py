@@ -1,4 +1,4 @@
-""""Export review": the review folder (``app.review``) of the current view, from the Map tab.
+""""Export review": the review folder (``app.review.writer``) of the current view, from the Map tab.
 
 It writes what ``smap-explorer review`` writes, for the open map, the current configuration
 (robot and slice values), the view's axes and half-thickness, and the planner's last run
@@ -10,6 +10,8 @@ from __future__ import annotations
 import threading
 from pathlib import Path
 from typing import Any
+
+from app.review.writer import write_review
 
 
 class ReviewPanel:
@@ -37,8 +39,6 @@ class ReviewPanel:
         self._thread.start()
 
     def _export(self) -> None:
-        from app.review import write_review
-
         s = self.s
         try:
             with s.lock:

@@ -29,6 +29,9 @@ from typing import Any
 
 import numpy as np
 
+from smap_core.engine.compute import compute_map
+from smap_core.engine.lifetime import bind_to_parent
+
 
 @dataclass(frozen=True)
 class JobProgress:
@@ -140,8 +143,6 @@ def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None
            stream_interval: float | None = None) -> None:
     """The computation, in the child process; it exits when the explorer's process dies."""
     if parent_pid is not None:
-        from smap_core.engine.lifetime import bind_to_parent
-
         bind_to_parent(parent_pid, pdeathsig=pdeathsig)
 
     def on_term(signum, frame):  # SIGTERM -> SystemExit: compute_map stops its pool
@@ -150,8 +151,6 @@ def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None
     signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C in the terminal stops the server, which cancels us
     try:
-        from smap_core.engine.compute import compute_map
-
         def progress(p: Any) -> None:
             q.put(("progress", (p.tasks_done, p.tasks_total, p.boxes_evaluated, p.boxes_stored,
                                 p.certified_fraction, p.elapsed)))

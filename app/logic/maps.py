@@ -4,7 +4,8 @@
 names), so a foreign map is refused with one line (``SmapError``) before anything is
 drawn.  For a large map the distance index (``SMap.index``) is built on a background
 thread; slices are served by the ``SliceIndex`` from the first moment, the distance
-readout says "indexing" until the index is ready.
+readout says "indexing" until the index is ready.  ``prepare`` loads the map and the robot
+the explorer (and its review command) start with.  No viser here.
 """
 
 from __future__ import annotations
@@ -15,7 +16,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from app.slicing import SliceIndex
+from app.logic.slicing import SliceIndex
+from smap_core.robot.robot import load_robot
+from smap_core.errors import SmapError
+from smap_core.maps.robot_spec import map_robot
+from smap_core.maps.smap import SINGULARITY, load_map
 from smap_core.resources import shipped
 
 BACKGROUND_INDEX = 1_000_000
@@ -35,8 +40,6 @@ def default_map_path() -> Path:
 
 def check_compatible(smap: Any, robot: Any) -> None:
     """``SmapError`` when ``smap`` was not computed for ``robot`` (digest or joints differ)."""
-    from smap_core.errors import SmapError
-
     if smap.robot_digest and smap.robot_digest != robot.digest:
         raise SmapError(f"the map was computed for another robot (map digest {smap.robot_digest[:12]}..., "
                         f"robot {robot.source!r} digest {robot.digest[:12]}...); use the map's robot or recompute the map")
@@ -75,8 +78,6 @@ class MapEntry:
     @classmethod
     def open(cls, path: str | Path, robot: Any, *, background: bool | None = None) -> MapEntry:
         """Load and check a map file; ``SmapError`` (one line) when it is missing, foreign or for another robot."""
-        from smap_core.maps.smap import load_map
-
         t0 = time.perf_counter()
         path = Path(path).expanduser()
         smap = load_map(path)
@@ -100,8 +101,6 @@ class MapEntry:
         return self._ready.wait(timeout)
 
     def describe(self) -> str:
-        from smap_core.maps.smap import SINGULARITY
-
         s = self.smap
         counts = [int((s.status == k).sum()) for k in range(3)]
         where = str(self.path) if self.path else "computed in this session (not saved)"
@@ -109,3 +108,24 @@ class MapEntry:
                 f"{counts[0]:,} undecided) enclosing {SINGULARITY[s.singularity]}; robot `{s.robot}`, "
                 f"criterion `{s.criterion}`, "
                 f"epsilon {s.epsilon:g} rad. File: `{where}`. Opened in {self.open_seconds * 1e3:.0f} ms.")
+
+
+def prepare(map_path: str, robot_name: str | None) -> tuple[MapEntry, Any]:
+    """Load the map and the robot (``robot_name``, else the map's) and check them; ``SmapError`` with one line on bad input."""
+    t0 = time.perf_counter()
+    smap = load_map(map_path)
+    name = robot_name or smap.robot
+    if not name:
+        raise SmapError(f"{map_path!r} does not name its robot; pass --robot")
+    if robot_name is None and getattr(smap, "robot_spec", None):  # the map's robot, else its embedded spec
+        robot = map_robot(smap)[0]
+    else:
+        try:
+            robot = load_robot(name)
+        except SmapError:
+            raise
+        except (OSError, ValueError) as exc:
+            raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
+    check_compatible(smap, robot)
+    path = Path(map_path).expanduser().resolve()
+    return MapEntry.from_smap(smap, path.name, path, t0=t0), robot

@@ -16,8 +16,8 @@ of ``minimum.reduceat`` (about a second for ten million boxes).
 
 ``SliceGeometry`` turns the selected boxes into what the view draws: box centres and
 sizes in the view frame (each axis's search range scaled to ``VIEW_SIZE`` metres), one
-colour per box by status, boxes with the same projection merged (keeping the strongest
-status).
+colour per box by status (``smap_core.maps.palette``), boxes with the same projection merged
+(keeping the strongest status).
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+from smap_core.maps.palette import STATUS_RGB
 
 BLOCK = 64
 """Rows per block of the slice index."""
@@ -35,14 +37,6 @@ SUPER = 64
 VIEW_SIZE = 1.2
 """Edge length of the map view's cube, metres (each axis's search range maps onto it)."""
 
-STATUS_COLORS = np.array([
-    [235, 195, 50],   # 0 undecided at epsilon: amber
-    [225, 105, 25],   # 1 declared singular by a heuristic: orange
-    [175, 20, 40],    # 2 proven to contain a singular configuration: red
-], dtype=np.uint8)
-"""RGB per box status."""
-
-STATUS_NAMES = ("undecided", "heuristic", "proven singular")
 
 
 @dataclass(frozen=True)
@@ -199,7 +193,7 @@ def slice_geometry(lower: np.ndarray, upper: np.ndarray, status: np.ndarray, row
     return SliceGeometry(
         centres=(0.5 * (vlo + vhi)).astype(np.float32),
         sizes=np.maximum(vhi - vlo, 1e-4).astype(np.float32),
-        colors=STATUS_COLORS[np.minimum(st, 2)],
+        colors=STATUS_RGB[np.minimum(st, 2)],
         status=st.astype(np.uint8),
         rows=np.asarray(rows, dtype=np.int64),
         total=total,

@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-from app.slicing import (UNIT_CUBE_FACES, UNIT_CUBE_VERTICES, SliceGeometry, SliceIndex, ViewFrame, box_edges,
-                         nice_ticks, slice_geometry)
+from app.logic.slicing import (UNIT_CUBE_FACES, UNIT_CUBE_VERTICES, SliceGeometry, SliceIndex, ViewFrame, box_edges,
+                               nice_ticks, slice_geometry)
+from smap_core.maps.merge import box_minus_box
 
 VIEW_ORIGIN = np.array([1.4, -0.6, 0.0])
 """Where the view cube's corner sits in the world, metres (beside the robot)."""
@@ -44,6 +45,12 @@ STREAM_COLORS = np.array([
 """RGB per status of the boxes a running refinement has found (``/map/stream``)."""
 
 STREAM_OUTLINE_COLOR = (20, 130, 160)
+
+MARKER_COLOR = (20, 90, 230)
+"""The current configuration's marker, when it lies in the slab (``MARKER_OFF_COLOR`` otherwise)."""
+MARKER_OFF_COLOR = (150, 160, 185)
+NEAREST_COLOR = (40, 200, 90)
+"""The nearest box's wireframe."""
 
 
 @dataclass
@@ -74,8 +81,8 @@ class MapView:
         self._mesh = None
         self._points = None
         self._mesh_capacity = 0
-        self.marker = self.scene.add_icosphere("/map/marker", radius=0.025, color=(20, 90, 230), subdivisions=2)
-        self.nearest = self.scene.add_box("/map/nearest", color=(40, 200, 90), dimensions=(0.01, 0.01, 0.01),
+        self.marker = self.scene.add_icosphere("/map/marker", radius=0.025, color=MARKER_COLOR, subdivisions=2)
+        self.nearest = self.scene.add_box("/map/nearest", color=NEAREST_COLOR, dimensions=(0.01, 0.01, 0.01),
                                           wireframe=True, visible=False)
         self._plan_nodes: dict[str, list[Any]] = {}
         self.geometry: SliceGeometry | None = None
@@ -147,8 +154,6 @@ class MapView:
 
     def _outside_cut(self, index: SliceIndex, status: np.ndarray, rows: np.ndarray, coords: np.ndarray,
                      values: np.ndarray, h: float) -> SliceGeometry:
-        from smap_core.maps.merge import box_minus_box
-
         st = self.stream
         plo, phi, src, _ = box_minus_box(index.lower[rows], index.upper[rows], st.cut_lower, st.cut_upper, axes=st.cut_axes)
         meet = _meets(plo, phi, coords, values, h)
@@ -268,7 +273,7 @@ class MapView:
     def set_marker(self, q: np.ndarray, in_slab: bool) -> None:
         assert self.frame is not None
         self.marker.position = self.frame.point(q)
-        self.marker.color = (20, 90, 230) if in_slab else (150, 160, 185)
+        self.marker.color = MARKER_COLOR if in_slab else MARKER_OFF_COLOR
 
     def set_nearest(self, lower: np.ndarray | None, upper: np.ndarray | None) -> None:
         """Highlight the nearest box (its projection on the axes), or hide the highlight."""

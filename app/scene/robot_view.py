@@ -21,8 +21,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import yourdfpy
+from viser.extras import ViserUrdf
 
-from app.state import BasePose, pose_from_matrix
+from app.logic.pose import BasePose, pose_from_matrix
 
 _URDF_LOCK = threading.Lock()
 """yourdfpy's URDF object holds its configuration: one update at a time across clients."""
@@ -40,8 +42,6 @@ def _robots_folder() -> Path | None:
 
 def _filename_handler(fname: str, *, urdf_dir: Path) -> str:
     """Map ``package://example-robot-data/robots/...`` to the installed files."""
-    import yourdfpy
-
     root = _robots_folder()
     if root is not None and fname.startswith(_PACKAGE_PREFIX):
         return str(root / fname[len(_PACKAGE_PREFIX):])
@@ -51,8 +51,6 @@ def _filename_handler(fname: str, *, urdf_dir: Path) -> str:
 @lru_cache(maxsize=8)
 def load_urdf(path: str, visual: bool) -> Any:
     """The yourdfpy URDF with collision meshes (light, default) or visual meshes, cached."""
-    import yourdfpy
-
     handler = partial(_filename_handler, urdf_dir=Path(path).parent)
     return yourdfpy.URDF.load(path, build_scene_graph=visual, load_meshes=visual,
                               build_collision_scene_graph=not visual, load_collision_meshes=not visual,
@@ -63,8 +61,6 @@ class RobotView:
     """The robot of one client's scene."""
 
     def __init__(self, target: Any, robot: Any, *, visual: bool = False, color: tuple[int, int, int] = (215, 220, 230)):
-        from viser.extras import ViserUrdf
-
         self.robot = robot
         self.target = target
         scene = target.scene

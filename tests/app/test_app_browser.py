@@ -15,9 +15,9 @@ import os
 import numpy as np
 import pytest
 
-from app.maps import DATA_DIR
-from app.state import joint_bounds
-from app.testing import (canvas_variance, chromium_path, drag_gizmo, fill_input, open_page, open_pages, readout_text,
+from app.logic.maps import DATA_DIR
+from app.logic.configuration import joint_bounds
+from helpers.browser import (canvas_variance, chromium_path, drag_gizmo, fill_input, open_page, open_pages, readout_text,
                          set_number, wait_for)
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -25,7 +25,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
 @pytest.fixture(scope="module")
 def explorer():
-    from app.__main__ import prepare
+    from app.logic.maps import prepare
     from app.server import Explorer
 
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
@@ -229,7 +229,7 @@ def test_gizmo_keep_clear_slides_along_the_map(explorer, main_page) -> None:
     try:
         # drag the gizmo where the end effector would be deep inside the map: q - 0.3 h
         p_in, R_in = s.robot.end_effector_pose(np.clip(s.q - 0.3 * h, lo, hi))
-        from app.state import pose_from_matrix
+        from app.logic.pose import pose_from_matrix
 
         t = np.eye(4)
         t[:3, :3], t[:3, 3] = R_in, p_in

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.state import readout
+from app.logic.readout import readout
 from smap_core.maps.smap import load_map
 from smap_core.robot.robot import load_robot
 
@@ -41,7 +41,7 @@ def test_readout_outside_the_search_box(spatial6) -> None:
 def test_explorer_finds_the_robot_of_a_map_whose_spec_was_deleted(tmp_path) -> None:
     import shutil
 
-    from app.__main__ import prepare
+    from app.logic.maps import prepare
     from smap_core.engine.compute import compute_map
 
     spec = tmp_path / "spec" / "p3.toml"

@@ -12,7 +12,9 @@ from scipy.spatial.transform import Rotation
 from seven_map import START
 
 import smap_core
-from app.state import default_axes, joint_bounds, readout, start_configuration
+from app.logic.configuration import joint_bounds, start_configuration
+from app.logic.readout import readout
+from app.logic.slice_state import default_axes
 from smap_core.robot.resolved_rate import resolved_rate_step
 
 
@@ -85,7 +87,7 @@ def _moved(robot, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
 
 
 def test_review_export_of_a_rank_map(seven_map, tmp_path) -> None:
-    from app.review import write_review
+    from app.review.writer import write_review
 
     robot, smap = seven_map
     out = write_review(smap, robot, tmp_path / "review", q0=START, axes=(3, 4, 5),

@@ -1,5 +1,5 @@
-"""The explorer's state and slicing logic, without a browser (app/state.py, app/slicing.py,
-app/maps.py, app/compute_job.py, app/__main__.py)."""
+"""The explorer's logic without a browser (app/logic/: slicing, configuration, pose, readout,
+slice state, worker, maps; app/jobs/compute_job.py, app/__main__.py)."""
 
 from __future__ import annotations
 
@@ -14,12 +14,17 @@ import smap_core
 from smap_core.errors import SmapError
 from smap_core.maps.smap import SMap, synthetic_map
 
-from app import slicing
-from app.compute_job import ComputeJob, wait_until
-from app.maps import DATA_DIR, MapEntry, check_compatible, default_map_path
-from app.slicing import SliceIndex, ViewFrame, nice_ticks, slice_coords, slice_geometry
-from app.state import (BasePose, LatestWorker, SliceState, default_axes, integrate_base, joint_bounds, parse_vector,
-                       pose_matrix, readout, set_axis, start_configuration)
+from smap_core.cli.common import parse_vector
+from smap_core.maps.palette import STATUS_RGB
+
+from app.jobs.compute_job import ComputeJob, wait_until
+from app.logic.configuration import joint_bounds, start_configuration
+from app.logic.maps import DATA_DIR, MapEntry, check_compatible, default_map_path
+from app.logic.pose import BasePose, integrate_base, pose_matrix
+from app.logic.readout import readout
+from app.logic.slice_state import SliceState, default_axes, set_axis
+from app.logic.slicing import SliceIndex, ViewFrame, nice_ticks, slice_coords, slice_geometry
+from app.logic.worker import LatestWorker
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +76,7 @@ def test_slice_geometry_merges_equal_projections() -> None:
     np.testing.assert_allclose(geo.centres[order], [[0.5, 0.5, 0.5], [1.5, 1.5, 1.5]])
     np.testing.assert_allclose(geo.sizes, 1.0)
     np.testing.assert_array_equal(geo.status[order], [2, 1])  # strongest status kept
-    np.testing.assert_array_equal(geo.colors[order], slicing.STATUS_COLORS[[2, 1]])
+    np.testing.assert_array_equal(geo.colors[order], STATUS_RGB[[2, 1]])
     np.testing.assert_array_equal(geo.counts(), [0, 1, 1])
 
 
@@ -181,11 +186,14 @@ def test_integrate_base_converges_with_step(planar3) -> None:
 
 
 def test_parse_vector() -> None:
-    np.testing.assert_allclose(parse_vector("1, 2 3", 3, "goal"), [1, 2, 3])
-    with pytest.raises(ValueError, match="goal must be 3"):
-        parse_vector("1, x, 3", 3, "goal")
-    with pytest.raises(ValueError, match="3 finite numbers"):
-        parse_vector("1, 2", 3, "goal")
+    """The panels' text boxes go through the library's parse, with the count they need."""
+    np.testing.assert_allclose(parse_vector("1, 2 3", "goal", 3), [1, 2, 3])
+    with pytest.raises(ValueError, match="goal must be numbers"):
+        parse_vector("1, x, 3", "goal", 3)
+    with pytest.raises(ValueError, match="goal needs 3 values, got 2"):
+        parse_vector("1, 2", "goal", 3)
+    with pytest.raises(ValueError, match="goal contains NaN or infinite"):
+        parse_vector("1, 2, nan", "goal", 3)
 
 
 def test_latest_worker_runs_only_the_latest() -> None:

@@ -6,7 +6,7 @@ import threading
 
 import numpy as np
 
-from app.compute_job import BoxBatch, ComputeJob, StreamedBoxes
+from app.jobs.compute_job import BoxBatch, ComputeJob, StreamedBoxes
 from smap_core.engine.compute import StoredBoxes
 from smap_core.maps.smap import load_map
 

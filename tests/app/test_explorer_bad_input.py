@@ -67,7 +67,7 @@ def _damaged(tmp_path):
 def test_damaged_map_is_refused_by_the_explorer(tmp_path):
     path = _damaged(tmp_path)
     one_line_error(explorer("--map", str(path), "--port", "0"), "damaged.h5", "'boxes_lower'")
-    from app.maps import MapEntry
+    from app.logic.maps import MapEntry
 
     import smap_core
 

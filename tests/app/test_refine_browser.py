@@ -13,14 +13,14 @@ import json
 import numpy as np
 import pytest
 
-from app.testing import chromium_path, open_page, wait_for
+from helpers.browser import chromium_path, open_page, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(480)]
 
 
 @pytest.fixture(scope="module")
 def explorer(small_spatial_map, tmp_path_factory):
-    from app.__main__ import prepare
+    from app.logic.maps import prepare
     from app.server import Explorer
 
     path = tmp_path_factory.mktemp("maps") / "small.h5"

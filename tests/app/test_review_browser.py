@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.maps import DATA_DIR
-from app.testing import chromium_path, wait_for
+from app.logic.maps import DATA_DIR
+from helpers.browser import chromium_path, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -90,7 +90,7 @@ def test_review_renders_from_a_static_server(static_server, tmp_path):
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
-    from app.testing import HIDE_NOTIFICATIONS
+    from helpers.browser import HIDE_NOTIFICATIONS
 
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=path, headless=True)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.testing import chromium_path, drag_gizmo, open_page, readout_text, set_number, wait_for
+from helpers.browser import chromium_path, drag_gizmo, open_page, readout_text, set_number, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -19,7 +19,7 @@ pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 def page_and_session(seven_map_path):
     from playwright.sync_api import sync_playwright
 
-    from app.__main__ import prepare
+    from app.logic.maps import prepare
     from app.server import Explorer
 
     path = chromium_path()

@@ -1,4 +1,5 @@
-"""Helpers to drive the explorer in headless Chromium (browser tests, screenshots).
+"""Helpers to drive the explorer in headless Chromium (browser tests, benchmarks/bench_explorer.py,
+scripts/screenshots.py).
 
 Playwright drives Debian's ``chromium`` binary (``executable_path``); browser downloads
 are never needed.  Every helper waits on an explicit condition with a timeout.
@@ -6,6 +7,7 @@ are never needed.  Every helper waits on an explicit condition with a timeout.
 
 from __future__ import annotations
 
+import asyncio
 import io
 import shutil
 import time
@@ -13,6 +15,8 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from PIL import Image
+from viser._messages import TransformControlsUpdateMessage
 
 HIDE_NOTIFICATIONS = ".mantine-Notifications-root { display: none !important; }"
 """CSS that hides notifications (headless Chromium warns about software WebGL)."""
@@ -67,8 +71,6 @@ def readout_text(page: Any, row: str = "distance (exact)") -> str:
 
 def canvas_variance(page: Any) -> float:
     """Pixel variance of the 3-D canvas (0 for a blank canvas)."""
-    from PIL import Image
-
     png = page.locator("canvas").first.screenshot()
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.float64)
     return float(img.var())
@@ -95,10 +97,6 @@ def drag_gizmo(session: Any, position: Any, wxyz: Any, timeout: float = 10.0) ->
     dispatch on the server's event loop (pose update, then the ``on_update`` callbacks on
     viser's thread pool), so everything after the browser's websocket is the real path.
     """
-    import asyncio
-
-    from viser._messages import TransformControlsUpdateMessage
-
     client = session.client
     scene = client.scene
     msg = TransformControlsUpdateMessage(name=session.gizmo.handle.name,

@@ -1,0 +1,74 @@
+"""``LatestWorker``: a per-client thread that runs only the most recent request, so a dragged
+slider never piles up work (no viser here)."""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+
+
+class LatestWorker:
+    """A thread that runs submitted jobs one at a time, dropping all but the latest pending one.
+
+    ``submit(key, fn)`` replaces any pending job of the same ``key`` (e.g. "readout",
+    "slice"); pending jobs of different keys run in submission order.  Exceptions are
+    passed to ``on_error`` and never kill the thread.
+    """
+
+    def __init__(self, name: str = "latest-worker", on_error: Callable[[BaseException], None] | None = None):
+        self._cond = threading.Condition()
+        self._pending: dict[str, Callable[[], None]] = {}
+        self._stopped = False
+        self._busy = False
+        self._on_error = on_error
+        self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
+        self._thread.start()
+
+    def submit(self, key: str, fn: Callable[[], None]) -> None:
+        with self._cond:
+            if self._stopped:
+                return
+            self._pending.pop(key, None)
+            self._pending[key] = fn  # re-insert: the latest goes last
+            self._cond.notify()
+
+    def _loop(self) -> None:
+        while True:
+            with self._cond:
+                while not self._pending and not self._stopped:
+                    self._cond.wait()
+                if self._stopped:
+                    return
+                key = next(iter(self._pending))
+                fn = self._pending.pop(key)
+                self._busy = True
+            try:
+                fn()
+            except BaseException as exc:  # a bad request must not kill the worker
+                if self._on_error is not None:
+                    try:
+                        self._on_error(exc)
+                    except Exception:
+                        pass
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
+
+    def idle(self, timeout: float = 5.0) -> bool:
+        """Wait until nothing is pending or running; False on timeout."""
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while self._pending or self._busy:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return False
+                self._cond.wait(left)
+        return True
+
+    def stop(self) -> None:
+        with self._cond:
+            self._stopped = True
+            self._pending.clear()
+            self._cond.notify_all()
