@@ -16,7 +16,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PKG = ROOT / "smap_core"
 APP = ROOT / "app"
-RANK = {"errors": 0, "_version": 0, "resources": 0, "arith": 1, "robot": 2, "maps": 3, "engine": 4, "cli": 5}
+RANK = {"errors": 0, "_version": 0, "resources": 0, "arith": 1, "robot": 2, "maps": 3, "engine": 4, "certify": 5, "cli": 6}
 """Layer of each top-level part of ``smap_core``: a module imports only its own layer or lower."""
 APP_RANK = {"logic": 1, "jobs": 2, "scene": 2, "review": 3, "gui": 4}
 """Layer of each folder of ``app``; its top-level modules (``session``, ``server``, ``latency``,
