@@ -37,8 +37,11 @@ def _port(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="smap-explorer", description="Browse certified singularity maps in the browser.")
-    p.add_argument("--map", default=str(default_map_path()), help="map file (default: %(default)s)")
-    p.add_argument("--robot", default=None, help="robot preset or spec TOML (default: the map's robot)")
+    p.add_argument("--map", default=None,
+                   help=f"map file (default: {default_map_path()}, the whole robot's; with --robot alone: no map)")
+    p.add_argument("--robot", default=None,
+                   help="robot preset or spec TOML (default: the map's robot); without --map the explorer starts "
+                        "with no map and certifies the readout on demand")
     p.add_argument("--host", default="0.0.0.0", help="interface to listen on (default: %(default)s)")
     p.add_argument("--port", type=_port, default=8080, help="port (default: %(default)s; 0 picks a free one)")
     p.add_argument("--visual-meshes", action="store_true",
@@ -63,13 +66,15 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         check_port(args.host, args.port)  # before the map is read: a busy port fails at once
-        entry, robot = prepare(args.map, args.robot)
+        map_path = args.map if args.map is not None else (None if args.robot else str(default_map_path()))
+        entry, robot = prepare(map_path, args.robot)
         explorer = Explorer(entry, robot, host=args.host, port=args.port, visual=args.visual_meshes)
     except SmapError as exc:
         return _fail(str(exc))
     except OSError as exc:
         return listen_error(exc)
-    print(f"smap-explorer: {entry.name} ({len(entry.smap):,} boxes, robot {robot.source}) at {explorer.url}", flush=True)
+    what = "no map" if entry.placeholder else f"{entry.name} ({len(entry.smap):,} boxes)"
+    print(f"smap-explorer: {what}, robot {robot.source}, at {explorer.url}", flush=True)
     try:
         while True:
             time.sleep(3600)

@@ -20,6 +20,7 @@ from app.gui.compute_panel import ComputePanel
 from app.gui.gizmo import GizmoPanel
 from app.gui.map_panel import MapFilePanel
 from app.gui.planner_panel import PlannerPanel
+from app.gui.readout_panel import ReadoutPanel
 from app.latency import probe_for
 from app.logic.configuration import joint_bounds, start_configuration
 from app.logic.maps import MapEntry
@@ -53,7 +54,7 @@ class Session:
         self.worker_errors: list[str] = []
         self.worker = LatestWorker(f"session-{client.client_id}", on_error=self._worker_error)
         self.entry = entry
-        self.q = start_configuration(self.robot, entry.smap)
+        self.q = start_configuration(self.robot, entry.smap, distances=entry.ready)
         self.q_drawn = self.q.copy()
         self.base = BasePose()
         self.floating = False
@@ -89,9 +90,10 @@ class Session:
                 reset = gui.add_button("Reset spacecraft pose")
                 reset.on_click(lambda _: self._reset_base())
                 home = gui.add_button("Reset joints")
-                home.on_click(lambda _: self.set_q(start_configuration(self.robot, self.entry.smap)))
+                home.on_click(lambda _: self.set_q(start_configuration(self.robot, self.entry.smap, distances=self.entry.ready)))
             with gui.add_folder("Readout"):
-                self.readout_md = gui.add_markdown("computing...")
+                self.readout = ReadoutPanel(self)
+                self.readout_md = self.readout.md
             with gui.add_folder("Drag the end effector"):
                 self.gizmo = GizmoPanel(self)
             with gui.add_folder("Map slice"):
@@ -253,7 +255,7 @@ class Session:
             for i, s in enumerate(self.joint_sliders):
                 s.min, s.max = float(lo[i]), float(max(hi[i], lo[i] + 1e-6))  # a held joint keeps a usable slider
             if not first:
-                self.q = start_configuration(self.robot, smap)
+                self.q = start_configuration(self.robot, smap, distances=entry.ready)
                 self.q_drawn = self.q.copy()
                 self.slice.axes = default_axes(smap, self.robot.n)
                 for k, d in enumerate(self.axis_dropdowns):
@@ -326,7 +328,7 @@ class Session:
             base = integrate_base(self.robot, q_prev, q, base)
         self.robot_view.set_configuration(q)
         self.robot_view.set_base(base)
-        smap = entry.smap if entry.ready else None
+        smap = entry.smap if entry.ready and not entry.placeholder else None
         r = readout(smap, self.robot, q)
         self.last_readout = r
         with self.lock:
@@ -338,18 +340,16 @@ class Session:
             self.map_view.set_nearest(smap.lower[r.nearest], smap.upper[r.nearest])
         else:
             self.map_view.set_nearest(None, None)
-        text = r.markdown(indexing=smap is None)
+        text = r.markdown(indexing=smap is None and not entry.placeholder)
         pos = ", ".join(f"{x:+.3f}" for x in base.position)
         amp = self.gizmo.stats.amplification
         text += (f"| rate amplification (gizmo) | `{amp:.2f}` |\n" if np.isfinite(amp) else "")
+        self.readout.show(text, f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms", q)
         with self.lock:
             arrived, self._unserved = self._unserved, None
-        self.readout_md.content = text + f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms"
         if arrived is not None:
             self.timings["latency"].append(time.perf_counter() - arrived)
-        clear = ("outside the search box" if r.outside else "no map" if np.isnan(r.clearance)
-                 else f"`{r.clearance:.4f}` rad")
-        self.gizmo.md.content = self.gizmo.markdown(clear, r.measure)
+        self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
         self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 
@@ -382,6 +382,7 @@ class Session:
         """The client went away: stop the worker and any computation."""
         self.closed = True
         self.worker.stop()
+        self.readout.close()
         self.planner.stop()
         self.compute.cancel()
         refine = getattr(getattr(self, "map_file", None), "refine", None)

@@ -195,7 +195,7 @@ class GizmoPanel:
             + f" ({st.slides} of {st.steps} steps held off)")
         state = "chasing the gizmo" if self.chasing else "at rest"
         return (f"| gizmo | {state} |\n| --- | --- |\n"
-                f"| certified clearance | {clearance} |\n"
+                f"| certified interval [r_lo, r_hi] | {clearance} |\n"
                 f"| {measure[0]} | `{measure[1]:+.4e}` |\n"
                 f"| det of J used | {det} |\n"
                 f"| amplification \\|\\|qdot\\|\\| / \\|\\|nu\\|\\| | {amp} |\n"

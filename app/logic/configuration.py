@@ -32,15 +32,19 @@ def joint_bounds(robot: Any, smap: Any) -> tuple[np.ndarray, np.ndarray]:
     return lo, hi
 
 
-def start_configuration(robot: Any, smap: Any, *, margin: float = 0.06, samples: int = 256, seed: int = 0) -> np.ndarray:
+def start_configuration(robot: Any, smap: Any, *, margin: float = 0.06, samples: int = 256, seed: int = 0,
+                        distances: bool = True) -> np.ndarray:
     """The initial configuration (n,): the centre of ``joint_bounds``, or, when the map holds
     it (distance below ``margin``), the seeded random point of the region nearest the centre
-    whose distance is at least ``margin`` (the farthest one found if none is)."""
+    whose distance is at least ``margin`` (the farthest one found if none is).
+
+    ``distances`` False: the centre, without asking the map (its distance index is still
+    being built: the explorer's first page does not wait for it)."""
     lo, hi = joint_bounds(robot, smap)
     centre = 0.5 * (lo + hi)
     if smap is not None and smap.held.any():
         centre[smap.held] = smap.search_lower[smap.held]
-    if smap is None or len(smap) == 0 or not hasattr(smap, "distance"):
+    if smap is None or len(smap) == 0 or not hasattr(smap, "distance") or not distances:
         return centre
     if float(smap.distance(centre)) >= margin:
         return centre

@@ -16,23 +16,32 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from app.logic.slicing import SliceIndex
 from smap_core.robot.robot import load_robot
 from smap_core.errors import SmapError
 from smap_core.maps.robot_spec import map_robot
-from smap_core.maps.smap import SINGULARITY, load_map
+from smap_core.maps.measure import singularity_of
+from smap_core.maps.smap import SINGULARITY, SMap, load_map
 from smap_core.resources import shipped
 
-BACKGROUND_INDEX = 1_000_000
-"""Maps with more boxes than this build their distance index on a background thread."""
+BACKGROUND_INDEX = 100_000
+"""Maps with more boxes than this build their distance index on a background thread (the
+whole-robot map's 853k boxes take about 4 s): the explorer serves its first page at once,
+the readout certifies with the on-demand proofs meanwhile and says "indexing" for the map's
+distances."""
+
+DEFAULT_MAP = "spatial6-full.h5"
+"""The map the explorer opens by default: the whole robot's (panda_joint1, 2, 4, 5, 6 over their limits)."""
 
 DATA_DIR = shipped("data")
 """The shipped maps: ``data/`` of the source tree or of the installed package (smap_core.resources)."""
 
 
 def default_map_path() -> Path:
-    """data/spatial6.h5, or data/planar3.h5 when the former is missing."""
-    for name in ("spatial6.h5", "planar3.h5"):
+    """data/spatial6-full.h5 (the whole robot), else data/spatial6.h5, else data/planar3.h5."""
+    for name in (DEFAULT_MAP, "spatial6.h5", "planar3.h5"):
         if (DATA_DIR / name).is_file():
             return DATA_DIR / name
     return DATA_DIR / "spatial6.h5"
@@ -59,7 +68,32 @@ class MapEntry:
     """Time to read the file and build the slice index, s."""
     index_seconds: float = float("nan")
     """Time to build the distance index, s (nan until built)."""
+    placeholder: bool = False
+    """No map: an empty map over the robot's joint limits (``MapEntry.none``) that keeps the
+    sliders, the view frame and the slice machinery working; the readout certifies on demand."""
     _ready: threading.Event = field(default_factory=threading.Event)
+
+    @classmethod
+    def none(cls, robot: Any) -> MapEntry:
+        """No map: an empty ``SMap`` over the joint limits of ``robot`` (searched: the free
+        joints but the last, as the on-demand certificates measure)."""
+        lo, hi = np.asarray(robot.lower, dtype=np.float64), np.asarray(robot.upper, dtype=np.float64)
+        searched = lo < hi
+        free = np.flatnonzero(searched)
+        if free.size > 1:
+            searched[free[-1]] = False  # the singularities do not depend on the last joint
+        n = robot.n
+        smap = SMap(np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=np.uint8), joints=list(robot.joint_names),
+                    search_lower=lo, search_upper=hi, searched=searched, robot=str(robot.source),
+                    robot_digest=robot.digest, criterion="none", singularity=singularity_of(robot))
+        entry = cls.from_smap(smap, "no map", None, background=False)
+        entry.placeholder = True
+        return entry
+
+    @property
+    def cache(self) -> Any:
+        """The map to use as the certificates' cache: None without a map or until its index is built."""
+        return None if self.placeholder or not self.ready else self.smap
 
     @classmethod
     def from_smap(cls, smap: Any, name: str, path: Path | None = None, *, t0: float | None = None,
@@ -101,6 +135,9 @@ class MapEntry:
         return self._ready.wait(timeout)
 
     def describe(self) -> str:
+        if self.placeholder:
+            return ("**no map**: the readout certifies the clearance on demand (the on-demand proofs over the "
+                    "joint limits); open or compute a map below to see one.")
         s = self.smap
         counts = [int((s.status == k).sum()) for k in range(3)]
         where = str(self.path) if self.path else "computed in this session (not saved)"
@@ -110,9 +147,26 @@ class MapEntry:
                 f"epsilon {s.epsilon:g} rad. File: `{where}`. Opened in {self.open_seconds * 1e3:.0f} ms.")
 
 
-def prepare(map_path: str, robot_name: str | None) -> tuple[MapEntry, Any]:
-    """Load the map and the robot (``robot_name``, else the map's) and check them; ``SmapError`` with one line on bad input."""
+def load_named_robot(name: str) -> Any:
+    """``load_robot(name)`` with one-line ``SmapError``s."""
+    try:
+        return load_robot(name)
+    except SmapError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
+
+
+def prepare(map_path: str | None, robot_name: str | None) -> tuple[MapEntry, Any]:
+    """Load the map and the robot (``robot_name``, else the map's) and check them; ``SmapError`` with one line on bad input.
+
+    ``map_path`` None: no map (``MapEntry.none``), the robot ``robot_name`` alone."""
     t0 = time.perf_counter()
+    if map_path is None:
+        if not robot_name:
+            raise SmapError("without a map, name the robot (--robot)")
+        robot = load_named_robot(robot_name)
+        return MapEntry.none(robot), robot
     smap = load_map(map_path)
     name = robot_name or smap.robot
     if not name:
@@ -120,12 +174,7 @@ def prepare(map_path: str, robot_name: str | None) -> tuple[MapEntry, Any]:
     if robot_name is None and getattr(smap, "robot_spec", None):  # the map's robot, else its embedded spec
         robot = map_robot(smap)[0]
     else:
-        try:
-            robot = load_robot(name)
-        except SmapError:
-            raise
-        except (OSError, ValueError) as exc:
-            raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
+        robot = load_named_robot(name)
     check_compatible(smap, robot)
     path = Path(map_path).expanduser().resolve()
     return MapEntry.from_smap(smap, path.name, path, t0=t0), robot

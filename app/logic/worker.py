@@ -33,6 +33,11 @@ class LatestWorker:
             self._pending[key] = fn  # re-insert: the latest goes last
             self._cond.notify()
 
+    def pending(self, *keys: str) -> bool:
+        """Whether a job of one of ``keys`` waits to run (a long job may give way to it)."""
+        with self._cond:
+            return any(k in self._pending for k in keys)
+
     def _loop(self) -> None:
         while True:
             with self._cond:

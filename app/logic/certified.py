@@ -1,0 +1,122 @@
+"""The explorer's on-demand certificates (``smap_core.certify``): the certified interval of
+the readout and the verdict on a path (no viser here).
+
+The readout certifies at two budgets: ``LIVE_BUDGET`` boxes while a slider or the gizmo
+moves (each readout stays within about 100 ms on the server with five clients), then,
+once the configuration rests, ``REST_BUDGET`` boxes, which widens ``r_lo``.  The loaded
+map is the proofs' cache once its distance index is built (``MapEntry.cache``); without a
+map, or on any map, the certificate holds over the robot's joint limits.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from smap_core.certify import certify_clearance, certify_path
+from smap_core.errors import SmapError
+
+LIVE_BUDGET = 16
+"""Boxes tried per readout while dragging (one or two criterion calls: tens of ms on one core)."""
+REST_BUDGET = 192
+"""Boxes tried once the configuration rests (a larger ``r_lo``; replaced by the next move)."""
+PATH_BUDGET = 20_000
+"""Boxes the path certificate may try ("Certify path" runs on a thread of its own)."""
+DEFAULT_MARGIN = 0.02
+"""[rad] The tube's radius "Certify path" starts with."""
+
+VERDICT_RGB = {"free": (40, 170, 80), "crosses": (220, 40, 40), "undecided": (235, 150, 20)}
+"""Colour of a path by its verdict (and of the marker at the crossing or where the proof ran out)."""
+
+
+@dataclass(frozen=True)
+class CertifiedReadout:
+    """A certificate at one configuration, as the readout shows it."""
+
+    q: np.ndarray
+    """(n,) the configuration certified."""
+    r_lo: float
+    r_hi: float | None
+    inside: bool
+    seconds: float
+    boxes: int
+    source: str
+    budget: int
+    message: str
+
+    def markdown_rows(self) -> str:
+        """The readout's rows: the certified interval and the proof's time and work."""
+        if not self.inside:
+            return f"| certified interval | outside the joint limits: **nothing is certified** |\n"
+        hi = "none proven" if self.r_hi is None else f"{self.r_hi:.4f}"
+        return (f"| certified interval [r_lo, r_hi] | **[`{self.r_lo:.4f}`, `{hi}`] rad** |\n"
+                f"| proof | {self.seconds * 1e3:.1f} ms, {self.boxes} boxes ({self.source}; budget {self.budget}) |\n")
+
+
+def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET) -> CertifiedReadout:
+    """``certify_clearance`` over the joint limits at ``q`` with ``cache`` (a map or None)."""
+    q = np.asarray(q, dtype=np.float64).copy()
+    c = certify_clearance(robot, q, smap=cache, budget=int(budget))
+    return CertifiedReadout(q, float(c.r_lo), None if c.r_hi is None else float(c.r_hi), bool(c.inside),
+                            float(c.seconds), int(c.boxes), str(c.source), int(budget), str(c.message))
+
+
+@dataclass(frozen=True)
+class PathVerdict:
+    """A path certificate with what the map view draws of it."""
+
+    path: np.ndarray
+    """(m, n) the waypoints certified."""
+    verdict: str
+    margin: float
+    segment: int | None
+    t: float | None
+    seconds: float
+    boxes: int
+    message: str
+
+    @property
+    def color(self) -> tuple[int, int, int]:
+        return VERDICT_RGB.get(self.verdict, (120, 120, 120))
+
+    @property
+    def point(self) -> np.ndarray | None:
+        """(n,) the proven crossing, or where the proof ran out; None for "free"."""
+        if self.segment is None or self.t is None or len(self.path) < 2:
+            return None
+        k = int(np.clip(self.segment, 0, len(self.path) - 2))
+        return (1.0 - self.t) * self.path[k] + self.t * self.path[k + 1]
+
+    def segment_colors(self) -> np.ndarray:
+        """(m - 1, 3) uint8 per segment: all the verdict's colour for "free"; for "crosses" and
+        "undecided" the segment of the crossing (or of the open piece) in the verdict's colour,
+        the others grey (the verdict is about the whole path, not about them one by one)."""
+        m = max(len(self.path) - 1, 0)
+        if self.verdict == "free":
+            return np.tile(np.array(self.color, dtype=np.uint8), (m, 1))
+        out = np.tile(np.array((150, 150, 160), dtype=np.uint8), (m, 1))
+        if self.segment is not None and 0 <= self.segment < m:
+            out[self.segment] = self.color
+        return out
+
+    def markdown(self) -> str:
+        where = ""
+        if self.verdict != "free" and self.segment is not None:
+            where = f" at segment {self.segment} (t = {self.t:.3f})"
+        head = {"free": f"**free** with margin `{self.margin:g}` rad", "crosses": "**crosses** a singular configuration (proven)",
+                "undecided": "**undecided** (the proof ran out)"}.get(self.verdict, self.verdict)
+        return (f"path certificate: {head}{where}; {len(self.path)} waypoints, {self.boxes:,} boxes, "
+                f"{self.seconds * 1e3:.0f} ms. {self.message}")
+
+
+def certify_polyline(robot: Any, path: Any, margin: float, *, cache: Any = None,
+                     budget: int = PATH_BUDGET) -> PathVerdict:
+    """``certify_path`` over the joint limits; ``SmapError`` (one line) for a path of fewer than two waypoints."""
+    path = np.asarray(path, dtype=np.float64)
+    if path.ndim != 2 or len(path) < 2:
+        raise SmapError("a path needs at least two waypoints")
+    c = certify_path(robot, path, margin=float(margin), smap=cache, budget=int(budget))
+    return PathVerdict(path.copy(), str(c.verdict), float(c.margin), c.segment, None if c.t is None else float(c.t),
+                       float(c.seconds), int(c.boxes), str(c.message))
