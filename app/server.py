@@ -16,6 +16,11 @@ from app.session import Session
 from smap_core.errors import SmapError
 
 
+INITIAL_CAMERA = ((1.2, -3.6, 2.1), (2.05, 0.0, 0.35))
+"""(position, look_at) of the default camera, metres: the robot at the origin and the map
+view (``app.scene.map_view.VIEW_ORIGIN``) framed in the left two thirds of the page."""
+
+
 def check_port(host: str, port: int) -> None:
     """Refuse a port the server could not listen on, before viser tries (it would move to
     the next free port, or fail in its server thread and never return).
@@ -59,8 +64,9 @@ class Explorer:
             self.server.stop()
             raise OSError(errno.EADDRINUSE, f"port {port} is in use")
         self.server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
-        self.server.initial_camera.position = (0.1, -2.7, 1.8)  # robot on the left, map view on the right
-        self.server.initial_camera.look_at = (1.25, 0.0, 0.45)
+        # the robot and the map view left of the control panel (which covers the right third of the page)
+        self.server.initial_camera.position = INITIAL_CAMERA[0]
+        self.server.initial_camera.look_at = INITIAL_CAMERA[1]
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from app.gui.box_panel import BoxPanel
 from app.gui.compute_panel import ComputePanel
 from app.gui.gizmo import GizmoPanel
 from app.gui.map_panel import MapFilePanel
@@ -29,15 +30,17 @@ from app.logic.readout import readout
 from app.logic.slice_state import SliceState, default_axes, set_axis
 from app.logic.slicing import ViewFrame
 from app.logic.worker import LatestWorker
-from app.scene.map_view import MARKER_COLOR, NEAREST_COLOR, MapView
+from app.scene.map_view import MapView, legend_html
 from app.scene.robot_view import RobotView
-from smap_core.maps.palette import STATUS_NAMES, STATUS_RGB, css_color
 
 
 class Session:
     """The explorer for one client."""
 
     def __init__(self, client: Any, explorer: Any, entry: MapEntry):
+        self.created = time.perf_counter()
+        self.first_readout_at: float | None = None
+        """``time.perf_counter()`` at the session's start and when its first readout was sent."""
         self.client = client
         self.explorer = explorer
         self.robot = explorer.robot
@@ -68,6 +71,7 @@ class Session:
                               section_color=(190, 190, 200))
         self._build_gui()
         self.set_map(entry, first=True)
+        self.built_at = time.perf_counter()
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
@@ -94,6 +98,8 @@ class Session:
             with gui.add_folder("Readout"):
                 self.readout = ReadoutPanel(self)
                 self.readout_md = self.readout.md
+            with gui.add_folder("Inspect a box"):
+                self.inspector = BoxPanel(self)
             with gui.add_folder("Drag the end effector"):
                 self.gizmo = GizmoPanel(self)
             with gui.add_folder("Map slice"):
@@ -116,11 +122,7 @@ class Session:
                 self.max_cubes = gui.add_number("max cubes (then points)", initial_value=self.map_view.max_cubes,
                                                 min=0, max=1_000_000, step=100)
                 self.max_cubes.on_update(self._on_max_cubes)
-                legend = " ".join(f"<span style='color:{css_color(STATUS_RGB[k])}'>&#9632;</span> {STATUS_NAMES[k]}"
-                                  for k in (2, 1, 0))
-                gui.add_html(f"<div style='font-size:0.8em;padding:0 0.5em'>{legend}; "
-                             f"<span style='color:{css_color(NEAREST_COLOR)}'>&#9633;</span> nearest box; "
-                             f"<span style='color:{css_color(MARKER_COLOR)}'>&#9679;</span> configuration</div>")
+                gui.add_html(legend_html())
                 self.slice_md = gui.add_markdown("")
         with tabs.add_tab("Planner"):
             self.planner = PlannerPanel(self)
@@ -293,6 +295,8 @@ class Session:
             s.visible = i not in axes
         self._slice_key = None
         self.planner.redraw()
+        self.readout.draw_ball()
+        self.gizmo.certifier.redraw()
 
     def _update_slice(self) -> None:
         if self.map_view.frame is None:
@@ -340,7 +344,7 @@ class Session:
             self.map_view.set_nearest(smap.lower[r.nearest], smap.upper[r.nearest])
         else:
             self.map_view.set_nearest(None, None)
-        text = r.markdown(indexing=smap is None and not entry.placeholder)
+        text = r.markdown(indexing=smap is None and not entry.placeholder, no_map=entry.placeholder)
         pos = ", ".join(f"{x:+.3f}" for x in base.position)
         amp = self.gizmo.stats.amplification
         text += (f"| rate amplification (gizmo) | `{amp:.2f}` |\n" if np.isfinite(amp) else "")
@@ -350,6 +354,8 @@ class Session:
         if arrived is not None:
             self.timings["latency"].append(time.perf_counter() - arrived)
         self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
+        if self.first_readout_at is None:
+            self.first_readout_at = time.perf_counter()
         self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from app.gui.path_panel import PathCertifier
 from app.logic.configuration import joint_bounds
 from app.logic.pose import BasePose, integrate_base, rotation_from_wxyz, wxyz_from_rotation
 from smap_core.maps.keep_clear import keep_clear_step
@@ -86,6 +87,12 @@ class GizmoPanel:
         snap = gui.add_button("gizmo to end effector")
         snap.on_click(lambda _: self.snap())
         self.md = gui.add_markdown("drag the gizmo at the end effector")
+        self.record = gui.add_checkbox("record the motion", initial_value=False,
+                                       hint="keep the configurations the drag passes through, to certify them as a path")
+        self.recorded: list[np.ndarray] = []
+        forget = gui.add_button("clear the recording")
+        forget.on_click(lambda _: self._forget())
+        self.certifier = PathCertifier(session, "motion", self.motion, label="Certify path (recorded motion)")
         self.handle = session.client.scene.add_transform_controls("/ee_target", scale=0.22, line_width=2.0,
                                                                    depth_test=False)
         self.handle.on_update(self._on_update)
@@ -165,6 +172,8 @@ class GizmoPanel:
         err = self._error(q, base, p_goal, R_goal)
         stats.error_m, stats.error_rad = err
         s.apply_drag(q, base)
+        if self.record.value and (not self.recorded or np.max(np.abs(q - self.recorded[-1])) > 1e-4):
+            self.recorded.append(q.copy())
         with self._lock:
             if self.goal is not goal:  # the gizmo moved meanwhile: its own chase is queued
                 return
@@ -175,6 +184,15 @@ class GizmoPanel:
                 self.chasing = False
                 return
         s.worker.submit("ik", self.chase)
+
+    def motion(self) -> np.ndarray | None:
+        """(m, n) the recorded configurations, or None with fewer than two."""
+        rec = list(self.recorded)
+        return np.array(rec) if len(rec) >= 2 else None
+
+    def _forget(self) -> None:
+        self.recorded = []
+        self.certifier.clear()
 
     def _error(self, q: np.ndarray, base: BasePose, p_goal: np.ndarray, R_goal: np.ndarray) -> tuple[float, float]:
         p, R = ee_world(self.s.robot, q, base)

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from app.gui.path_panel import PathCertifier
 from app.logic.plans import compare_plans
 from app.logic.vectors import format_vector
 from smap_core.cli.common import parse_vector
@@ -60,6 +61,8 @@ class PlannerPanel:
         self.step.on_update(self._on_step)
         self.play_button = gui.add_button("Play", disabled=True)
         self.play_button.on_click(lambda _: self.play())
+        self.certifier = PathCertifier(session, "plan", lambda: None if self.result is None else self.result.iterates,
+                                       label="Certify path (planner's result)")
         empty = (np.zeros(2), np.zeros(2), np.zeros(2))
         series = ({"label": "iteration"}, {"label": "planner", "stroke": css_color(PLAN_RGB), "width": 2},
                   {"label": "baseline", "stroke": css_color(BASELINE_RGB), "width": 2})
@@ -102,6 +105,7 @@ class PlannerPanel:
             runs = compare_plans(smap, s.robot, q0, opts)
             res, base, t_plan = runs.result, runs.baseline, runs.plan_seconds
             self.result, self.baseline = res, base
+            self.certifier.clear()
             cross_at = runs.first_crossing
             if self.notion == "det":
                 cross = (f"the baseline **crosses the singular surface** at step {cross_at}" if cross_at
@@ -141,9 +145,12 @@ class PlannerPanel:
         mv = self.s.map_view
         mv.set_plan("steps", None if self.result is None else self.result.iterates, PLAN_RGB)
         mv.set_plan("baseline", None if self.baseline is None else self.baseline.iterates, BASELINE_RGB)
+        self.certifier.redraw()
 
     def clear(self) -> None:
         self.result = self.baseline = None
+        self.certifier.verdict = None
+        self.certifier.md.content = ""
         self.step.disabled = True
         self.play_button.disabled = True
         self.s.worker.submit("plan", self.redraw)

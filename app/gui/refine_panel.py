@@ -58,6 +58,8 @@ class RefinePanel(JobPanel):
         super().__init__(session)
         gui = session.client.gui
         self.request = None
+        self.around: np.ndarray | None = None
+        """The sub-box's centre a box or a rectangle selection set (``set_region``); None: the configuration."""
         self._base: Any = None
         self._merged: MapEntry | None = None
         """The merged map's entry, once this refinement's result is shown."""
@@ -80,14 +82,19 @@ class RefinePanel(JobPanel):
                               f"The boxes stream into the slice as they are found (every {STREAM_INTERVAL_S:g} s at most).",
                               start_hint="recompute the sub-box around the current configuration, finer, and merge it")
 
-    def start(self) -> None:
-        """Validate and start the refinement around the current configuration."""
+    def start(self, around: np.ndarray | None = None) -> None:
+        """Validate and start the refinement around ``around`` (default: the region a box or a
+        rectangle selection set, else the current configuration)."""
         if self.running:
             return
         s = self.s
         with s.lock:
             q = s.q.copy()
             smap = s.entry.smap
+        if around is None and self.around is not None and self.around.shape == q.shape:
+            around = self.around
+        if around is not None:
+            q = np.asarray(around, dtype=np.float64).copy()
         try:
             request = refine_request(smap, q, float(self.half_width.value), float(self.epsilon.value),
                                      workers=int(self.workers.value))
@@ -98,6 +105,12 @@ class RefinePanel(JobPanel):
         self.streamed = StreamedBoxes(smap.n)
         self.events, self.stream_drawn = [], []
         self.run(request.compute_kwargs, "starting the refinement process...", on_boxes=self._on_boxes)
+
+    def set_region(self, around: np.ndarray | None, half_width: float | None = None) -> None:
+        """The next refinement's sub-box: centred on ``around`` (None: the configuration), half-width W."""
+        self.around = None if around is None else np.asarray(around, dtype=np.float64).copy()
+        if half_width is not None and np.isfinite(half_width) and half_width > 0:
+            self.half_width.value = float(half_width)
 
     def progress_text(self, p: Any) -> str:
         found = f"; {len(self.streamed):,} boxes found so far" if self.streamed is not None and len(self.streamed) else ""

@@ -47,8 +47,9 @@ class Readout:
         """(label, value) of the singularity measure: det J*, or sigma_min J* for a redundant arm."""
         return MEASURE[self.singularity], (self.det if self.singularity == "det" else self.sigma_min)
 
-    def markdown(self, *, indexing: bool = False) -> str:
-        """The readout table; ``indexing``: the map's distance index is still being built."""
+    def markdown(self, *, indexing: bool = False, no_map: bool = False) -> str:
+        """The readout table; ``indexing``: the map's distance index is still being built;
+        ``no_map``: no map is open (only the robot's rows)."""
         inside = "**inside the map**" if self.inside else "outside the map"
         d_exact = "indexing..." if indexing else f"`{self.distance_exact:+.4f}` rad"
         d_sphere = "indexing..." if indexing else f"`{self.distance_sphere:+.4f}` rad"
@@ -65,6 +66,8 @@ class Readout:
         else:  # a redundant arm: no det of its 6x7 J*
             measure = (f"| sigma_min J* | `{self.sigma_min:.4e}` |\n"
                        f"| manipulability sqrt(det J* J*^T) | `{self.manipulability:.4e}` |\n")
+        if no_map:
+            return f"| quantity | value |\n| --- | --- |\n{measure}"
         return (
             f"| quantity | value |\n| --- | --- |\n"
             f"| certified clearance | {clear} |\n"

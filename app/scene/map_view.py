@@ -27,12 +27,14 @@ import numpy as np
 from app.logic.slicing import (UNIT_CUBE_FACES, UNIT_CUBE_VERTICES, SliceGeometry, SliceIndex, ViewFrame, box_edges,
                                nice_ticks, slice_geometry)
 from smap_core.maps.merge import box_minus_box
+from smap_core.maps.palette import STATUS_NAMES, STATUS_RGB, css_color
 
 VIEW_ORIGIN = np.array([1.4, -0.6, 0.0])
 """Where the view cube's corner sits in the world, metres (beside the robot)."""
 
-MAX_CUBES = 5000
-"""Above this many boxes a slice is drawn as points (headless WebGL: ~30 fps at 5k cubes)."""
+MAX_CUBES = 30_000
+"""Above this many boxes a slice is drawn as points (the setting "max cubes" changes it per
+client; measured on the headless test browser: docs/explorer.md, "Drawing budget")."""
 
 MAX_POINTS = 400_000
 """Above this many boxes the points are thinned (every k-th drawn), and the view says so."""
@@ -88,6 +90,8 @@ class MapView:
         self.geometry: SliceGeometry | None = None
         self.last_seconds = 0.0
         self.max_cubes = MAX_CUBES
+        self.on_cube_click: Any = None
+        """Called with viser's click event (``instance_index``: the drawn box) on a cube of the slice."""
         self.stream: Stream | None = None
         self.stream_geometry: SliceGeometry | None = None
         """The drawn part of ``stream`` (the boxes meeting the slice)."""
@@ -227,7 +231,10 @@ class MapView:
             self._draw_points(geo)
 
     def _draw_cubes(self, geo: SliceGeometry) -> None:
+        new = self._mesh is None
         self._mesh = self._cubes("/map/slice", self._mesh, geo)
+        if new:
+            self._mesh.on_click(lambda event: self.on_cube_click(event) if self.on_cube_click is not None else None)
 
     def _cubes(self, name: str, mesh: Any, geo: SliceGeometry) -> Any:
         """Draw ``geo`` as one batched cube mesh at ``name``: a new node, or ``mesh`` updated
@@ -262,7 +269,7 @@ class MapView:
             except Exception:
                 pass
         self._points = self.scene.add_point_cloud("/map/points", pts, col, point_size=max(size, 0.004),
-                                                  point_shape="square", precision="float32")
+                                                  point_shape="square", precision=point_precision(pts, size))
 
     @property
     def drawing(self) -> str:
@@ -302,6 +309,22 @@ class MapView:
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             nodes.append(self.scene.add_line_segments(f"/map/plan/{name}/line", segs, colors=color, thickness=3.0, thickness_units="screen"))
         self._plan_nodes[name] = nodes
+
+
+def legend_html() -> str:
+    """The slice's legend: status colours, the nearest box, the configuration, the proven ball."""
+    legend = " ".join(f"<span style='color:{css_color(STATUS_RGB[k])}'>&#9632;</span> {STATUS_NAMES[k]}"
+                      for k in (2, 1, 0))
+    return (f"<div style='font-size:0.8em;padding:0 0.5em'>{legend}; "
+            f"<span style='color:{css_color(NEAREST_COLOR)}'>&#9633;</span> nearest box; "
+            f"<span style='color:{css_color(MARKER_COLOR)}'>&#9679;</span> configuration; "
+            f"<span style='color:{css_color((40, 170, 80))}'>&#9711;</span> proven ball (radius r_lo)</div>")
+
+
+def point_precision(points: np.ndarray, size: float) -> str:
+    """"float16" when its rounding of the positions stays below 1/32 of the points' size, else "float32"."""
+    top = float(np.max(np.abs(points))) if len(points) else 0.0
+    return "float16" if 32.0 * float(np.spacing(np.float16(max(top, 1e-3)))) <= size else "float32"
 
 
 def _meets(lower: np.ndarray, upper: np.ndarray, coords: np.ndarray, values: np.ndarray, h: float) -> np.ndarray:
