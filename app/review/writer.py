@@ -9,6 +9,7 @@ iterates and then the baseline's, ``insert_sleep`` between frames), and writes a
     index.html        the review page: the 3-D playback (an iframe on viewer.html), the figures, links
     viewer.html       viser's own prebuilt client (viser/client/build/index.html, unchanged)
     scene.viser       the recording; the client plays it from ``viewer.html?playbackPath=scene.viser``
+    scene.html        viser's client with the recording embedded (``StateSerializer.as_html``): opens from disk
     fig2.png ...      the paper-style figures (smap_core.maps.figures): projection, slice, plan
     provenance.html   how the map was made (``smap info``'s lines, refinements, stats)
     review.json       what the folder holds (and the mark that it is a review folder)
@@ -23,6 +24,7 @@ nothing half-written.
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import io
 import json
@@ -52,6 +54,8 @@ MARK = "review.json"
 FRAME_SECONDS = 0.15
 """Recording time between two planner iterates."""
 VIEWER_SOURCE = "client/build/index.html"
+SCENE_HTML = "scene.html"
+"""viser's client with the recording embedded (opens from disk; ``app.review.single_file`` inlines it)."""
 
 
 @dataclass(frozen=True)
@@ -70,6 +74,17 @@ def _viewer_html() -> Path:
     if not path.is_file():
         raise SmapError(f"viser's prebuilt client is missing ({path}): reinstall viser")
     return path
+
+
+def embedded_viewer(recording: bytes) -> str:
+    """viser's client page with ``recording`` embedded, as ``StateSerializer.as_html`` writes it
+    (viser 1.1.1: the base64 recording in ``window.__VISER_EMBED_DATA__``, read by client/src/App.tsx),
+    from bytes already serialized (``as_html`` would compress the scene a second time)."""
+    page = _viewer_html().read_text()
+    inject = (f'<script>window.__VISER_EMBED_DATA__="{base64.b64encode(recording).decode("ascii")}";'
+              "window.__VISER_EMBED_CONFIG__={darkMode:false};</script>")
+    head_end = page.index("</head>")
+    return page[:head_end] + inject + page[head_end:]
 
 
 def _check_target(out: Path) -> None:
@@ -180,7 +195,9 @@ def _record(smap: Any, robot: Any, q0: np.ndarray, axes: tuple[int, int, int], h
             robot_view.set_configuration(q0)
             view.set_marker(q0, True)
             rec.insert_sleep(FRAME_SECONDS)
-        path.write_bytes(rec.serialize())
+        data = rec.serialize()
+        path.write_bytes(data)
+        (path.parent / SCENE_HTML).write_text(embedded_viewer(data))
         return frames
     finally:
         with contextlib.redirect_stdout(io.StringIO()):
