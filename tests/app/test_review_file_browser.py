@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from app.logic.maps import DATA_DIR
-from helpers.browser import HIDE_NOTIFICATIONS, chromium_path, wait_for
+from helpers.browser import chromium_path, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(400)]
 
@@ -55,9 +55,6 @@ def test_one_file_review_opens_from_file_url(review_file) -> None:
             viewer = page.frame_locator("#viewer")
             canvas = viewer.locator("canvas").first
             canvas.wait_for(timeout=120_000)
-            page.frame_locator("#viewer").locator("body").evaluate(
-                f"b => {{ const s = document.createElement('style'); s.textContent = `{HIDE_NOTIFICATIONS}`; "
-                "b.appendChild(s); }")
 
             def drawn() -> float:
                 try:  # software WebGL draws a few frames a second: a shot may time out, then try again
@@ -65,6 +62,8 @@ def test_one_file_review_opens_from_file_url(review_file) -> None:
                 except Exception:  # noqa: BLE001 - playwright's TimeoutError
                     return 0.0
                 img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int64)
+                h, w = img.shape[:2]
+                img = img[int(0.4 * h):, int(0.3 * w):]  # clear of the software-WebGL notification (top left)
                 background = np.median(img.reshape(-1, 3), axis=0)
                 return float((np.abs(img - background).sum(axis=-1) > 30).mean())
 
