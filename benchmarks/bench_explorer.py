@@ -3,6 +3,8 @@
     python benchmarks/bench_explorer.py                   # 186k- and 372k-box maps, readout rate on data/spatial6.h5
     python benchmarks/bench_explorer.py --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
     python benchmarks/bench_explorer.py --clients 5       # only: 5 headless Chromium pages dragging sliders at once
+    python benchmarks/bench_explorer.py --clients 5 --scripted --map data/spatial6-full.h5   # websocket clients
+    python benchmarks/bench_explorer.py --first-readout   # only: page open to first readout, headless Chromium
 
 ``--clients N``: the explorer on data/spatial6.h5 and N pages of Debian's chromium, each
 dragging its panda_joint4 slider with the mouse (button held, moved back and forth) for
@@ -35,7 +37,7 @@ from viser._messages import GuiUpdateMessage, ViewerCameraMessage
 
 import smap_core
 from app.logic.configuration import joint_bounds, start_configuration
-from app.logic.maps import DATA_DIR, MapEntry, prepare
+from app.logic.maps import DATA_DIR, MapEntry, default_map_path, prepare
 from app.logic.readout import readout
 from app.logic.slicing import ViewFrame, slice_coords
 from app.scene.map_view import MapView
@@ -139,15 +141,49 @@ def multi_client(clients: int = 5, seconds: float = 20.0, *, width: int = 800, h
             "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())}
 
 
-def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0) -> dict[str, float]:
+def first_readout(map_path: str | None, robot_name: str | None = None, pages: int = 3) -> dict[str, float]:
+    """Seconds from ``page.goto`` to the certified interval shown in the page (headless Chromium),
+    with the server-side parts: session created (the client connected), first readout sent."""
+    from playwright.sync_api import sync_playwright  # only this mode drives Chromium
+
+    t0 = time.perf_counter()
+    entry, robot = prepare(map_path, robot_name)
+    t_prepare = time.perf_counter() - t0
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    shown, created, sent = [], [], []
+    try:
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=chromium_path(), headless=True)
+            for _ in range(pages):
+                before = set(ex.sessions)
+                page = browser.new_page(viewport={"width": 1280, "height": 760})
+                t0 = time.perf_counter()
+                page.goto(ex.url, wait_until="commit")
+                page.get_by_text("certified interval").first.wait_for(timeout=180_000)
+                shown.append(time.perf_counter() - t0)
+                s = ex.sessions[sorted(set(ex.sessions) - before)[0]]
+                created.append(s.created - t0)
+                sent.append(wait_for(lambda: s.first_readout_at, 30) - t0)
+                page.close()
+            browser.close()
+    finally:
+        ex.stop()
+    return {"prepare_s": t_prepare, "shown_s": float(np.median(shown)), "shown_max_s": float(np.max(shown)),
+            "connected_s": float(np.median(created)), "sent_s": float(np.median(sent))}
+
+
+def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0,
+                     map_path: str | None = None) -> dict[str, float]:
     """Like ``multi_client`` with websocket clients speaking viser's protocol (no rendering).
 
     Each client connects with viser's subprotocol, sends a camera (viser's sign that a client
     is there), drains what the server sends, and sends
     ``GuiUpdateMessage``s for its own panda_joint4 slider at ``rate_hz`` (a browser slider
-    sends at most about 20 per second), the value swept back and forth.
+    sends at most about 20 per second), the value swept back and forth.  Each readout
+    includes the live certificate (``app.logic.certified.LIVE_BUDGET``); the proofs' own
+    times are reported beside.
     """
-    entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
+    entry, robot = prepare(map_path or str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     sessions: list = []
 
@@ -196,13 +232,16 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
         wait_for(lambda: True, 1)
         lat = np.concatenate([np.array(s.timings["latency"]) for s in sessions]) * 1e3
         per_client = [len(s.timings["latency"]) for s in sessions]
+        proof = np.concatenate([np.array(s.readout.seconds) for s in sessions]) * 1e3
     finally:
         ex.stop()
     if len(lat) == 0:
         raise RuntimeError("no slider update reached the server")
     return {"updates": float(len(lat)), "moves": float(clients * seconds * rate_hz), "seconds": seconds,
             "min_per_client": float(min(per_client)), "p50_ms": float(np.percentile(lat, 50)),
-            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())}
+            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max()),
+            "proof_p50_ms": float(np.percentile(proof, 50)) if len(proof) else float("nan"),
+            "proof_p95_ms": float(np.percentile(proof, 95)) if len(proof) else float("nan")}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -212,14 +251,32 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=20.0, help="how long the clients drag (default %(default)s)")
     p.add_argument("--scripted", action="store_true",
                    help="with --clients: websocket clients speaking viser's protocol instead of Chromium pages")
+    p.add_argument("--map", default=None, help="with --scripted or --first-readout: the map (default data/spatial6.h5; "
+                                                "for --first-readout the explorer's default; 'none': no map)")
+    p.add_argument("--first-readout", action="store_true", help="only: page open to first readout (3 pages)")
     args = p.parse_args(argv)
+    if args.first_readout:
+        load = os.getloadavg()
+        none = args.map == "none"
+        path = None if none else (args.map or str(default_map_path()))
+        r = first_readout(path, "spatial6" if none else None)
+        print(f"first readout ({'no map' if none else Path(path).name}): shown in the page {r['shown_s']:.1f} s after "
+              f"page open (median of 3, max {r['shown_max_s']:.1f} s); client connected at {r['connected_s']:.1f} s, "
+              f"readout sent at {r['sent_s']:.1f} s; map and robot loaded before the server in {r['prepare_s']:.1f} s; "
+              f"load average before {load[0]:.1f}, after {os.getloadavg()[0]:.1f}", flush=True)
+        return 0
     if args.clients:
         load = os.getloadavg()
-        r = (scripted_clients if args.scripted else multi_client)(args.clients, args.seconds)
+        if args.scripted:
+            r = scripted_clients(args.clients, args.seconds, map_path=args.map)
+        else:
+            r = multi_client(args.clients, args.seconds)
         kind = "scripted websocket" if args.scripted else "Chromium"
         print(f"{kind} clients {args.clients}: {r['updates']:.0f} readout updates in {r['seconds']:.0f} s "
               f"(at least {r['min_per_client']:.0f} per client, {r['moves']:.0f} slider moves sent); server-side latency "
-              f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms; "
+              f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms"
+              + (f"; the live proofs' own time median {r['proof_p50_ms']:.1f} ms, p95 {r['proof_p95_ms']:.1f} ms"
+                 if "proof_p50_ms" in r else "") + "; "
               f"load average before {load[0]:.1f}, after {os.getloadavg()[0]:.1f}", flush=True)
         return 0
     server = viser.ViserServer(port=0, verbose=False)

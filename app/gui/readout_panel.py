@@ -2,8 +2,9 @@
 ``[r_lo, r_hi]`` of the on-demand proofs (``app.logic.certified``), with the proof's time,
 and the proven ball in the map view (``app.scene.proof_view``).
 
-Each readout job (the session's worker, key ``"pose"``) certifies with ``LIVE_BUDGET``
-boxes; once the configuration has rested ``REST_DELAY_S`` the panel queues a proof with
+Each readout job (the session's worker, key ``"pose"``) carries the last proof over when the
+configuration moved less than half its ``r_lo`` (``app.logic.certified.carry``: the triangle
+inequality, no new proof), else certifies with ``LIVE_BUDGET`` boxes; once the configuration has rested ``REST_DELAY_S`` the panel queues a proof with
 ``REST_BUDGET`` boxes (key ``"certify-rest"``), dropped if the configuration moved, so a
 drag never waits for the larger proof.
 """
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from app.logic.certified import LIVE_BUDGET, REST_BUDGET, CertifiedReadout, certify_at
+from app.logic.certified import LIVE_BUDGET, REST_BUDGET, CertifiedReadout, carry, certify_at, searched_joints
 from app.scene.proof_view import ProofView
 
 REST_DELAY_S = 0.35
@@ -33,6 +34,7 @@ class ReadoutPanel:
         self.md = session.client.gui.add_markdown("computing...")
         self.proof = ProofView(session.map_view)
         self.cert: CertifiedReadout | None = None
+        self.searched = searched_joints(session.robot)
         self.show_ball = session.client.gui.add_checkbox(
             "show the proven ball", initial_value=True,
             hint="every configuration within r_lo of the current one is proven non-singular")
@@ -58,9 +60,14 @@ class ReadoutPanel:
     def show(self, table: str, after: str, q: np.ndarray, *, live: bool = True) -> None:
         """Certify at ``q`` live, draw the ball and show ``table`` (the readout's rows, to which
         the interval's are added) and then ``after``."""
-        c = self.certify(q)
-        if c is not None:
-            self.seconds.append(c.seconds)
+        inside = bool(np.all((q >= self.s.robot.lower) & (q <= self.s.robot.upper)))
+        c = carry(self.cert, q, self.searched) if inside else None  # a small move: the last proof covers it
+        if c is None:
+            c = self.certify(q)
+            if c is not None:
+                self.seconds.append(c.seconds)
+        else:
+            self.seconds.append(0.0)
         self.cert = c
         self._table, self._after = table, after
         self._render()
@@ -104,15 +111,14 @@ class ReadoutPanel:
         if s.closed or stamp != self._moved or s.worker.pending("pose", "ik"):
             return  # moved meanwhile: the next readout certifies live and schedules its own
         c0 = self.cert
-        if c0 is None or not c0.inside or c0.budget >= REST_BUDGET:
+        if c0 is None or not c0.inside or (c0.budget >= REST_BUDGET and c0.carried == 0.0):
             return
         t0 = time.perf_counter()
         c = self.certify(c0.q, budget=REST_BUDGET)
         if c is None or stamp != self._moved:
             return
-        if c.r_lo >= c0.r_lo:  # both proofs hold: the larger r_lo, the smaller r_hi
-            his = [h for h in (c.r_hi, c0.r_hi) if h is not None]
-            self.cert = dataclasses.replace(c, r_hi=min(his) if his else None)
+        his = [h for h in (c.r_hi, c0.r_hi) if h is not None]  # both certificates hold: the larger r_lo, the smaller r_hi
+        self.cert = dataclasses.replace(c if c.r_lo >= c0.r_lo else c0, r_hi=min(his) if his else None)
         self._render()
         self.draw_ball()
         self.rest_seconds = time.perf_counter() - t0

@@ -45,14 +45,59 @@ class CertifiedReadout:
     source: str
     budget: int
     message: str
+    carried: float = 0.0
+    """[rad] > 0: not a new proof but the proof at a configuration this far away, carried over
+    by the triangle inequality (``carry``)."""
 
     def markdown_rows(self) -> str:
         """The readout's rows: the certified interval and the proof's time and work."""
         if not self.inside:
             return f"| certified interval | outside the joint limits: **nothing is certified** |\n"
         hi = "none proven" if self.r_hi is None else f"{self.r_hi:.4f}"
+        if self.carried > 0:
+            proof = (f"carried from the proof `{self.carried:.4f}` rad away (triangle inequality; "
+                     f"{self.seconds * 1e3:.1f} ms, {self.boxes} boxes there)")
+        else:
+            proof = f"{self.seconds * 1e3:.1f} ms, {self.boxes} boxes ({self.source}; budget {self.budget})"
         return (f"| certified interval [r_lo, r_hi] | **[`{self.r_lo:.4f}`, `{hi}`] rad** |\n"
-                f"| proof | {self.seconds * 1e3:.1f} ms, {self.boxes} boxes ({self.source}; budget {self.budget}) |\n")
+                f"| proof | {proof} |\n")
+
+
+CARRY_FRACTION = 0.5
+"""A proof is carried to a configuration closer than this fraction of its ``r_lo`` (``carry``)."""
+
+
+def searched_joints(robot: Any) -> np.ndarray:
+    """(n,) bool: the joints the certificates measure distances over (the free joints but the
+    last, on which the singularities do not depend; ``smap_core.certify``)."""
+    searched = np.asarray(robot.lower, dtype=np.float64) < np.asarray(robot.upper, dtype=np.float64)
+    free = np.flatnonzero(searched)
+    if free.size > 1:
+        searched[free[-1]] = False
+    return searched
+
+
+def carry(prev: CertifiedReadout | None, q: np.ndarray, searched: np.ndarray) -> CertifiedReadout | None:
+    """The certificate at ``q`` that ``prev`` implies, or None when ``q`` is too far from ``prev.q``.
+
+    With ``d = |q - prev.q|`` over the searched joints: every configuration within
+    ``prev.r_lo - d`` of ``q`` lies within ``prev.r_lo`` of ``prev.q``, so it is proven
+    non-singular (inside the same region); the singular configuration proven within
+    ``prev.r_hi`` of ``prev.q`` lies within ``prev.r_hi + d`` of ``q``. Both are rounded
+    outward by a relative 1e-12 (far above the float error of ``d``). Only for ``d`` below
+    ``CARRY_FRACTION * prev.r_lo``: farther, a new proof is worth its time. The caller checks
+    that ``q`` lies in the region (else the proof says that nothing is certified).
+    """
+    if prev is None or not prev.inside or prev.r_lo <= 0.0:
+        return None
+    q = np.asarray(q, dtype=np.float64)
+    d = float(np.linalg.norm((q - prev.q)[searched]))
+    if d >= CARRY_FRACTION * prev.r_lo:
+        return None
+    r_lo = (prev.r_lo - d * (1.0 + 1e-12)) * (1.0 - 1e-12)
+    r_hi = None if prev.r_hi is None else (prev.r_hi + d) * (1.0 + 1e-12)
+    return CertifiedReadout(q.copy(), float(r_lo), r_hi, True, prev.seconds, prev.boxes, prev.source, prev.budget,
+                            prev.message, carried=d + prev.carried)
 
 
 def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET) -> CertifiedReadout:

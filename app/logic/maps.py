@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from app.logic.certified import searched_joints
 from app.logic.slicing import SliceIndex
 from smap_core.robot.robot import load_robot
 from smap_core.errors import SmapError
@@ -78,10 +79,7 @@ class MapEntry:
         """No map: an empty ``SMap`` over the joint limits of ``robot`` (searched: the free
         joints but the last, as the on-demand certificates measure)."""
         lo, hi = np.asarray(robot.lower, dtype=np.float64), np.asarray(robot.upper, dtype=np.float64)
-        searched = lo < hi
-        free = np.flatnonzero(searched)
-        if free.size > 1:
-            searched[free[-1]] = False  # the singularities do not depend on the last joint
+        searched = searched_joints(robot)
         n = robot.n
         smap = SMap(np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, dtype=np.uint8), joints=list(robot.joint_names),
                     search_lower=lo, search_upper=hi, searched=searched, robot=str(robot.source),

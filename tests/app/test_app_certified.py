@@ -164,3 +164,30 @@ def test_one_file_review_folds_the_folder(tmp_path) -> None:
     assert "srcdoc=" in page and "&quot;a&amp;b&quot;" in page  # the viewer page, escaped into the attribute
     assert "viewer.html" not in page and "provenance.html" not in page and 'href="#provenance"' in page
     assert "data:image/png;base64," in page and "digest 1234" in page
+
+
+def test_carried_certificate_is_implied_by_the_last_proof(spatial6) -> None:
+    """r_lo - d and r_hi + d at a configuration d away (triangle inequality); beyond half r_lo: a new proof."""
+    from app.logic.certified import CARRY_FRACTION, carry, searched_joints
+
+    searched = searched_joints(spatial6)
+    assert searched.tolist() == [True, True, True, True, True, False]
+    q = 0.5 * (spatial6.lower + spatial6.upper)
+    c = certify_at(spatial6, q, budget=16)
+    step = np.zeros(6)
+    step[0], step[5] = 0.3 * c.r_lo, 1.0  # the last joint does not count
+    near = carry(c, q + step, searched)
+    assert near is not None and near.carried == pytest.approx(0.3 * c.r_lo)
+    assert near.r_lo < c.r_lo - 0.3 * c.r_lo and near.r_lo == pytest.approx(0.7 * c.r_lo)
+    if c.r_hi is not None:
+        assert near.r_hi > c.r_hi + 0.3 * c.r_lo - 1e-15
+    # every configuration of the carried ball lies in the proven one
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(200, 6))
+    u[:, 5] = 0.0
+    u *= (near.r_lo * rng.random((200, 1))) / np.linalg.norm(u, axis=1, keepdims=True)
+    assert np.all(np.linalg.norm(((q + step + u) - q)[:, searched], axis=1) <= c.r_lo)
+    far = np.zeros(6)
+    far[1] = CARRY_FRACTION * c.r_lo * 1.01
+    assert carry(c, q + far, searched) is None
+    assert "carried from the proof" in near.markdown_rows()
