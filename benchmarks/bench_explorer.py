@@ -184,6 +184,7 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     times are reported beside.
     """
     entry, robot = prepare(map_path or str(DATA_DIR / "spatial6.h5"), None)
+    entry.wait_ready()  # the dragging, not the start: a large map's distance index is built first
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     sessions: list = []
 

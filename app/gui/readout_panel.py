@@ -48,10 +48,10 @@ class ReadoutPanel:
         self._moved = 0
         """Counts the configurations certified live (a rest proof is for the latest only)."""
 
-    def certify(self, q: np.ndarray, *, budget: int = LIVE_BUDGET) -> CertifiedReadout | None:
+    def certify(self, q: np.ndarray, *, budget: int = LIVE_BUDGET, local: bool = True) -> CertifiedReadout | None:
         """The certificate at ``q`` (on the worker); None when the proof failed (the message is notified)."""
         try:
-            c = certify_at(self.s.robot, q, cache=self.s.entry.cache, budget=budget)
+            c = certify_at(self.s.robot, q, cache=self.s.entry.cache, budget=budget, local=local)
         except Exception as exc:  # SmapError on a configuration the proof refuses: one line, the readout goes on
             self.s.notify("Certificate", str(exc).splitlines()[0] if str(exc) else type(exc).__name__, color="red")
             return None
@@ -114,7 +114,7 @@ class ReadoutPanel:
         if c0 is None or not c0.inside or (c0.budget >= REST_BUDGET and c0.carried == 0.0):
             return
         t0 = time.perf_counter()
-        c = self.certify(c0.q, budget=REST_BUDGET)
+        c = self.certify(c0.q, budget=REST_BUDGET, local=False)
         if c is None or stamp != self._moved:
             return
         his = [h for h in (c.r_hi, c0.r_hi) if h is not None]  # both certificates hold: the larger r_lo, the smaller r_hi

@@ -100,11 +100,27 @@ def carry(prev: CertifiedReadout | None, q: np.ndarray, searched: np.ndarray) ->
                             prev.message, carried=d + prev.carried)
 
 
-def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET) -> CertifiedReadout:
-    """``certify_clearance`` over the joint limits at ``q`` with ``cache`` (a map or None)."""
+LOCAL_RADIUS = 0.5
+"""[rad] The live proofs certify in the joint limits cut to ``q +- LOCAL_RADIUS`` and cap
+``r_lo`` at it (sound: the ball of that radius inside the limits lies in the cut region);
+the cover then starts from a smaller cube (about 40 % less time). A budget of 16 boxes
+gives about 0.13 rad on spatial6, far below the cap."""
+
+def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET,
+               local: bool = True) -> CertifiedReadout:
+    """``certify_clearance`` at ``q`` with ``cache`` (a map or None), in the joint limits (cut to
+    ``q +- LOCAL_RADIUS`` with ``r_lo`` capped at it when ``local``: the live readout)."""
     q = np.asarray(q, dtype=np.float64).copy()
-    c = certify_clearance(robot, q, smap=cache, budget=int(budget))
-    return CertifiedReadout(q, float(c.r_lo), None if c.r_hi is None else float(c.r_hi), bool(c.inside),
+    lo, hi = np.asarray(robot.lower, dtype=np.float64), np.asarray(robot.upper, dtype=np.float64)
+    inside = q.shape == lo.shape and bool(np.all((q >= lo) & (q <= hi)))
+    if local and inside:
+        region = (np.maximum(q - LOCAL_RADIUS, lo), np.minimum(q + LOCAL_RADIUS, hi))
+        c = certify_clearance(robot, q, region=region, smap=cache, budget=int(budget))
+        r_lo = min(float(c.r_lo), LOCAL_RADIUS)
+    else:
+        c = certify_clearance(robot, q, smap=cache, budget=int(budget))
+        r_lo = float(c.r_lo)
+    return CertifiedReadout(q, r_lo, None if c.r_hi is None else float(c.r_hi), bool(c.inside),
                             float(c.seconds), int(c.boxes), str(c.source), int(budget), str(c.message))
 
 
