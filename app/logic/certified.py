@@ -104,7 +104,11 @@ LOCAL_RADIUS = 0.5
 """[rad] The live proofs certify in the joint limits cut to ``q +- LOCAL_RADIUS`` and cap
 ``r_lo`` at it (sound: the ball of that radius inside the limits lies in the cut region);
 the cover then starts from a smaller cube (about 40 % less time). A budget of 16 boxes
-gives about 0.13 rad on spatial6, far below the cap."""
+gives about 0.13 rad on spatial6, far below the cap. The map's certified clearance is
+taken beside it (``map_clearance``) rather than handed to the proof as its cache: on the
+whole-robot map the proof with a cache took up to 0.3-0.4 s where the map certifies a
+large ball (p95 319 ms against 11 ms without, one thread), the readout's budget allows
+tens of ms."""
 
 def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET,
                local: bool = True) -> CertifiedReadout:
@@ -113,15 +117,30 @@ def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LI
     q = np.asarray(q, dtype=np.float64).copy()
     lo, hi = np.asarray(robot.lower, dtype=np.float64), np.asarray(robot.upper, dtype=np.float64)
     inside = q.shape == lo.shape and bool(np.all((q >= lo) & (q <= hi)))
+    source = None
     if local and inside:
         region = (np.maximum(q - LOCAL_RADIUS, lo), np.minimum(q + LOCAL_RADIUS, hi))
-        c = certify_clearance(robot, q, region=region, smap=cache, budget=int(budget))
+        c = certify_clearance(robot, q, region=region, budget=int(budget))
         r_lo = min(float(c.r_lo), LOCAL_RADIUS)
+        r_map = map_clearance(cache, q, robot)
+        if r_map > r_lo:
+            r_lo, source = r_map, "map"
     else:
         c = certify_clearance(robot, q, smap=cache, budget=int(budget))
         r_lo = float(c.r_lo)
     return CertifiedReadout(q, r_lo, None if c.r_hi is None else float(c.r_hi), bool(c.inside),
-                            float(c.seconds), int(c.boxes), str(c.source), int(budget), str(c.message))
+                            float(c.seconds), int(c.boxes), source or str(c.source), int(budget), str(c.message))
+
+
+def map_clearance(smap: Any, q: np.ndarray, robot: Any) -> float:
+    """The map's certified clearance at ``q`` [rad] (``SMap.certified_clearance``: a ball in its search
+    box, itself in the joint limits, meeting none of its boxes), 0 outside it or when the map holds
+    a joint the certificates measure over (its ball would lie in a slice only), as the certificates'
+    own use of a map as cache (``smap_core.certify``)."""
+    if smap is None or np.any(np.asarray(smap.held) & searched_joints(robot)):
+        return 0.0
+    c = smap.certified_clearance(q)
+    return 0.0 if bool(c.outside) else max(float(c.value), 0.0)
 
 
 @dataclass(frozen=True)

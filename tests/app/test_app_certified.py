@@ -191,3 +191,20 @@ def test_carried_certificate_is_implied_by_the_last_proof(spatial6) -> None:
     far[1] = CARRY_FRACTION * c.r_lo * 1.01
     assert carry(c, q + far, searched) is None
     assert "carried from the proof" in near.markdown_rows()
+
+
+def test_map_clearance_beside_the_live_proof(spatial6) -> None:
+    """The whole-robot map's certified clearance is taken when larger; a map that holds a joint the
+    proofs vary (a slice only) gives nothing."""
+    from app.logic.certified import map_clearance, searched_joints
+
+    q = 0.5 * (spatial6.lower + spatial6.upper)
+    full = MapEntry.open(DATA_DIR / "spatial6-full.h5", spatial6, background=False).smap
+    r_map = map_clearance(full, q, spatial6)
+    assert r_map == pytest.approx(float(full.certified_clearance(q).value)) and r_map > 0
+    c = certify_at(spatial6, q, cache=full, budget=16)
+    assert c.r_lo >= r_map and (c.source == "map") == (r_map > certify_at(spatial6, q, budget=16).r_lo)
+    held = SMap(np.zeros((0, 6)), np.zeros((0, 6)), np.zeros(0, np.uint8), joints=list(spatial6.joint_names),
+                search_lower=np.where(np.arange(6) == 2, q, spatial6.lower),
+                search_upper=np.where(np.arange(6) == 2, q, spatial6.upper), searched=np.array([1, 1, 0, 1, 1, 0], bool))
+    assert np.any(held.held & searched_joints(spatial6)) and map_clearance(held, q, spatial6) == 0.0
