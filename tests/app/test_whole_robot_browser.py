@@ -127,3 +127,17 @@ def test_rectangle_selection_sets_the_refine_region(main_page) -> None:
     assert np.all(around[smap.searched] >= smap.search_lower[smap.searched] - 1e-9)
     assert np.all(around[smap.searched] <= smap.search_upper[smap.searched] + 1e-9)
     assert "selection" in s.inspector.md.content
+
+
+def test_certify_the_planners_path(main_page) -> None:
+    page, s = main_page
+    page.get_by_role("tab", name="Planner").click()
+    page.get_by_role("button", name="Run planner").click()
+    wait_for(lambda: s.planner.result is not None and not s.planner.run_button.disabled, 120, what="the planner")
+    page.get_by_role("button", name="Certify path (planner's result)").click()
+    v = wait_for(lambda: s.planner.certifier.verdict, 120, what="the path certificate")
+    assert len(v.path) == len(s.planner.result.iterates) and v.verdict in ("free", "crosses", "undecided")
+    s.worker.idle(30)
+    assert s.client.scene.get_handle_by_name("/map/certified/plan") is not None
+    page.get_by_text("path certificate:").first.wait_for(state="visible", timeout=60_000)
+    page.get_by_role("tab", name="Explore").click()
