@@ -9,7 +9,16 @@ import traceback
 from pathlib import Path
 from typing import Any
 
-from app.maps import MapEntry
+import viser
+
+from app.logic.maps import MapEntry
+from app.session import Session
+from smap_core.errors import SmapError
+
+
+INITIAL_CAMERA = ((1.2, -3.6, 2.1), (2.05, 0.0, 0.35))
+"""(position, look_at) of the default camera, metres: the robot at the origin and the map
+view (``app.scene.map_view.VIEW_ORIGIN``) framed in the left two thirds of the page."""
 
 
 def check_port(host: str, port: int) -> None:
@@ -19,8 +28,6 @@ def check_port(host: str, port: int) -> None:
     ``SmapError`` for a port outside 0..65535 (0: the system picks a free one); ``OSError``
     when ``host`` cannot be resolved or ``(host, port)`` is in use.
     """
-    from smap_core.errors import SmapError
-
     if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
         raise SmapError(f"port must be an integer in 1..65535 (or 0 for a free one), got {port!r}")
     if port == 0:
@@ -41,8 +48,6 @@ class Explorer:
 
     def __init__(self, entry: MapEntry, robot: Any, *, host: str = "0.0.0.0", port: int = 8080,
                  visual: bool = False, verbose: bool = False):
-        import viser
-
         self.robot = robot
         self.entry = entry
         self.visual = visual
@@ -59,8 +64,9 @@ class Explorer:
             self.server.stop()
             raise OSError(errno.EADDRINUSE, f"port {port} is in use")
         self.server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
-        self.server.initial_camera.position = (0.1, -2.7, 1.8)  # robot on the left, map view on the right
-        self.server.initial_camera.look_at = (1.25, 0.0, 0.45)
+        # the robot and the map view left of the control panel (which covers the right third of the page)
+        self.server.initial_camera.position = INITIAL_CAMERA[0]
+        self.server.initial_camera.look_at = INITIAL_CAMERA[1]
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_disconnect)
 
@@ -88,8 +94,6 @@ class Explorer:
         return entry
 
     def _on_connect(self, client: Any) -> None:
-        from app.session import Session
-
         try:
             session = Session(client, self, self.entry)
         except Exception as exc:  # a failing client must not take the server down

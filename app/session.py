@@ -16,21 +16,31 @@ from typing import Any
 
 import numpy as np
 
-from app.gizmo import GizmoPanel
+from app.gui.box_panel import BoxPanel
+from app.gui.compute_panel import ComputePanel
+from app.gui.gizmo import GizmoPanel
+from app.gui.map_panel import MapFilePanel
+from app.gui.planner_panel import PlannerPanel
+from app.gui.readout_panel import ReadoutPanel
 from app.latency import probe_for
-from app.map_view import MapView
-from app.maps import MapEntry
-from app.panels import ComputePanel, MapFilePanel, PlannerPanel
-from app.robot_view import RobotView
-from app.slicing import STATUS_COLORS, STATUS_NAMES, ViewFrame
-from app.state import (BasePose, SliceState, default_axes, integrate_base, joint_bounds, readout, set_axis,
-                       start_configuration)
+from app.logic.configuration import joint_bounds, start_configuration
+from app.logic.maps import MapEntry
+from app.logic.pose import BasePose, integrate_base
+from app.logic.readout import readout
+from app.logic.slice_state import SliceState, default_axes, set_axis
+from app.logic.slicing import ViewFrame
+from app.logic.worker import LatestWorker
+from app.scene.map_view import MapView, legend_html
+from app.scene.robot_view import RobotView
 
 
 class Session:
     """The explorer for one client."""
 
     def __init__(self, client: Any, explorer: Any, entry: MapEntry):
+        self.created = time.perf_counter()
+        self.first_readout_at: float | None = None
+        """``time.perf_counter()`` at the session's start and when its first readout was sent."""
         self.client = client
         self.explorer = explorer
         self.robot = explorer.robot
@@ -45,11 +55,9 @@ class Session:
         self.computed: list[MapEntry] = []
         """Maps computed in this session (listed in the Map tab)."""
         self.worker_errors: list[str] = []
-        from app.state import LatestWorker
-
         self.worker = LatestWorker(f"session-{client.client_id}", on_error=self._worker_error)
         self.entry = entry
-        self.q = start_configuration(self.robot, entry.smap)
+        self.q = start_configuration(self.robot, entry.smap, distances=entry.ready)
         self.q_drawn = self.q.copy()
         self.base = BasePose()
         self.floating = False
@@ -63,6 +71,7 @@ class Session:
                               section_color=(190, 190, 200))
         self._build_gui()
         self.set_map(entry, first=True)
+        self.built_at = time.perf_counter()
 
     # ------------------------------------------------------------------ GUI
     def _build_gui(self) -> None:
@@ -85,9 +94,12 @@ class Session:
                 reset = gui.add_button("Reset spacecraft pose")
                 reset.on_click(lambda _: self._reset_base())
                 home = gui.add_button("Reset joints")
-                home.on_click(lambda _: self.set_q(start_configuration(self.robot, self.entry.smap)))
+                home.on_click(lambda _: self.set_q(start_configuration(self.robot, self.entry.smap, distances=self.entry.ready)))
             with gui.add_folder("Readout"):
-                self.readout_md = gui.add_markdown("computing...")
+                self.readout = ReadoutPanel(self)
+                self.readout_md = self.readout.md
+            with gui.add_folder("Inspect a box"):
+                self.inspector = BoxPanel(self)
             with gui.add_folder("Drag the end effector"):
                 self.gizmo = GizmoPanel(self)
             with gui.add_folder("Map slice"):
@@ -110,11 +122,7 @@ class Session:
                 self.max_cubes = gui.add_number("max cubes (then points)", initial_value=self.map_view.max_cubes,
                                                 min=0, max=1_000_000, step=100)
                 self.max_cubes.on_update(self._on_max_cubes)
-                legend = " ".join(f"<span style='color:rgb{tuple(int(c) for c in STATUS_COLORS[k])}'>&#9632;</span> {STATUS_NAMES[k]}"
-                                  for k in (2, 1, 0))
-                gui.add_html(f"<div style='font-size:0.8em;padding:0 0.5em'>{legend}; "
-                             "<span style='color:rgb(40,200,90)'>&#9633;</span> nearest box; "
-                             "<span style='color:rgb(20,90,230)'>&#9679;</span> configuration</div>")
+                gui.add_html(legend_html())
                 self.slice_md = gui.add_markdown("")
         with tabs.add_tab("Planner"):
             self.planner = PlannerPanel(self)
@@ -249,7 +257,7 @@ class Session:
             for i, s in enumerate(self.joint_sliders):
                 s.min, s.max = float(lo[i]), float(max(hi[i], lo[i] + 1e-6))  # a held joint keeps a usable slider
             if not first:
-                self.q = start_configuration(self.robot, smap)
+                self.q = start_configuration(self.robot, smap, distances=entry.ready)
                 self.q_drawn = self.q.copy()
                 self.slice.axes = default_axes(smap, self.robot.n)
                 for k, d in enumerate(self.axis_dropdowns):
@@ -287,6 +295,8 @@ class Session:
             s.visible = i not in axes
         self._slice_key = None
         self.planner.redraw()
+        self.readout.draw_ball()
+        self.gizmo.certifier.redraw()
 
     def _update_slice(self) -> None:
         if self.map_view.frame is None:
@@ -322,7 +332,7 @@ class Session:
             base = integrate_base(self.robot, q_prev, q, base)
         self.robot_view.set_configuration(q)
         self.robot_view.set_base(base)
-        smap = entry.smap if entry.ready else None
+        smap = entry.smap if entry.ready and not entry.placeholder else None
         r = readout(smap, self.robot, q)
         self.last_readout = r
         with self.lock:
@@ -334,18 +344,18 @@ class Session:
             self.map_view.set_nearest(smap.lower[r.nearest], smap.upper[r.nearest])
         else:
             self.map_view.set_nearest(None, None)
-        text = r.markdown(indexing=smap is None)
+        text = r.markdown(indexing=smap is None and not entry.placeholder, no_map=entry.placeholder)
         pos = ", ".join(f"{x:+.3f}" for x in base.position)
         amp = self.gizmo.stats.amplification
         text += (f"| rate amplification (gizmo) | `{amp:.2f}` |\n" if np.isfinite(amp) else "")
+        self.readout.show(text, f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms", q)
         with self.lock:
             arrived, self._unserved = self._unserved, None
-        self.readout_md.content = text + f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms"
         if arrived is not None:
             self.timings["latency"].append(time.perf_counter() - arrived)
-        clear = ("outside the search box" if r.outside else "no map" if np.isnan(r.clearance)
-                 else f"`{r.clearance:.4f}` rad")
-        self.gizmo.md.content = self.gizmo.markdown(clear, r.measure)
+        self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
+        if self.first_readout_at is None:
+            self.first_readout_at = time.perf_counter()
         self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 
@@ -378,6 +388,7 @@ class Session:
         """The client went away: stop the worker and any computation."""
         self.closed = True
         self.worker.stop()
+        self.readout.close()
         self.planner.stop()
         self.compute.cancel()
         refine = getattr(getattr(self, "map_file", None), "refine", None)

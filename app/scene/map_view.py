@@ -24,14 +24,17 @@ from typing import Any
 
 import numpy as np
 
-from app.slicing import (UNIT_CUBE_FACES, UNIT_CUBE_VERTICES, SliceGeometry, SliceIndex, ViewFrame, box_edges,
-                         nice_ticks, slice_geometry)
+from app.logic.slicing import (UNIT_CUBE_FACES, UNIT_CUBE_VERTICES, SliceGeometry, SliceIndex, ViewFrame, box_edges,
+                               nice_ticks, slice_geometry)
+from smap_core.maps.merge import box_minus_box
+from smap_core.maps.palette import STATUS_NAMES, STATUS_RGB, css_color
 
 VIEW_ORIGIN = np.array([1.4, -0.6, 0.0])
 """Where the view cube's corner sits in the world, metres (beside the robot)."""
 
-MAX_CUBES = 5000
-"""Above this many boxes a slice is drawn as points (headless WebGL: ~30 fps at 5k cubes)."""
+MAX_CUBES = 30_000
+"""Above this many boxes a slice is drawn as points (the setting "max cubes" changes it per
+client; measured on the headless test browser: docs/explorer.md, "Drawing budget")."""
 
 MAX_POINTS = 400_000
 """Above this many boxes the points are thinned (every k-th drawn), and the view says so."""
@@ -44,6 +47,12 @@ STREAM_COLORS = np.array([
 """RGB per status of the boxes a running refinement has found (``/map/stream``)."""
 
 STREAM_OUTLINE_COLOR = (20, 130, 160)
+
+MARKER_COLOR = (20, 90, 230)
+"""The current configuration's marker, when it lies in the slab (``MARKER_OFF_COLOR`` otherwise)."""
+MARKER_OFF_COLOR = (150, 160, 185)
+NEAREST_COLOR = (40, 200, 90)
+"""The nearest box's wireframe."""
 
 
 @dataclass
@@ -74,13 +83,15 @@ class MapView:
         self._mesh = None
         self._points = None
         self._mesh_capacity = 0
-        self.marker = self.scene.add_icosphere("/map/marker", radius=0.025, color=(20, 90, 230), subdivisions=2)
-        self.nearest = self.scene.add_box("/map/nearest", color=(40, 200, 90), dimensions=(0.01, 0.01, 0.01),
+        self.marker = self.scene.add_icosphere("/map/marker", radius=0.025, color=MARKER_COLOR, subdivisions=2)
+        self.nearest = self.scene.add_box("/map/nearest", color=NEAREST_COLOR, dimensions=(0.01, 0.01, 0.01),
                                           wireframe=True, visible=False)
         self._plan_nodes: dict[str, list[Any]] = {}
         self.geometry: SliceGeometry | None = None
         self.last_seconds = 0.0
         self.max_cubes = MAX_CUBES
+        self.on_cube_click: Any = None
+        """Called with viser's click event (``instance_index``: the drawn box) on a cube of the slice."""
         self.stream: Stream | None = None
         self.stream_geometry: SliceGeometry | None = None
         """The drawn part of ``stream`` (the boxes meeting the slice)."""
@@ -147,8 +158,6 @@ class MapView:
 
     def _outside_cut(self, index: SliceIndex, status: np.ndarray, rows: np.ndarray, coords: np.ndarray,
                      values: np.ndarray, h: float) -> SliceGeometry:
-        from smap_core.maps.merge import box_minus_box
-
         st = self.stream
         plo, phi, src, _ = box_minus_box(index.lower[rows], index.upper[rows], st.cut_lower, st.cut_upper, axes=st.cut_axes)
         meet = _meets(plo, phi, coords, values, h)
@@ -222,7 +231,10 @@ class MapView:
             self._draw_points(geo)
 
     def _draw_cubes(self, geo: SliceGeometry) -> None:
+        new = self._mesh is None
         self._mesh = self._cubes("/map/slice", self._mesh, geo)
+        if new:
+            self._mesh.on_click(lambda event: self.on_cube_click(event) if self.on_cube_click is not None else None)
 
     def _cubes(self, name: str, mesh: Any, geo: SliceGeometry) -> Any:
         """Draw ``geo`` as one batched cube mesh at ``name``: a new node, or ``mesh`` updated
@@ -257,7 +269,7 @@ class MapView:
             except Exception:
                 pass
         self._points = self.scene.add_point_cloud("/map/points", pts, col, point_size=max(size, 0.004),
-                                                  point_shape="square", precision="float32")
+                                                  point_shape="square", precision=point_precision(pts, size))
 
     @property
     def drawing(self) -> str:
@@ -268,7 +280,7 @@ class MapView:
     def set_marker(self, q: np.ndarray, in_slab: bool) -> None:
         assert self.frame is not None
         self.marker.position = self.frame.point(q)
-        self.marker.color = (20, 90, 230) if in_slab else (150, 160, 185)
+        self.marker.color = MARKER_COLOR if in_slab else MARKER_OFF_COLOR
 
     def set_nearest(self, lower: np.ndarray | None, upper: np.ndarray | None) -> None:
         """Highlight the nearest box (its projection on the axes), or hide the highlight."""
@@ -297,6 +309,22 @@ class MapView:
             segs = np.stack([pts[:-1], pts[1:]], axis=1)
             nodes.append(self.scene.add_line_segments(f"/map/plan/{name}/line", segs, colors=color, thickness=3.0, thickness_units="screen"))
         self._plan_nodes[name] = nodes
+
+
+def legend_html() -> str:
+    """The slice's legend: status colours, the nearest box, the configuration, the proven ball."""
+    legend = " ".join(f"<span style='color:{css_color(STATUS_RGB[k])}'>&#9632;</span> {STATUS_NAMES[k]}"
+                      for k in (2, 1, 0))
+    return (f"<div style='font-size:0.8em;padding:0 0.5em'>{legend}; "
+            f"<span style='color:{css_color(NEAREST_COLOR)}'>&#9633;</span> nearest box; "
+            f"<span style='color:{css_color(MARKER_COLOR)}'>&#9679;</span> configuration; "
+            f"<span style='color:{css_color((40, 170, 80))}'>&#9711;</span> proven ball (radius r_lo)</div>")
+
+
+def point_precision(points: np.ndarray, size: float) -> str:
+    """"float16" when its rounding of the positions stays below 1/32 of the points' size, else "float32"."""
+    top = float(np.max(np.abs(points))) if len(points) else 0.0
+    return "float16" if 32.0 * float(np.spacing(np.float16(max(top, 1e-3)))) <= size else "float32"
 
 
 def _meets(lower: np.ndarray, upper: np.ndarray, coords: np.ndarray, values: np.ndarray, h: float) -> np.ndarray:
