@@ -6,7 +6,7 @@
 Mid-run (default): ``smap compute SCENARIO --workers 1 --checkpoint-every 10`` is killed
 (``kill -9`` of its process group) after ``--seconds``; the checkpoint's files are summed and
 divided by the boxes stored in its part and units segments (the open frontier's leaves
-included). ``--whole``: ``compute_map(SCENARIO, workers=1, checkpoint=..., checkpoint_every=5)``
+included). ``--whole``: ``compute_map(MapRequest.from_scenario(SCENARIO), backend="process", checkpoint=..., checkpoint_every=5)``
 to the end, the checkpoint's parts against the saved map.
 """
 
@@ -49,10 +49,11 @@ def mid_run(scenario: str, seconds: float) -> str:
 
 def whole(scenario: str) -> str:
     from smap_core.engine.compute import compute_map
+    from smap_core.engine.request import MapRequest
 
     d = Path(tempfile.mkdtemp(prefix="smap-cksize-"))
     ck = d / "m.h5.ckpt"
-    smap = compute_map(scenario, workers=1, checkpoint=ck, checkpoint_every=5.0)
+    smap = compute_map(MapRequest.from_scenario(scenario), backend="process", checkpoint=ck, checkpoint_every=5.0)
     smap.save(d / "m.h5")
     parts = sum(p.stat().st_size for p in ck.glob("part-*.h5"))
     size = (d / "m.h5").stat().st_size

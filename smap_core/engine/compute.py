@@ -152,6 +152,12 @@ def compute_map(
     scheduler=..., dask_local=..., ...)`` (the request's fields and the three spellings of
     the backend as keywords) still works for one release, with a ``DeprecationWarning``.
     """
+    if "scenario" in keywords:  # the keyword spelling of the earlier ``compute_map(scenario=...)``
+        if request is not None:
+            raise TypeError("compute_map(): give the request or scenario=, not both")
+        request = keywords.pop("scenario")
+        if request is None and not keywords:
+            raise SmapError("give a scenario or a robot (with --lower/--upper/--epsilon/--splits)")
     if not isinstance(request, MapRequest) or keywords:
         request, backend = _from_keywords(request, backend, keywords)
     return _compute(request.prepare(), Backend.of(backend), checkpoint=checkpoint, checkpoint_every=checkpoint_every,

@@ -18,16 +18,17 @@ import pytest
 from conftest import assert_same_map
 
 from smap_core.engine.checkpoint import Checkpoint, CheckpointDamageWarning, default_path
-from smap_core.engine.compute import build_problem, compute_map, identity
+from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest
 from smap_core.errors import SmapError
 from smap_core.maps.smap import load_map
 
-KW = dict(scenario="spatial6-small", epsilon=0.05)
+REQUEST = MapRequest.from_scenario("spatial6-small", epsilon=0.05)
 
 
 @pytest.fixture(scope="module")
 def reference():
-    return compute_map(**KW, workers=1)
+    return compute_map(REQUEST, backend="process")
 
 
 def _parts(ck: Path) -> list[Path]:
@@ -49,7 +50,7 @@ def _stopped_run(tmp_path: Path) -> tuple[Path, Path]:
     """A checkpoint as a stopped run leaves it: several parts on disk, the last ones missing."""
     out = tmp_path / "m.h5"
     ck = default_path(out)
-    compute_map(**KW, workers=1, checkpoint=ck, checkpoint_every=0.0)
+    compute_map(REQUEST, backend="process", checkpoint=ck, checkpoint_every=0.0)
     parts = _parts(ck)
     assert len(parts) >= 4, "too few parts to damage some and lose others"
     parts[-1].unlink()  # the run stopped before its last flush
@@ -62,15 +63,14 @@ def test_damaged_rows_and_boxes_are_recomputed_not_merged(tmp_path, reference):
     _flip(parts[1], "rows")
     _flip(parts[2], "lower")
     with pytest.warns(CheckpointDamageWarning) as rec:
-        again = compute_map(**KW, workers=1, checkpoint=ck, resume=True)
+        again = compute_map(REQUEST, backend="process", checkpoint=ck, resume=True)
     lines = [str(w.message) for w in rec if issubclass(w.category, CheckpointDamageWarning)]
     assert len(lines) == 2 and all("\n" not in line for line in lines), lines
     assert parts[1].name in lines[0] and "computed again" in lines[0]
     assert parts[2].name in lines[1]
     assert_same_map(again, reference)
-    problem, frame = build_problem(**KW)
-    reopened = Checkpoint.open(ck, identity(problem, frame, "spatial6-small", None))
-    assert sorted(reopened.completed) == list(range(problem.n_tasks))
+    reopened = Checkpoint.open(ck, REQUEST.prepare().identity())
+    assert sorted(reopened.completed) == list(range(REQUEST.prepare().problem.n_tasks))
 
 
 def test_a_truncated_part_and_a_small_change_to_a_bound_are_found(tmp_path, reference):
@@ -81,7 +81,7 @@ def test_a_truncated_part_and_a_small_change_to_a_bound_are_found(tmp_path, refe
     _flip(parts[1], "upper", count=1)  # one byte: a box bound changed by a little, still lower <= upper
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        again = compute_map(**KW, workers=1, checkpoint=ck, resume=True)
+        again = compute_map(REQUEST, backend="process", checkpoint=ck, resume=True)
     names = sorted(str(w.message).split()[2] for w in rec if issubclass(w.category, CheckpointDamageWarning))
     assert names == sorted([parts[0].name, parts[1].name])
     assert_same_map(again, reference)
@@ -118,19 +118,19 @@ def test_kill_9_damage_then_cli_resume_says_which_parts_in_one_line(tmp_path, re
 
 def test_damaged_head_is_one_line(tmp_path):
     ck = tmp_path / "c.ckpt"
-    compute_map(**KW, workers=1, checkpoint=ck)
+    compute_map(REQUEST, backend="process", checkpoint=ck)
     head = ck / "problem.h5"
     data = head.read_bytes()
     head.write_bytes(data[:100])
     with pytest.raises(SmapError, match="problem.h5 is damaged or unreadable") as exc:
-        compute_map(**KW, workers=1, checkpoint=ck, resume=True)
+        compute_map(REQUEST, backend="process", checkpoint=ck, resume=True)
     assert "\n" not in str(exc.value)
 
 
 def test_checkpoint_is_within_a_few_times_the_map(tmp_path):
     out = tmp_path / "m.h5"
     ck = default_path(out)
-    smap = compute_map(**KW, workers=1, checkpoint=ck, checkpoint_every=1e9)
+    smap = compute_map(REQUEST, backend="process", checkpoint=ck, checkpoint_every=1e9)
     smap.save(out)
     ck_bytes = sum(p.stat().st_size for p in _parts(ck))
     map_bytes = out.stat().st_size
@@ -142,8 +142,8 @@ def test_a_lost_unit_segment_reopens_its_units_not_their_children(tmp_path):
     """A snapshot of a run with open units; one unit segment damaged: the resumed map is the same."""
     import shutil
 
-    kw = dict(scenario="planar3", epsilon=0.15, initial_splits=4, unit_budget=64)
-    reference = compute_map(**kw, workers=1)
+    request = MapRequest.from_scenario("planar3", epsilon=0.15, initial_splits=4, unit_budget=64)
+    reference = compute_map(request, backend="process")
     ck = tmp_path / "run.ckpt"
     snap = tmp_path / "snap.ckpt"
 
@@ -151,10 +151,10 @@ def test_a_lost_unit_segment_reopens_its_units_not_their_children(tmp_path):
         if not snap.exists() and len(list(ck.glob("units-*.h5"))) >= 3:
             shutil.copytree(ck, snap, ignore=shutil.ignore_patterns(".*"))
 
-    compute_map(**kw, workers=1, checkpoint=ck, checkpoint_every=0.0, on_boxes=snapshot)
+    compute_map(request, backend="process", checkpoint=ck, checkpoint_every=0.0, on_boxes=snapshot)
     assert snap.exists(), "no moment with three unit segments: the test proves nothing"
     units = sorted(snap.glob("units-*.h5"))
     _flip(units[0], "key")  # the earliest: its units are ancestors of later ones
     with pytest.warns(CheckpointDamageWarning, match=units[0].name):
-        again = compute_map(**kw, workers=1, checkpoint=snap, resume=True)
+        again = compute_map(request, backend="process", checkpoint=snap, resume=True)
     assert_same_map(again, reference)

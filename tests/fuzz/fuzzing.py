@@ -111,6 +111,7 @@ def make_targets(folder: Path) -> list[Target]:
     import numpy as np
 
     from smap_core.engine.compute import compute_map
+    from smap_core.engine.request import MapRequest
     from smap_core.maps import h5io
     from smap_core.maps.smap import synthetic_map
 
@@ -144,8 +145,8 @@ def make_targets(folder: Path) -> list[Target]:
                 except OSError:
                     pass
 
-    compute_map("planar3", epsilon=0.15, initial_splits=4, workers=1, checkpoint=ck, checkpoint_every=0.0,
-                unit_budget=64, on_boxes=keep_units)
+    compute_map(MapRequest.from_scenario("planar3", epsilon=0.15, initial_splits=4, unit_budget=64), backend="process",
+                checkpoint=ck, checkpoint_every=0.0, on_boxes=keep_units)
     targets.append(Target("ckpt-problem", "problem.h5", (ck / "problem.h5").read_bytes()))
     for p in sorted(ck.glob("part-*.h5"))[:2]:
         targets.append(Target("ckpt-part", p.name, p.read_bytes()))
