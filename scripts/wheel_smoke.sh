@@ -42,7 +42,7 @@ assert src not in pkg.parents, f"smap_core was imported from the source tree: {p
 for name in ("assets", "data"):
     assert res.shipped(name).is_relative_to(pkg), f"{name} not found in the installed package: {res.shipped(name)}"
 import app
-from app.maps import default_map_path
+from app.logic.maps import default_map_path
 path = default_map_path()
 assert path.is_file() and path.is_relative_to(pkg), f"the explorer's default map is not in the installed package: {path}"
 print(f"installed package {pkg}; the explorer's default map {path.name}")

@@ -9,6 +9,7 @@ lazy).
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -189,3 +190,20 @@ def test_app_function_level_imports_say_why_they_are_lazy() -> None:
                     if isinstance(node, (ast.Import, ast.ImportFrom)) and "# lazy" not in lines[node.lineno - 1]:
                         bad.append(f"{p.relative_to(ROOT)}:{node.lineno}: {lines[node.lineno - 1].strip()}")
     assert not bad, bad
+
+
+def test_every_app_module_named_outside_the_package_exists() -> None:
+    """Tests, benchmarks and scripts import ``app`` modules that exist (a stale name could be found
+    elsewhere on the path, e.g. by an editable install of another checkout, and hide the move)."""
+    named = set()
+    for folder in ("tests", "benchmarks", "scripts"):
+        for p in (ROOT / folder).rglob("*.py"):
+            for node in ast.walk(ast.parse(p.read_text())):
+                if isinstance(node, ast.Import):
+                    named |= {(a.name, p) for a in node.names if a.name.split(".")[0] == "app"}
+                elif isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "app":
+                    named.add((node.module, p))
+        for p in (ROOT / folder).rglob("*.sh"):
+            named |= {(m, p) for m in re.findall(r"\b(?:from|import) (app(?:\.\w+)*)", p.read_text())}
+    missing = sorted(f"{p.relative_to(ROOT)}: {m}" for m, p in named if m not in APP_MODULES)
+    assert named and not missing, missing

@@ -70,7 +70,7 @@ def test_installed_layout_is_found_from_another_folder(tmp_path: Path) -> None:
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     env = {**os.environ, "PYTHONPATH": str(site)}
-    code = ("import smap_core.robot.model as m, smap_core.engine.scenario as s, app.maps as a\n"
+    code = ("import smap_core.robot.model as m, smap_core.engine.scenario as s, app.logic.maps as a\n"
             "print(m.PRESETS_DIR); print(s.SCENARIOS_DIR); print(a.default_map_path())\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=elsewhere, env=env, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]

@@ -87,7 +87,7 @@ def test_joint_slider_moves_readout_and_marker(main_page) -> None:
     wait_for(lambda: s.q[2] > q_mid[2] + 0.0015, 30, what="the slider to move the joint")
     s.worker.idle(10)
     times = list(s.timings["pose"])
-    assert len(times) >= 2  # each slider update re-posed the robot and the readout (rates: app.bench)
+    assert len(times) >= 2  # each slider update re-posed the robot and the readout (rates: benchmarks/bench_explorer.py)
 
 
 def test_planner_runs_and_shows_steps(main_page, tmp_path) -> None:

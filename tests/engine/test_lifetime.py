@@ -117,7 +117,7 @@ def test_dask_local_workers_die_with_the_cli(tmp_path: Path) -> None:
 
 _JOB_DRIVER = textwrap.dedent("""
     import threading, time
-    from app.compute_job import ComputeJob
+    from app.jobs.compute_job import ComputeJob
     jobs = []
     def start():  # from a callback thread, as the explorer does; the thread then ends
         jobs.append(ComputeJob(dict(robot="spatial6", lower=None, upper=None, epsilon=0.001,

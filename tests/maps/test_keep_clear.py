@@ -7,7 +7,7 @@ import pytest
 
 from smap_core.maps.keep_clear import keep_clear_step
 from smap_core.maps.smap import load_map
-from app.maps import DATA_DIR
+from app.logic.maps import DATA_DIR
 
 
 @pytest.fixture(scope="module")
