@@ -1,0 +1,97 @@
+"""Clients without a browser (viser's websocket protocol, tests/app/helpers/scripted.py): a
+client that leaves in the middle of background jobs releases them, and the server goes on."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+
+import numpy as np
+import pytest
+
+from app.logic.maps import prepare
+from app.server import Explorer
+from helpers.browser import wait_for
+from helpers.scripted import ScriptedClient
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie does not)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.fixture(scope="module")
+def explorer(small_spatial_map, tmp_path_factory):
+    path = tmp_path_factory.mktemp("maps") / "small.h5"
+    small_spatial_map.save(path)
+    entry, robot = prepare(str(path), None)
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    yield ex
+    ex.stop()
+
+
+def test_a_client_that_leaves_mid_job_releases_its_jobs(explorer) -> None:
+    async def scenario():
+        client = await ScriptedClient.connect(explorer)
+        await client.ready()
+        s = client.session
+        s.compute.epsilon.value = 0.002  # a computation of many minutes
+        s.compute.splits.value = 10
+        s.compute.start()
+        refine = s.map_file.refine
+        refine.half_width.value = 0.05
+        refine.epsilon.value = 0.002
+        refine.start()
+        jobs = [s.compute.job, refine.job]
+        assert all(j is not None and j.running for j in jobs), (s.compute.status_md.content, refine.status_md.content)
+        await client.close()
+        return s, jobs
+
+    s, jobs = asyncio.run(scenario())
+    pids = [j.pid for j in jobs]
+    wait_for(lambda: s.closed, 30, what="the server to notice the disconnect")
+    wait_for(lambda: not any(j.running for j in jobs), 30, what="the jobs to be cancelled")
+    assert not any(_alive(p) for p in pids)
+    assert not any(j.path.exists() for j in jobs)  # no half-written map left behind
+    assert s.client.client_id not in explorer.sessions
+    assert not explorer.errors
+
+
+def test_clients_come_and_go_and_the_server_serves_the_next(explorer) -> None:
+    async def scenario():
+        readouts = []
+        for k in range(3):
+            clients = [await ScriptedClient.connect(explorer) for _ in range(3)]
+            for c in clients:
+                await c.ready()
+            c = clients[k]
+            before = {id(o): o.session.q.copy() for o in clients}
+            lo, hi = c.session.joint_sliders[0].min, c.session.joint_sliders[0].max
+            target = round(float(lo + (0.25 + 0.25 * k) * (hi - lo)), 3)
+            await c.set_value(c.session.joint_sliders[0], target)
+            loop = asyncio.get_running_loop()
+            deadline = loop.time() + 30
+            while abs(c.session.q[0] - target) > 1e-9 and loop.time() < deadline:
+                await asyncio.sleep(0.05)
+            assert abs(c.session.q[0] - target) <= 1e-9  # the slider message reached its own session
+            for o in clients:  # and no other
+                assert o is c or np.array_equal(o.session.q, before[id(o)])
+            readouts.append(c.session)
+            for c in clients:
+                await c.close()
+        return readouts
+
+    sessions = asyncio.run(scenario())
+    wait_for(lambda: all(s.closed for s in sessions), 30, what="the sessions to close")
+    wait_for(lambda: not explorer.sessions, 30, what="every session to be gone")
+    assert not explorer.errors
