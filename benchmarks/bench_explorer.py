@@ -3,6 +3,8 @@
     python benchmarks/bench_explorer.py                   # 186k- and 372k-box maps, readout rate on data/spatial6.h5
     python benchmarks/bench_explorer.py --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
     python benchmarks/bench_explorer.py --clients 5       # only: 5 headless Chromium pages dragging sliders at once
+    python benchmarks/bench_explorer.py --clients 20 --scripted            # 20 websocket clients, no rendering
+    python benchmarks/bench_explorer.py --clients 20 --scripted --seconds 600 --churn 15   # clients leave and join; RSS
 
 ``--clients N``: the explorer on data/spatial6.h5 and N pages of Debian's chromium, each
 dragging its panda_joint4 slider with the mouse (button held, moved back and forth) for
@@ -21,17 +23,16 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import gc
 import os
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
-import msgspec
 import numpy as np
 import viser
-import websockets
-from viser._messages import GuiUpdateMessage, ViewerCameraMessage
 
 import smap_core
 from app.logic.configuration import joint_bounds, start_configuration
@@ -44,6 +45,7 @@ from smap_core.maps.smap import SMap, load_map, synthetic_map
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "app"))  # the browser helpers of the tests
 from helpers.browser import chromium_path, open_pages, wait_for  # noqa: E402
+from helpers.scripted import ScriptedClient, rss_bytes  # noqa: E402
 
 
 def tiled_map(boxes: int, seed: int = 1):
@@ -139,70 +141,89 @@ def multi_client(clients: int = 5, seconds: float = 20.0, *, width: int = 800, h
             "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())}
 
 
-def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0) -> dict[str, float]:
-    """Like ``multi_client`` with websocket clients speaking viser's protocol (no rendering).
+def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0, *, churn: float = 0.0,
+                     sample_s: float = 10.0) -> dict[str, Any]:
+    """Like ``multi_client`` with websocket clients speaking viser's protocol (no rendering:
+    ``tests/app/helpers/scripted.py``).
 
-    Each client connects with viser's subprotocol, sends a camera (viser's sign that a client
-    is there), drains what the server sends, and sends
-    ``GuiUpdateMessage``s for its own panda_joint4 slider at ``rate_hz`` (a browser slider
-    sends at most about 20 per second), the value swept back and forth.
+    Each client sends ``GuiUpdateMessage``s for its own panda_joint4 slider at ``rate_hz``
+    (a browser slider sends at most about 20 per second), the value swept back and forth.
+    ``churn`` > 0: every ``churn`` seconds the oldest client leaves and a new one joins, so
+    that over the run many sessions are built and released. The server's resident memory
+    (this process's RSS: the server and its scripted clients) is sampled every ``sample_s``
+    seconds, and once more after every client has left.
     """
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     sessions: list = []
+    samples: list[tuple[float, int, int]] = []
+    """(seconds since the start, RSS bytes, sessions alive)."""
+    moves = 0
+    origin = [0.0]
+    """time.perf_counter() when the clients had joined (the samples count from there)."""
 
-    async def client(i: int, ready: asyncio.Event) -> None:
-        before = set(ex.sessions)
-        async with websockets.connect(f"ws://127.0.0.1:{ex.port}", subprotocols=[f"viser-v{viser.__version__}"],
-                                      max_size=None) as ws:
-            async def drain() -> None:
-                async for _ in ws:
-                    pass
-
-            drainer = asyncio.create_task(drain())
-            camera = ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.1, -2.7, 1.8), 1.0, 0.01, 100.0, 500, 800,
-                                         (1.25, 0.0, 0.45), (0.0, 0.0, 1.0))  # viser counts a client from its first camera
-            await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
-            while not set(ex.sessions) - before:
-                await asyncio.sleep(0.05)
-            s = ex.sessions[sorted(set(ex.sessions) - before)[0]]
-            sessions.append(s)
-            ready.set()
-            while s.last_readout is None:
-                await asyncio.sleep(0.05)
-            lo, hi = joint_bounds(robot, s.entry.smap)
-            uuid = s.joint_sliders[2]._impl.uuid
-            t0, k = time.perf_counter(), 0
-            while time.perf_counter() - t0 < seconds:
-                x = lo[2] + (hi[2] - lo[2]) * (0.5 + 0.4 * np.sin(0.2 * k + i))
-                msg = GuiUpdateMessage(uuid, {"value": float(x)}).as_serializable_dict()
-                await ws.send(msgspec.msgpack.encode(msg))
-                k += 1
-                await asyncio.sleep(1.0 / rate_hz)
-            drainer.cancel()
+    async def drag(c: ScriptedClient, i: int, until: float) -> None:
+        nonlocal moves
+        loop = asyncio.get_running_loop()
+        s = c.session
+        lo, hi = joint_bounds(robot, s.entry.smap)
+        k = 0
+        while loop.time() < until:
+            await c.set_value(s.joint_sliders[2], float(lo[2] + (hi[2] - lo[2]) * (0.5 + 0.4 * np.sin(0.2 * k + i))))
+            k += 1
+            moves += 1
+            await asyncio.sleep(1.0 / rate_hz)
 
     async def run() -> None:
-        tasks = []
-        for i in range(clients):  # connect one after the other, so each knows its session
-            ready = asyncio.Event()
-            tasks.append(asyncio.create_task(client(i, ready)))
-            await asyncio.wait_for(ready.wait(), 60)
-        await asyncio.gather(*tasks)
+        loop = asyncio.get_running_loop()
+        live: list[tuple[ScriptedClient, asyncio.Task]] = []
+        joined = 0
+
+        async def join(until: float) -> None:
+            nonlocal joined
+            c = await ScriptedClient.connect(ex)  # one after the other, so each knows its session
+            await c.ready()
+            sessions.append(c.session)
+            live.append((c, asyncio.create_task(drag(c, joined, until))))
+            joined += 1
+
+        for _ in range(clients):
+            await join(loop.time() + seconds + 3600)  # the drags stop with the run below
+        t0 = loop.time()
+        origin[0] = time.perf_counter()
+        end = t0 + seconds
+        next_sample, next_churn = t0, (t0 + churn if churn > 0 else float("inf"))
+        while loop.time() < end:
+            now = loop.time()
+            if now >= next_sample:
+                samples.append((now - t0, rss_bytes(), len(ex.sessions)))
+                next_sample += sample_s
+            if now >= next_churn:
+                c, task = live.pop(0)
+                task.cancel()
+                await c.close()
+                await join(end)
+                next_churn += churn
+            await asyncio.sleep(0.05)
+        for c, task in live:
+            task.cancel()
+            await c.close()
 
     try:
         asyncio.run(run())
-        for s in sessions:
-            s.worker.idle(10)
-        wait_for(lambda: True, 1)
+        wait_for(lambda: not ex.sessions, 60, what="every session to be released")
+        gc.collect()
+        samples.append((time.perf_counter() - origin[0], rss_bytes(), len(ex.sessions)))
         lat = np.concatenate([np.array(s.timings["latency"]) for s in sessions]) * 1e3
-        per_client = [len(s.timings["latency"]) for s in sessions]
+        per_client = [len(s.timings["latency"]) for s in sessions[:clients]]
     finally:
         ex.stop()
     if len(lat) == 0:
         raise RuntimeError("no slider update reached the server")
-    return {"updates": float(len(lat)), "moves": float(clients * seconds * rate_hz), "seconds": seconds,
+    return {"updates": float(len(lat)), "moves": float(moves), "seconds": seconds,
             "min_per_client": float(min(per_client)), "p50_ms": float(np.percentile(lat, 50)),
-            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max())}
+            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max()), "sessions": len(sessions),
+            "rss": samples}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -212,15 +233,24 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seconds", type=float, default=20.0, help="how long the clients drag (default %(default)s)")
     p.add_argument("--scripted", action="store_true",
                    help="with --clients: websocket clients speaking viser's protocol instead of Chromium pages")
+    p.add_argument("--churn", type=float, default=0.0,
+                   help="with --scripted: every this many seconds one client leaves and a new one joins")
+    p.add_argument("--sample", type=float, default=10.0, help="with --scripted: seconds between RSS samples")
     args = p.parse_args(argv)
     if args.clients:
         load = os.getloadavg()
-        r = (scripted_clients if args.scripted else multi_client)(args.clients, args.seconds)
+        if args.scripted:
+            r = scripted_clients(args.clients, args.seconds, churn=args.churn, sample_s=args.sample)
+        else:
+            r = multi_client(args.clients, args.seconds)
         kind = "scripted websocket" if args.scripted else "Chromium"
         print(f"{kind} clients {args.clients}: {r['updates']:.0f} readout updates in {r['seconds']:.0f} s "
               f"(at least {r['min_per_client']:.0f} per client, {r['moves']:.0f} slider moves sent); server-side latency "
               f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms; "
               f"load average before {load[0]:.1f}, after {os.getloadavg()[0]:.1f}", flush=True)
+        if "rss" in r:
+            print(f"sessions built {r['sessions']}; RSS (MiB) at seconds: "
+                  + ", ".join(f"{t:.0f} s {b / 2**20:.0f} ({n} clients)" for t, b, n in r["rss"]), flush=True)
         return 0
     server = viser.ViserServer(port=0, verbose=False)
     try:
