@@ -4,8 +4,9 @@ Views: the explorer on data/spatial6.h5 (robot, slice, readout), the planner tab
 run (iterates in the map view, uPlot plots), a computation in progress, data/planar3.h5
 (the whole map as points, the lighter drawing) after a free-floating joint motion, and the
 end-effector gizmo dragged towards the singular sheet (the arm lags, the amplification
-grows), and "Refine here" while its boxes stream into the slice.  ``--only gizmo`` (or
-``spatial6``, ``planar3``, ``refine``) rewrites only those views.
+grows), "Refine here" while its boxes stream into the slice, and the explorer on the whole
+robot's map (data/spatial6-full.h5, the README's picture).  ``--only gizmo`` (or
+``spatial6``, ``planar3``, ``refine``, ``full``) rewrites only those views.
 """
 
 from __future__ import annotations
@@ -93,13 +94,29 @@ def refine_shot(browser, out: Path) -> None:
         ex.stop()
 
 
+def full_shot(browser, out: Path) -> None:
+    """The explorer as it opens on data/spatial6-full.h5: five joints over their limits, the slice through the start."""
+    entry, robot = prepare(str(DATA_DIR / "spatial6-full.h5"), None)
+    ex = Explorer(entry, robot, host="127.0.0.1", port=0)
+    try:
+        page, s = open_page(browser, ex, width=1600, height=900, timeout=180)
+        wait_for(lambda: canvas_variance(page) > 50.0, 60, what="a non-blank canvas")
+        s.worker.idle(30)
+        time.sleep(4.0)  # software WebGL: a few slow frames
+        page.screenshot(path=str(out / "explorer-spatial6-full.png"), timeout=180_000)
+        print(f"wrote {out / 'explorer-spatial6-full.png'}", flush=True)
+        page.close()
+    finally:
+        ex.stop()
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python scripts/screenshots.py")
     p.add_argument("--out", default=str(OUT))
-    p.add_argument("--only", choices=["spatial6", "planar3", "gizmo", "refine"], action="append",
+    p.add_argument("--only", choices=["spatial6", "planar3", "gizmo", "refine", "full"], action="append",
                    help="only these views (repeatable; default all)")
     args = p.parse_args(argv)
-    only = set(args.only or ["spatial6", "planar3", "gizmo", "refine"])
+    only = set(args.only or ["spatial6", "planar3", "gizmo", "refine", "full"])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
 
@@ -115,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
             gizmo_shot(browser, out)
         if "refine" in only:
             refine_shot(browser, out)
+        if "full" in only:
+            full_shot(browser, out)
         entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
         ex = Explorer(entry, robot, host="127.0.0.1", port=0)
         try:
