@@ -28,6 +28,7 @@ import os
 import sys
 import tempfile
 import time
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +156,11 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     """
     entry, robot = prepare(str(DATA_DIR / "spatial6.h5"), None)
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
-    sessions: list = []
+    latencies: list = []
+    """Each session's latency deque (not the session: a departed one must be free to go)."""
+    built = 0
+    refs: list = []
+    """Weak references to the sessions: how many the server still holds after every client left."""
     samples: list[tuple[float, int, int]] = []
     """(seconds since the start, RSS bytes, sessions alive)."""
     moves = 0
@@ -180,10 +185,12 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
         joined = 0
 
         async def join(until: float) -> None:
-            nonlocal joined
+            nonlocal joined, built
             c = await ScriptedClient.connect(ex)  # one after the other, so each knows its session
             await c.ready()
-            sessions.append(c.session)
+            latencies.append(c.session.timings["latency"])
+            refs.append(weakref.ref(c.session))
+            built += 1
             live.append((c, asyncio.create_task(drag(c, joined, until))))
             joined += 1
 
@@ -205,7 +212,8 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
                 await join(end)
                 next_churn += churn
             await asyncio.sleep(0.05)
-        for c, task in live:
+        while live:
+            c, task = live.pop()
             task.cancel()
             await c.close()
 
@@ -214,15 +222,16 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
         wait_for(lambda: not ex.sessions, 60, what="every session to be released")
         gc.collect()
         samples.append((time.perf_counter() - origin[0], rss_bytes(), len(ex.sessions)))
-        lat = np.concatenate([np.array(s.timings["latency"]) for s in sessions]) * 1e3
-        per_client = [len(s.timings["latency"]) for s in sessions[:clients]]
+        lat = np.concatenate([np.array(d) for d in latencies]) * 1e3
+        per_client = [len(d) for d in latencies[:clients]]
     finally:
         ex.stop()
     if len(lat) == 0:
         raise RuntimeError("no slider update reached the server")
     return {"updates": float(len(lat)), "moves": float(moves), "seconds": seconds,
             "min_per_client": float(min(per_client)), "p50_ms": float(np.percentile(lat, 50)),
-            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max()), "sessions": len(sessions),
+            "p95_ms": float(np.percentile(lat, 95)), "max_ms": float(lat.max()), "sessions": built,
+            "sessions_alive": sum(r() is not None for r in refs),
             "rss": samples}
 
 
@@ -249,7 +258,7 @@ def main(argv: list[str] | None = None) -> int:
               f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms; "
               f"load average before {load[0]:.1f}, after {os.getloadavg()[0]:.1f}", flush=True)
         if "rss" in r:
-            print(f"sessions built {r['sessions']}; RSS (MiB) at seconds: "
+            print(f"sessions built {r['sessions']} (still in memory after all left: {r['sessions_alive']}); RSS (MiB) at seconds: "
                   + ", ".join(f"{t:.0f} s {b / 2**20:.0f} ({n} clients)" for t, b, n in r["rss"]), flush=True)
         return 0
     server = viser.ViserServer(port=0, verbose=False)
