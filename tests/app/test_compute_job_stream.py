@@ -1,4 +1,4 @@
-"""Boxes streamed by a background computation (app/compute_job.py: BoxBatch, StreamedBoxes, on_boxes)."""
+"""Boxes streamed by a background computation (app/jobs/compute_job.py: BoxBatch, StreamedBoxes, on_boxes)."""
 
 from __future__ import annotations
 
