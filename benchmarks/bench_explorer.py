@@ -220,7 +220,15 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     try:
         asyncio.run(run())
         wait_for(lambda: not ex.sessions, 60, what="every session to be released")
-        gc.collect()
+
+        def freed() -> bool:  # a departed session's worker may still finish its last job
+            gc.collect()
+            return all(r() is None for r in refs)
+
+        try:
+            wait_for(freed, 20, step=0.5, what="the departed sessions to be freed")
+        except TimeoutError:
+            pass  # reported below: how many remain
         samples.append((time.perf_counter() - origin[0], rss_bytes(), len(ex.sessions)))
         lat = np.concatenate([np.array(d) for d in latencies]) * 1e3
         per_client = [len(d) for d in latencies[:clients]]
