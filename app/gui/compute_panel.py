@@ -15,6 +15,8 @@ from app.gui.job_panel import JobPanel
 from app.logic.maps import MapEntry
 from app.logic.vectors import format_vector
 from smap_core.cli.common import parse_vector
+from smap_core.engine.request import MapRequest
+from smap_core.errors import SmapError
 
 CRITERIA = ("pc2", "pa2", "pj2", "cf", "tm", "ia", "pa1", "pa3")
 """The Compute panel's choices for a square J* (the engine's default first)."""
@@ -56,25 +58,28 @@ class ComputePanel(JobPanel):
         self.lower.value = format_vector(lo, 4)
         self.upper.value = format_vector(hi, 4)
 
-    def kwargs(self) -> dict[str, Any]:
+    def request(self) -> tuple[MapRequest, str]:
+        """The panel's computation: its ``MapRequest`` and backend (``ValueError``/``SmapError`` on bad input)."""
         n = self.s.robot.n
         lo = parse_vector(self.lower.value, "lower", n)
         hi = parse_vector(self.upper.value, "upper", n)
         if np.any(lo > hi):
             raise ValueError("lower must not exceed upper")
-        return dict(robot=self.s.robot.source, lower=lo, upper=hi, epsilon=float(self.epsilon.value),
-                    initial_splits=int(self.splits.value), search_last=bool(self.search_last.value),
-                    criterion=str(self.criterion.value), workers=int(self.workers.value))
+        request = MapRequest(robot=self.s.robot.source, lower=lo, upper=hi, epsilon=float(self.epsilon.value),
+                             initial_splits=int(self.splits.value), search_last=bool(self.search_last.value),
+                             criterion=str(self.criterion.value))
+        workers = int(self.workers.value)
+        return request, ("process" if workers <= 1 else f"pool:{workers}")
 
     def start(self) -> None:
         if self.running:
             return
         try:
-            kwargs = self.kwargs()
-        except ValueError as exc:
+            request, backend = self.request()
+        except (ValueError, SmapError) as exc:
             self.refuse(str(exc), "compute")
             return
-        self.run(kwargs, "starting the computation process...")
+        self.run(request, backend, "starting the computation process...")
 
     def finished(self, path: Path):
         entry = MapEntry.open(path, self.s.robot)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from app.jobs.compute_job import BoxBatch, ComputeJob, JobProgress
+from smap_core.engine.request import MapRequest
 
 
 def one_line(exc: BaseException) -> str:
@@ -60,14 +61,15 @@ class JobPanel:
         self.status_md.content = f"{prefix}: {message}"
         self.s.notify(self.title, message, color="red")
 
-    def run(self, kwargs: dict[str, Any], starting: str, *, on_boxes: Callable[[BoxBatch], None] | None = None) -> None:
-        """Start ``compute_map(**kwargs)`` in the background process."""
+    def run(self, request: MapRequest, backend: str, starting: str, *,
+            on_boxes: Callable[[BoxBatch], None] | None = None) -> None:
+        """Start ``compute_map(request, backend=backend)`` in the background process."""
         self.start_button.disabled = True
         self.cancel_button.disabled = False
         self.progress.value = 0.0
         self.progress.animated = True
         self.status_md.content = starting
-        self.job = ComputeJob(kwargs, on_progress=self._on_progress, on_done=self._on_done,
+        self.job = ComputeJob(request, backend, on_progress=self._on_progress, on_done=self._on_done,
                               on_error=self._on_error, on_cancel=self._on_cancel, on_boxes=on_boxes)
 
     def progress_text(self, p: JobProgress) -> str:

@@ -104,7 +104,7 @@ class RefinePanel(JobPanel):
         self.request, self._base, self._merged = request, smap, None
         self.streamed = StreamedBoxes(smap.n)
         self.events, self.stream_drawn = [], []
-        self.run(request.compute_kwargs, "starting the refinement process...", on_boxes=self._on_boxes)
+        self.run(request.map, str(request.backend), "starting the refinement process...", on_boxes=self._on_boxes)
 
     def set_region(self, around: np.ndarray | None, half_width: float | None = None) -> None:
         """The next refinement's sub-box: centred on ``around`` (None: the configuration), half-width W."""

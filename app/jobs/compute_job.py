@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.engine.compute import compute_map
+from smap_core.engine.request import MapRequest
 from smap_core.engine.lifetime import bind_to_parent
 
 
@@ -139,8 +140,8 @@ class _BoxSender:
             self.q.put(("boxes", (b.lower, b.upper, b.status, b.task, b.final)))
 
 
-def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None = None, pdeathsig: bool = False,
-           stream_interval: float | None = None) -> None:
+def _child(request: MapRequest, backend: str, out_path: str, q: Any, parent_pid: int | None = None,
+           pdeathsig: bool = False, stream_interval: float | None = None) -> None:
     """The computation, in the child process; it exits when the explorer's process dies."""
     if parent_pid is not None:
         bind_to_parent(parent_pid, pdeathsig=pdeathsig)
@@ -156,7 +157,7 @@ def _child(kwargs: dict[str, Any], out_path: str, q: Any, parent_pid: int | None
                                 p.certified_fraction, p.elapsed)))
 
         sender = _BoxSender(q, stream_interval) if stream_interval is not None else None
-        smap = compute_map(progress=progress, on_boxes=sender, **kwargs)
+        smap = compute_map(request, backend=backend, progress=progress, on_boxes=sender)
         if sender is not None:
             sender.flush()  # every box reaches the parent before "done"
         smap.save(out_path)
@@ -181,7 +182,8 @@ def _cancel_all() -> None:
 
 
 class ComputeJob:
-    """One background computation. Callbacks run on the job's watcher thread.
+    """One background computation of ``request`` (a ``MapRequest``) on ``backend`` (a
+    ``Backend`` string: ``"process"``, ``"pool:N"``). Callbacks run on the job's watcher thread.
 
     ``on_progress(JobProgress)``, ``on_boxes(BoxBatch)`` (optional: the boxes found since
     the last batch, at most every ``stream_interval`` seconds, all of them before
@@ -189,7 +191,7 @@ class ComputeJob:
     ``on_error(message)``, ``on_cancel()``: exactly one of the last three is called once.
     """
 
-    def __init__(self, kwargs: dict[str, Any], *, on_progress: Callable[[JobProgress], None],
+    def __init__(self, request: MapRequest, backend: str = "process", *, on_progress: Callable[[JobProgress], None],
                  on_done: Callable[[Path], None], on_error: Callable[[str], None],
                  on_cancel: Callable[[], None] | None = None, folder: str | None = None,
                  on_boxes: Callable[[BoxBatch], None] | None = None, stream_interval: float = STREAM_INTERVAL_S):
@@ -204,7 +206,7 @@ class ComputeJob:
         # is the main thread (a UI callback thread may end before the job does)
         pdeathsig = threading.current_thread() is threading.main_thread()
         interval = None if on_boxes is None else float(stream_interval)
-        self._proc = ctx.Process(target=_child, args=(kwargs, out, self._queue, os.getpid(), pdeathsig, interval),
+        self._proc = ctx.Process(target=_child, args=(request, str(backend), out, self._queue, os.getpid(), pdeathsig, interval),
                                  daemon=False, name="smap-compute")
         self._cancelled = threading.Event()
         self._on = (on_progress, on_done, on_error, on_cancel)

@@ -18,8 +18,10 @@ import numpy as np
 from smap_core.certify import certify_clearance, certify_path
 from smap_core.errors import SmapError
 
-LIVE_BUDGET = 16
-"""Boxes tried per readout while dragging (one or two criterion calls: tens of ms on one core)."""
+LIVE_BUDGET = 32
+"""Boxes tried per readout while dragging, for 5 searched joints (doubled per joint beyond):
+the cover starts from the 2^k orthants of a cube around ``q`` (``smap_core.certify.ball``),
+so a smaller budget proves nothing; one criterion call, tens of ms on one core."""
 REST_BUDGET = 192
 """Boxes tried once the configuration rests (a larger ``r_lo``; replaced by the next move)."""
 PATH_BUDGET = 20_000
@@ -103,8 +105,8 @@ def carry(prev: CertifiedReadout | None, q: np.ndarray, searched: np.ndarray) ->
 LOCAL_RADIUS = 0.5
 """[rad] The live proofs certify in the joint limits cut to ``q +- LOCAL_RADIUS`` and cap
 ``r_lo`` at it (sound: the ball of that radius inside the limits lies in the cut region);
-the cover then starts from a smaller cube (about 40 % less time). A budget of 16 boxes
-gives about 0.13 rad on spatial6, far below the cap. The map's certified clearance is
+the cover then starts from a smaller cube (about 40 % less time). The live budget gives
+about 0.13 rad on spatial6, far below the cap. The map's certified clearance is
 taken beside it (``map_clearance``) rather than handed to the proof as its cache: on the
 whole-robot map the proof with a cache took up to 0.3-0.4 s where the map certifies a
 large ball (p95 319 ms against 11 ms without, one thread), the readout's budget allows
@@ -116,6 +118,7 @@ def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LI
     ``q +- LOCAL_RADIUS`` with ``r_lo`` capped at it when ``local``: the live readout)."""
     q = np.asarray(q, dtype=np.float64).copy()
     lo, hi = np.asarray(robot.lower, dtype=np.float64), np.asarray(robot.upper, dtype=np.float64)
+    budget = int(budget) * 2 ** max(len(lo) - 1 - 5, 0)  # the orthants of 6 searched joints (spatial7) are 64
     inside = q.shape == lo.shape and bool(np.all((q >= lo) & (q <= hi)))
     source = None
     if local and inside:

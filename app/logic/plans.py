@@ -1,10 +1,11 @@
 """The planner against its baseline, as the Planner tab and the review run them (no viser here).
 
 ``compare_plans`` is the one place the explorer runs the sequence "the S-Map planner
-(``smap_core.maps.planner.plan``, Section IV-C), the manipulability baseline with the same
-cost (``plan_manipulability``, Fig. 4), the baseline's crossings (``smap_core.maps.measure.
-crossings``)"; the Planner tab (``app.gui.planner_panel``) and the review writer
-(``app.review.writer``) both call it.
+(``smap_core.plan``, Section IV-C: every step verified against the map, or by the on-demand
+path certificate where no map is loaded), the manipulability baseline with the same cost
+(Fig. 4), the baseline's crossings": it is the library's ``smap_core.maps.planner.
+compare_plans`` (also behind ``smap plan`` and ``smap figure``), timed; the Planner tab
+(``app.gui.planner_panel``) and the review writer (``app.review.writer``) both call it.
 """
 
 from __future__ import annotations
@@ -15,11 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from smap_core.maps.measure import crossings
-from smap_core.maps.planner import plan, plan_manipulability
-
-BASELINE_OPTIONS = ("cost", "beta_min", "beta_max", "mask", "max_iter")
-"""The planner keywords the baseline shares (it has no Delta or beta*)."""
+from smap_core.certify import plan
+from smap_core.maps import planner as _planner
 
 
 @dataclass(frozen=True)
@@ -43,12 +41,19 @@ class PlanComparison:
 
 def compare_plans(smap: Any, robot: Any, q0: np.ndarray, options: dict[str, Any]) -> PlanComparison:
     """Run the planner from ``q0`` (n,) with ``options`` (``plan``'s keywords), then the baseline
-    with the keywords it shares (``BASELINE_OPTIONS``), then the baseline's crossings.
+    with the keywords it shares, then the baseline's crossings (``smap_core.maps.planner.compare_plans``).
 
     Errors are the planner's (``SmapError``, one line, on bad options).
     """
-    t0 = time.perf_counter()
-    res = plan(smap, robot, q0, **options)
-    seconds = time.perf_counter() - t0
-    base = plan_manipulability(robot, q0, smap=smap, **{k: options[k] for k in BASELINE_OPTIONS if k in options})
-    return PlanComparison(res, base, np.asarray(crossings(robot, base.iterates, smap=smap), dtype=bool), seconds)
+    seconds: list[float] = []
+
+    def timed(*args: Any, **kwargs: Any) -> Any:
+        t0 = time.perf_counter()
+        res = plan(*args, **kwargs)
+        seconds.append(time.perf_counter() - t0)
+        return res
+
+    c = _planner.compare_plans(smap, robot, q0, planner=timed, **options)
+    steps = max(len(c.baseline.iterates) - 1, 0) if c.baseline is not None else 0
+    cross = c.crossings if c.crossings is not None else np.zeros(steps, dtype=bool)  # a redundant arm without a map
+    return PlanComparison(c.plan, c.baseline, np.asarray(cross, dtype=bool), seconds[0])

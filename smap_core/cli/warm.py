@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from smap_core.engine.compute import compute_map
+    from smap_core.engine.request import MapRequest
     from smap_core.maps.smap import load_map
     from smap_core.resources import shipped
 
@@ -44,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
         warnings.simplefilter("ignore")
         for label, scenario, criterion in _STEPS:
             t = time.perf_counter()
-            compute_map(scenario, initial_splits=1, epsilon=0.5, criterion=criterion, workers=1)
+            compute_map(MapRequest.from_scenario(scenario, initial_splits=1, epsilon=0.5, criterion=criterion), backend="process")
             say(f"warm: {label} kernels ready in {time.perf_counter() - t:.1f} s")
         t = time.perf_counter()
         smap = load_map(shipped("data") / "planar3.h5")

@@ -129,7 +129,7 @@ class MapRequest:
     """The scenario (name or file) the request was built from; recorded in the map."""
 
     def __post_init__(self) -> None:
-        from smap_core.engine import certificates as cert
+        from smap_core.engine.criterion_names import NAMES  # the names without the kernels (start-up time)
 
         set_ = lambda name, value: object.__setattr__(self, name, value)  # noqa: E731 - frozen
         set_("lower", _box(self.lower, "lower"))
@@ -166,8 +166,8 @@ class MapRequest:
             raise SmapError(f"batch size must be at least 1 box, got {self.batch_size}")
         if self.task_size is not None and self.task_size < 1:
             raise SmapError(f"task size must be at least 1 initial box, got {self.task_size}")
-        if self.criterion is not None and self.criterion not in cert.CRITERIA:
-            raise SmapError(f"unknown criterion {self.criterion!r}: choose one of {', '.join(cert.CRITERIA)}")
+        if self.criterion is not None and self.criterion not in NAMES:
+            raise SmapError(f"unknown criterion {self.criterion!r}: choose one of {', '.join(NAMES)}")
         set_("search_last", bool(self.search_last))
         set_("prepass", bool(self.prepass))
         set_("scenario", str(self.scenario or ""))

@@ -11,7 +11,7 @@ import pytest
 
 import smap_core
 from app.__main__ import build_parser
-from app.logic.certified import VERDICT_RGB, PathVerdict, certify_at, certify_polyline
+from app.logic.certified import LIVE_BUDGET, VERDICT_RGB, PathVerdict, certify_at, certify_polyline
 from app.logic.maps import DATA_DIR, MapEntry, default_map_path, prepare
 from app.logic.picking import describe_box, in_rect, produced_by, project, ray_pick, region_of
 from app.scene.map_view import point_precision
@@ -47,8 +47,8 @@ def test_robot_alone_on_the_command_line_means_no_map() -> None:
 def test_certified_readout_holds_against_sign_changes(spatial6) -> None:
     """r_lo: no det J* sign change within it along random rays (the float det as the independent check)."""
     q = 0.5 * (spatial6.lower + spatial6.upper)
-    c = certify_at(spatial6, q, budget=16)
-    assert c.inside and c.r_lo > 0.02 and c.budget == 16 and c.seconds > 0
+    c = certify_at(spatial6, q, budget=LIVE_BUDGET)
+    assert c.inside and c.r_lo > 0.02 and c.budget == LIVE_BUDGET and c.seconds > 0
     rng = np.random.default_rng(0)
     d0 = np.sign(spatial6.det_generalized_jacobian(q))
     for _ in range(24):
@@ -173,7 +173,7 @@ def test_carried_certificate_is_implied_by_the_last_proof(spatial6) -> None:
     searched = searched_joints(spatial6)
     assert searched.tolist() == [True, True, True, True, True, False]
     q = 0.5 * (spatial6.lower + spatial6.upper)
-    c = certify_at(spatial6, q, budget=16)
+    c = certify_at(spatial6, q, budget=LIVE_BUDGET)
     step = np.zeros(6)
     step[0], step[5] = 0.3 * c.r_lo, 1.0  # the last joint does not count
     near = carry(c, q + step, searched)

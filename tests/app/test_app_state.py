@@ -17,6 +17,7 @@ from smap_core.maps.smap import SMap, synthetic_map
 from smap_core.cli.common import parse_vector
 from smap_core.maps.palette import STATUS_RGB
 
+from smap_core.engine.request import MapRequest
 from app.jobs.compute_job import ComputeJob, wait_until
 from app.logic.configuration import joint_bounds, start_configuration
 from app.logic.maps import DATA_DIR, MapEntry, check_compatible, default_map_path
@@ -269,8 +270,8 @@ def test_compute_job_finishes_and_loads(planar3) -> None:
         events["text"] = p.text()
 
     done = threading.Event()
-    job = ComputeJob(dict(robot="planar3", lower=[-0.5, -0.5, -0.3], upper=[0.5, 0.5, 0.3], epsilon=0.1,
-                          initial_splits=2, search_last=True, workers=1),
+    job = ComputeJob(MapRequest(robot="planar3", lower=[-0.5, -0.5, -0.3], upper=[0.5, 0.5, 0.3], epsilon=0.1,
+                                initial_splits=2, search_last=True), "process",
                      on_progress=progress, on_done=lambda p: (events.update(path=p), done.set()),
                      on_error=lambda m: (events.update(error=m), done.set()))
     assert done.wait(90), "the computation did not finish"
@@ -285,7 +286,7 @@ def test_compute_job_cancel_stops_the_process() -> None:
     import os
 
     cancelled = threading.Event()
-    job = ComputeJob(dict(robot="spatial6", lower=None, upper=None, epsilon=0.001, initial_splits=12, workers=2),
+    job = ComputeJob(MapRequest(robot="spatial6", epsilon=0.001, initial_splits=12), "pool:2",
                      on_progress=lambda p: None, on_done=lambda p: None, on_error=lambda m: None,
                      on_cancel=cancelled.set)
     pid = job.pid

@@ -6,6 +6,7 @@ import threading
 
 import numpy as np
 
+from smap_core.engine.request import MapRequest
 from app.jobs.compute_job import BoxBatch, ComputeJob, StreamedBoxes
 from smap_core.engine.compute import StoredBoxes
 from smap_core.maps.smap import load_map
@@ -54,8 +55,8 @@ def test_compute_job_streams_every_box_before_done(tmp_path):
         done.set()
 
     # small tasks and units: several tasks, each many units, so leaves come before their task's boxes
-    job = ComputeJob({"robot": "planar3", "lower": [-0.5, -0.5, -0.3], "upper": [0.5, 0.5, 0.3], "epsilon": 0.05,
-                      "initial_splits": 3, "search_last": True, "workers": 1, "task_size": 2, "unit_budget": 16},
+    job = ComputeJob(MapRequest(robot="planar3", lower=[-0.5, -0.5, -0.3], upper=[0.5, 0.5, 0.3], epsilon=0.05,
+                                initial_splits=3, search_last=True, task_size=2, unit_budget=16), "process",
                      on_progress=lambda p: None, on_done=on_done, on_error=lambda m: (out.update(error=m), done.set()),
                      on_boxes=on_boxes, stream_interval=0.0, folder=str(tmp_path))
     assert done.wait(120), "the computation did not finish"

@@ -118,10 +118,10 @@ def test_dask_local_workers_die_with_the_cli(tmp_path: Path) -> None:
 _JOB_DRIVER = textwrap.dedent("""
     import threading, time
     from app.jobs.compute_job import ComputeJob
+    from smap_core.engine.request import MapRequest
     jobs = []
     def start():  # from a callback thread, as the explorer does; the thread then ends
-        jobs.append(ComputeJob(dict(robot="spatial6", lower=None, upper=None, epsilon=0.001,
-                                    initial_splits=12, workers=2),
+        jobs.append(ComputeJob(MapRequest(robot="spatial6", epsilon=0.001, initial_splits=12), "pool:2",
                                on_progress=lambda p: None, on_done=print, on_error=print))
     t = threading.Thread(target=start)
     t.start(); t.join()
