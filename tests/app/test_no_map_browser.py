@@ -82,6 +82,7 @@ def test_certify_the_recorded_gizmo_motion(main_page) -> None:
     wait_for(lambda: not s.gizmo.chasing and len(s.gizmo.recorded) >= 2, 120, what="the recorded chase")
     page.get_by_role("button", name="Certify path (recorded motion)").click()
     v = wait_for(lambda: s.gizmo.certifier.verdict, 120, what="the path certificate")
+    assert s.gizmo.certifier.wait(60), "the certificate's thread did not end"  # it hands the drawing to the worker last
     assert v.verdict in ("free", "crosses", "undecided") and len(v.path) == len(s.gizmo.recorded)
     s.worker.idle(30)
     assert s.client.scene.get_handle_by_name("/map/certified/motion") is not None

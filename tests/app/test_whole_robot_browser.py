@@ -136,6 +136,7 @@ def test_certify_the_planners_path(main_page) -> None:
     wait_for(lambda: s.planner.result is not None and not s.planner.run_button.disabled, 120, what="the planner")
     page.get_by_role("button", name="Certify path (planner's result)").click()
     v = wait_for(lambda: s.planner.certifier.verdict, 120, what="the path certificate")
+    assert s.planner.certifier.wait(60), "the certificate's thread did not end"  # it hands the drawing to the worker last
     assert len(v.path) == len(s.planner.result.iterates) and v.verdict in ("free", "crosses", "undecided")
     s.worker.idle(30)
     assert s.client.scene.get_handle_by_name("/map/certified/plan") is not None
