@@ -347,12 +347,7 @@ def _plan_certified(smap: SMap | None, robot: Any, q0: Any, certifier: StepCerti
     if not delta > 0:
         raise SmapError(f"delta must be > 0 for the path certificate (its margin), got {delta}")
     f = make_cost(cost, joints)
-    move = make_mask(mask, n)
-    if smap is not None:
-        move &= ~smap.held
-        lo, hi = _bounds(smap, robot)
-    else:
-        lo, hi = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    move, lo, hi = _moves_and_bounds(smap, robot, mask, n)
     if np.any(q < lo) or np.any(q > hi):
         raise SmapError("q0 lies outside the joint limits" + (" or the map's search box" if smap is not None else ""))
     first = certifier(np.stack([q, q]), delta)
@@ -433,12 +428,7 @@ def plan_manipulability(
     n = len(joints)
     q = _check_common(smap, robot, q0, 0.0, beta_min, beta_max, n)
     f = make_cost(cost, joints)
-    move = make_mask(mask, n)
-    if smap is not None:
-        move &= ~smap.held
-        lo, hi = _bounds(smap, robot)
-    else:
-        lo, hi = np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    move, lo, hi = _moves_and_bounds(smap, robot, mask, n)
     m0 = float(robot.manipulability(q))
     threshold = 0.05 * m0 if threshold is None else float(threshold)
     if not np.isfinite(threshold) or threshold < 0:
@@ -531,6 +521,16 @@ def compare_plans(smap: SMap | None, robot: Any, q0: Any, *, baseline: bool = Tr
 def _unit(v: np.ndarray) -> np.ndarray:
     nrm = float(np.linalg.norm(v))
     return v / nrm if nrm > 0 else v
+
+
+def _moves_and_bounds(smap: SMap | None, robot: Any, mask: Any, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The joints that move (``mask``, less the map's held ones) and the bounds: the map's
+    search box within the joint limits (``_bounds``), or the joint limits without a map."""
+    move = make_mask(mask, n)
+    if smap is None:
+        return move, np.asarray(robot.lower, dtype=float), np.asarray(robot.upper, dtype=float)
+    lo, hi = _bounds(smap, robot)
+    return move & ~smap.held, lo, hi
 
 
 def _bounds(smap: SMap, robot: Any) -> tuple[np.ndarray, np.ndarray]:
