@@ -17,7 +17,7 @@ import pytest
 
 from app.logic.maps import DATA_DIR
 from app.logic.configuration import joint_bounds
-from helpers.browser import (canvas_variance, chromium_path, drag_gizmo, fill_input, open_page, open_pages, readout_text,
+from helpers.browser import (canvas_variance, drag_gizmo, fill_input, open_page, open_pages, readout_text,
                          set_number, wait_for)
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -32,19 +32,6 @@ def explorer():
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     yield ex
     ex.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    path = chromium_path()
-    if path is None:
-        pytest.fail("the browser tests need Debian's chromium: apt-get install -y chromium (scripts/test.sh does it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=path, headless=True)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

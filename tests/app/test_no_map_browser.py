@@ -10,7 +10,7 @@ import re
 import numpy as np
 import pytest
 
-from helpers.browser import chromium_path, drag_gizmo, open_page, readout_text, set_number, wait_for
+from helpers.browser import drag_gizmo, open_page, readout_text, set_number, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -24,19 +24,6 @@ def explorer():
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     yield ex
     ex.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    path = chromium_path()
-    if path is None:
-        pytest.fail("the browser tests need Debian's chromium: apt-get install -y chromium (scripts/test.sh does it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=path, headless=True)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")

@@ -16,7 +16,7 @@ import pytest
 from app.logic.maps import default_map_path
 from app.logic.picking import project
 from app.scene.map_view import VIEW_ORIGIN
-from helpers.browser import chromium_path, open_page, readout_text, wait_for
+from helpers.browser import open_page, readout_text, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
 
@@ -30,19 +30,6 @@ def explorer():
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     yield ex
     ex.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    path = chromium_path()
-    if path is None:
-        pytest.fail("the browser tests need Debian's chromium: apt-get install -y chromium (scripts/test.sh does it)")
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as p:
-        b = p.chromium.launch(executable_path=path, headless=True)
-        yield b
-        b.close()
 
 
 @pytest.fixture(scope="module")
