@@ -62,3 +62,19 @@ def seven_map_path(seven_map, tmp_path_factory):
     path = tmp_path_factory.mktemp("seven") / "spatial7-small.h5"
     seven_map[1].save(path)
     return path
+
+
+@pytest.fixture(scope="module")
+def browser():
+    """One headless Chromium per browser-test module (Debian's chromium, driven by playwright)."""
+    from helpers.browser import chromium_path  # tests/app is on sys.path for the modules that use it
+
+    path = chromium_path()
+    if path is None:
+        pytest.fail("the browser tests need Debian's chromium: apt-get install -y chromium (scripts/test.sh does it)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=path, headless=True)
+        yield b
+        b.close()
