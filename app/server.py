@@ -12,6 +12,7 @@ from typing import Any
 import viser
 
 from app.logic.maps import MapEntry
+from app.logic.worker import LatestWorker
 from app.session import Session
 from smap_core.errors import SmapError
 
@@ -63,6 +64,9 @@ class Explorer:
         if port and self.port != port:  # taken between the check and the start: viser moved on
             self.server.stop()
             raise OSError(errno.EADDRINUSE, f"port {port} is in use")
+        self.prover = LatestWorker("live-proofs", on_error=lambda exc: self.errors.append(f"a live proof: {exc!r}"))
+        """The one thread of the readouts' live proofs (``app.gui.readout_panel``): one pending
+        proof per session, the latest, the sessions in turn."""
         self.server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
         # the robot and the map view left of the control panel (which covers the right third of the page)
         self.server.initial_camera.position = INITIAL_CAMERA[0]
@@ -124,4 +128,5 @@ class Explorer:
                 s.close()
             except Exception:
                 pass
+        self.prover.stop()
         self.server.stop()

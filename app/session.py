@@ -348,9 +348,10 @@ class Session:
         pos = ", ".join(f"{x:+.3f}" for x in base.position)
         amp = self.gizmo.stats.amplification
         text += (f"| rate amplification (gizmo) | `{amp:.2f}` |\n" if np.isfinite(amp) else "")
-        self.readout.show(text, f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms", q)
         with self.lock:
             arrived, self._unserved = self._unserved, None
+        self.readout.show(text, f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms", q,
+                          arrived=arrived)
         if arrived is not None:
             self.timings["latency"].append(time.perf_counter() - arrived)
         self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)

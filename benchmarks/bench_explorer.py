@@ -195,6 +195,8 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     """Each session's latency deque (not the session: a departed one must be free to go)."""
     proofs: list = []
     """Each session's list of live proof times (seconds)."""
+    certs: list = []
+    """Each session's certificate latencies (arrival to the certificate at that configuration shown)."""
     built = 0
     refs: list = []
     """Weak references to the sessions: how many the server still holds after every client left."""
@@ -227,6 +229,7 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
             await c.ready()
             latencies.append(c.session.timings["latency"])
             proofs.append(c.session.readout.seconds)
+            certs.append(c.session.readout.latency)
             refs.append(weakref.ref(c.session))
             built += 1
             live.append((c, asyncio.create_task(drag(c, joined, until))))
@@ -271,6 +274,8 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
         lat = np.concatenate([np.array(d) for d in latencies]) * 1e3
         per_client = [len(d) for d in latencies[:clients]]
         proof = np.concatenate([np.array(d, dtype=float) for d in proofs]) * 1e3 if proofs else np.zeros(0)
+        proof = proof[proof > 0]  # 0: a carried certificate, no proof
+        cert = np.concatenate([np.array(d, dtype=float) for d in certs]) * 1e3 if certs else np.zeros(0)
     finally:
         ex.stop()
     if len(lat) == 0:
@@ -281,6 +286,9 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
             "sessions_alive": sum(r() is not None for r in refs),
             "proof_p50_ms": float(np.percentile(proof, 50)) if len(proof) else float("nan"),
             "proof_p95_ms": float(np.percentile(proof, 95)) if len(proof) else float("nan"),
+            "proofs": float(len(proof)), "certificates": float(len(cert)),
+            "cert_p50_ms": float(np.percentile(cert, 50)) if len(cert) else float("nan"),
+            "cert_p95_ms": float(np.percentile(cert, 95)) if len(cert) else float("nan"),
             "rss": samples}
 
 
@@ -318,8 +326,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{kind} clients {args.clients}: {r['updates']:.0f} readout updates in {r['seconds']:.0f} s "
               f"(at least {r['min_per_client']:.0f} per client, {r['moves']:.0f} slider moves sent); server-side latency "
               f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms"
-              + (f"; the live proofs' own time median {r['proof_p50_ms']:.1f} ms, p95 {r['proof_p95_ms']:.1f} ms"
-                 if r.get("proof_p50_ms") == r.get("proof_p50_ms") and "proof_p50_ms" in r else "") + "; "
+              + (f"; the live proofs' own time median {r['proof_p50_ms']:.1f} ms, p95 {r['proof_p95_ms']:.1f} ms "
+                 f"({r['proofs']:.0f} proofs); arrival to the certificate at that configuration shown (carried or "
+                 f"proven; {r['certificates']:.0f} shown) median {r['cert_p50_ms']:.1f} ms, p95 {r['cert_p95_ms']:.1f} ms"
+                 if "proofs" in r else "") + "; "
               f"load average before {load[0]:.1f}, after {os.getloadavg()[0]:.1f}", flush=True)
         if "rss" in r:
             print(f"sessions built {r['sessions']} (still in memory after all left: {r['sessions_alive']}); RSS (MiB) at seconds: "

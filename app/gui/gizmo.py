@@ -125,7 +125,9 @@ class GizmoPanel:
         """Draw the gizmo on the end effector (after a slider move; not while chasing)."""
         if self.chasing:
             return
-        p, R = ee_world(self.s.robot, q, base)
+        p_e, R_e = self.s.robot_view.end_effector(q)  # the pose the robot view drew
+        R_b = rotation_from_wxyz(base.wxyz).as_matrix()
+        p, R = base.position + R_b @ p_e, R_b @ R_e
         self.handle.position = p
         self.handle.wxyz = wxyz_from_rotation(Rotation.from_matrix(R))
 

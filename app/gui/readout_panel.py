@@ -2,11 +2,17 @@
 ``[r_lo, r_hi]`` of the on-demand proofs (``app.logic.certified``), with the proof's time,
 and the proven ball in the map view (``app.scene.proof_view``).
 
-Each readout job (the session's worker, key ``"pose"``) carries the last proof over when the
-configuration moved less than half its ``r_lo`` (``app.logic.certified.carry``: the triangle
-inequality, no new proof), else certifies with ``LIVE_BUDGET`` boxes; once the configuration has rested ``REST_DELAY_S`` the panel queues a proof with
-``REST_BUDGET`` boxes (key ``"certify-rest"``), dropped if the configuration moved, so a
-drag never waits for the larger proof.
+The readout never waits for a proof. Each readout job (the session's worker, key
+``"pose"``) carries the last certificate over when the configuration moved less than half
+its ``r_lo`` (``app.logic.certified.carry``: the triangle inequality, no new proof) and
+shows it at once; otherwise it shows "proving" and hands the proof (``LIVE_BUDGET``
+boxes) to the explorer's one prover thread (``Explorer.prover``: one pending proof per
+session, the latest, the sessions in turn), whose result the session's worker then shows
+(or carries to where the configuration has moved since). So the numbers follow the
+slider whatever the number of clients, and the proofs share one thread: their compiled
+kernels release the interpreter lock, so they run beside the readouts rather than between
+them. Once the configuration has rested ``REST_DELAY_S`` a proof with ``REST_BUDGET``
+boxes is queued the same way, dropped if the configuration moved.
 """
 
 from __future__ import annotations
@@ -34,13 +40,25 @@ class ReadoutPanel:
         self.md = session.client.gui.add_markdown("computing...")
         self.proof = ProofView(session.map_view)
         self.cert: CertifiedReadout | None = None
+        """The certificate shown: at the current configuration (None while it is being proven)."""
+        self.basis: CertifiedReadout | None = None
+        """The latest certificate inside the limits, at whatever configuration: what ``carry`` starts from."""
+        self._key = f"readout-{id(self)}"
+        """This session's key on the explorer's prover (one pending proof per session)."""
+        self._lock = threading.Lock()
+        self._q: np.ndarray | None = None
+        self._rested = -1
+        """The configuration (its count) last proven at rest."""
         self.searched = searched_joints(session.robot)
         self.show_ball = session.client.gui.add_checkbox(
             "show the proven ball", initial_value=True,
             hint="every configuration within r_lo of the current one is proven non-singular")
         self.show_ball.on_update(lambda _: self.s.worker.submit("ball", self.draw_ball))
         self.seconds: deque = deque(maxlen=500)
-        """The live proofs' own times, s."""
+        """The live proofs' own times, s (0 for a carried certificate)."""
+        self.latency: deque = deque(maxlen=5000)
+        """From a GUI message's arrival to the certificate at its configuration being shown, s
+        (a configuration whose proof a later move replaced has none)."""
         self._table = self._after = ""
         self.rest_seconds = float("nan")
         """The last proof at rest's own time, s."""
@@ -49,7 +67,7 @@ class ReadoutPanel:
         """Counts the configurations certified live (a rest proof is for the latest only)."""
 
     def certify(self, q: np.ndarray, *, budget: int = LIVE_BUDGET, local: bool = True) -> CertifiedReadout | None:
-        """The certificate at ``q`` (on the worker); None when the proof failed (the message is notified)."""
+        """The certificate at ``q``; None when the proof failed (the message is notified)."""
         try:
             c = certify_at(self.s.robot, q, cache=self.s.entry.cache, budget=budget, local=local)
         except Exception as exc:  # SmapError on a configuration the proof refuses: one line, the readout goes on
@@ -57,32 +75,94 @@ class ReadoutPanel:
             return None
         return c
 
-    def show(self, table: str, after: str, q: np.ndarray, *, live: bool = True) -> None:
-        """Certify at ``q`` live, draw the ball and show ``table`` (the readout's rows, to which
-        the interval's are added) and then ``after``."""
+    def show(self, table: str, after: str, q: np.ndarray, *, arrived: float | None = None) -> None:
+        """Show ``table`` (the readout's rows, to which the interval's are added) and then
+        ``after``, with the certificate at ``q`` when the last one carries to it, else
+        "proving" while the prover certifies ``q`` (on the session's worker; never waits for
+        a proof). ``arrived``: when the GUI message behind this readout reached the server
+        (``time.perf_counter()``), for the certificate's latency."""
+        q = np.asarray(q, dtype=np.float64).copy()
         inside = bool(np.all((q >= self.s.robot.lower) & (q <= self.s.robot.upper)))
-        c = carry(self.cert, q, self.searched) if inside else None  # a small move: the last proof covers it
-        if c is None:
-            c = self.certify(q)
-            if c is not None:
-                self.seconds.append(c.seconds)
-        else:
+        with self._lock:
+            self._moved += 1
+            stamp = self._moved
+            self._q = q
+        c = carry(self.basis, q, self.searched) if inside else None  # a small move: the last proof covers it
+        if not inside:
+            c = self.certify(q)  # outside the limits: nothing is certified (no proof runs)
+        if c is not None:
             self.seconds.append(0.0)
-        self.cert = c
+            self._shown(c, arrived)
+        else:
+            self.cert = None
+            self.s.explorer.prover.submit(self._key, lambda: self._prove(q, stamp, arrived, rest=False))
         self._table, self._after = table, after
         self._render()
         self.draw_ball()
-        if live:
-            self._moved += 1
-            self._schedule_rest(self._moved)
+        if c is not None:
+            self._schedule_rest(stamp)
+
+    def _shown(self, c: CertifiedReadout, arrived: float | None) -> None:
+        self.cert = c
+        if c.inside:
+            self.basis = c
+        if arrived is not None:
+            self.latency.append(time.perf_counter() - arrived)
+
+    def _prove(self, q: np.ndarray, stamp: int, arrived: float | None, *, rest: bool) -> None:
+        """On the prover thread: certify ``q`` (live, or at rest with the larger budget over the
+        whole joint limits) and hand the result to the session's worker."""
+        if self.s.closed:
+            return
+        c = self.certify(q, budget=REST_BUDGET, local=False) if rest else self.certify(q)
+        if c is None or self.s.closed:
+            return
+        if rest:
+            self.rest_seconds = c.seconds
+        else:
+            self.seconds.append(c.seconds)
+        self.s.worker.submit("certified", lambda: self._apply(c, stamp, arrived, rest))
+
+    def _apply(self, c: CertifiedReadout, stamp: int, arrived: float | None, rest: bool) -> None:
+        """On the session's worker: show the proof of configuration ``stamp`` if it is still
+        the current one; else carry it to the current one when it reaches (it is a true
+        certificate at its own configuration either way)."""
+        with self._lock:
+            current, q = stamp == self._moved, self._q
+        old = self.cert
+        if current:
+            if rest and old is not None and old.inside:  # a proof at rest: both certificates hold
+                his = [h for h in (c.r_hi, old.r_hi) if h is not None]
+                c = dataclasses.replace(c if c.r_lo >= old.r_lo else old, r_hi=min(his) if his else None)
+                arrived = None
+            self._shown(c, arrived)
+        else:
+            if self.basis is None or c.r_lo > self.basis.r_lo:
+                self.basis = c
+            if old is not None:
+                return
+            cc = carry(c, q, self.searched)
+            if cc is None:
+                return
+            self.cert = cc
+        self._render()
+        self.draw_ball()
+        if current and rest:
+            self._rested = stamp
+        elif current:
+            self._schedule_rest(stamp)
 
     def _render(self) -> None:
         c = self.cert
-        rows = c.markdown_rows() if c is not None else "| certified interval | the proof failed |\n"
+        if c is not None:
+            rows = c.markdown_rows()
+        else:
+            rows = "| certified interval [r_lo, r_hi] | proving... |\n"
         self.md.content = self._table.rstrip("\n") + "\n" + rows + self._after
 
     def draw_ball(self) -> None:
-        c = self.cert
+        """The proven ball of the certificate shown (while proving, the last one: still proven at its centre)."""
+        c = self.cert if self.cert is not None else self.basis
         if c is None or not c.inside or not bool(self.show_ball.value):
             self.proof.set_ball(None, 0.0)
         else:
@@ -92,7 +172,7 @@ class ReadoutPanel:
         """The interval in one cell (the gizmo's readout)."""
         c = self.cert
         if c is None:
-            return "-"
+            return "proving..."
         if not c.inside:
             return "outside the joint limits: nothing is certified"
         hi = "none proven" if c.r_hi is None else f"{c.r_hi:.4f}"
@@ -102,27 +182,19 @@ class ReadoutPanel:
     def _schedule_rest(self, stamp: int) -> None:
         if self._timer is not None:
             self._timer.cancel()
-        self._timer = threading.Timer(REST_DELAY_S, lambda: self.s.worker.submit("certify-rest", lambda: self._rest(stamp)))
+        self._timer = threading.Timer(REST_DELAY_S, lambda: self._rest(stamp))
         self._timer.daemon = True
         self._timer.start()
 
     def _rest(self, stamp: int) -> None:
         s = self.s
-        if s.closed or stamp != self._moved or s.worker.pending("pose", "ik"):
-            return  # moved meanwhile: the next readout certifies live and schedules its own
         c0 = self.cert
-        if c0 is None or not c0.inside or (c0.budget >= REST_BUDGET and c0.carried == 0.0):
-            return
-        t0 = time.perf_counter()
-        c = self.certify(c0.q, budget=REST_BUDGET, local=False)
-        if c is None or stamp != self._moved:
-            return
-        his = [h for h in (c.r_hi, c0.r_hi) if h is not None]  # both certificates hold: the larger r_lo, the smaller r_hi
-        self.cert = dataclasses.replace(c if c.r_lo >= c0.r_lo else c0, r_hi=min(his) if his else None)
-        self._render()
-        self.draw_ball()
-        self.rest_seconds = time.perf_counter() - t0
+        if s.closed or stamp != self._moved or c0 is None or not c0.inside or self._rested == stamp:
+            return  # moved meanwhile (the next readout schedules its own), or proven at rest already
+        q = c0.q.copy()
+        s.explorer.prover.submit(self._key, lambda: self._prove(q, stamp, None, rest=True))
 
     def close(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
+        self.s.explorer.prover.discard(self._key)

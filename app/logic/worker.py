@@ -12,7 +12,8 @@ class LatestWorker:
     """A thread that runs submitted jobs one at a time, dropping all but the latest pending one.
 
     ``submit(key, fn)`` replaces any pending job of the same ``key`` (e.g. "readout",
-    "slice"); pending jobs of different keys run in submission order.  Exceptions are
+    "slice"); pending jobs of different keys run in submission order (the replaced job's key
+    goes last: with one key per client, the clients take turns).  Exceptions are
     passed to ``on_error`` and never kill the thread.
     """
 
@@ -33,6 +34,12 @@ class LatestWorker:
             self._pending[key] = fn  # re-insert: the latest goes last
             self._cond.notify()
 
+    def discard(self, key: str) -> None:
+        """Drop the pending job of ``key``, if any (a running one finishes)."""
+        with self._cond:
+            self._pending.pop(key, None)
+            self._cond.notify_all()
+
     def pending(self, *keys: str) -> bool:
         """Whether a job of one of ``keys`` waits to run (a long job may give way to it)."""
         with self._cond:
@@ -50,7 +57,9 @@ class LatestWorker:
                 self._busy = True
             try:
                 fn()
+                fn = None  # hold no job between jobs: a departed client's session must be free to go
             except BaseException as exc:  # a bad request must not kill the worker
+                fn = None
                 if self._on_error is not None:
                     try:
                         self._on_error(exc)

@@ -21,6 +21,7 @@ import json
 import math
 import tomllib
 import warnings
+from functools import cached_property
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -84,12 +85,13 @@ class ChainModel:
     def task_dim(self) -> int:
         return 6 if self.motion == "spatial" else 3
 
-    @property
+    @cached_property
     def axis_bases(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(U, V)``: unit vectors completing each joint axis to a right-handed basis. Shapes: (n, 3)."""
+        """``(U, V)``: unit vectors completing each joint axis to a right-handed basis. Shapes: (n, 3).
+        Computed once per model (the model is immutable), as ``rot_terms``."""
         return _axis_bases(self.axes)
 
-    @property
+    @cached_property
     def rot_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Constants ``(A0, A1, A2)`` with ``R_fixed[k] @ Rot(axes[k], q) = A0 + cos q A1 + sin q A2``.
 

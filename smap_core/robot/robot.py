@@ -162,7 +162,7 @@ class Robot:
 
     def end_effector_pose(self, q: Any) -> tuple[np.ndarray, np.ndarray]:
         """``(p_S_ee, R_S_ee)`` with the spacecraft at identity. Shapes: (*batch, 3), (*batch, 3, 3)."""
-        kin = dynamics.chain_kinematics(self.model, self.check_q(q))
+        kin = dynamics.chain_kinematics(self.model, self.check_q(q), inertias=False)
         return kin.p_ee, kin.R_ee
 
     def urdf_configuration(self, q: Any) -> dict[str, float]:

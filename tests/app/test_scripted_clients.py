@@ -95,3 +95,45 @@ def test_clients_come_and_go_and_the_server_serves_the_next(explorer) -> None:
     wait_for(lambda: all(s.closed for s in sessions), 30, what="the sessions to close")
     wait_for(lambda: not explorer.sessions, 30, what="every session to be gone")
     assert not explorer.errors
+
+
+def test_the_readout_never_waits_for_a_proof(explorer) -> None:
+    """With the prover busy, a slider move is answered at once with "proving"; the proof of
+    that configuration is shown when the prover comes to it, and a proof at rest follows."""
+    import threading
+
+    from app.logic.certified import CARRY_FRACTION, LIVE_BUDGET, REST_BUDGET
+
+    gate = threading.Event()
+
+    async def scenario():
+        c = await ScriptedClient.connect(explorer)
+        await c.ready()
+        s = c.session
+        wait_for(lambda: s.readout.cert is not None, 60, what="the first certificate")
+        r0 = s.readout.cert
+        explorer.prover.submit("test-gate", lambda: gate.wait(60))  # the prover is busy until the gate opens
+        wait_for(lambda: not explorer.prover.pending("test-gate"), 10, what="the prover to take the gate")
+        lo, hi = s.joint_sliders[0].min, s.joint_sliders[0].max
+        target = float(r0.q[0] + (2.0 * CARRY_FRACTION * r0.r_lo + 0.05) * (1 if r0.q[0] < 0.5 * (lo + hi) else -1))
+        answered = len(s.timings["latency"])
+        await c.set_value(s.joint_sliders[0], target)
+        wait_for(lambda: len(s.timings["latency"]) > answered, 30, what="the readout of the move")
+        shown = s.readout.md.content
+        assert s.readout.cert is None and "proving" in shown and abs(s.q[0] - target) < 1e-9, shown
+        gate.set()
+        wait_for(lambda: s.readout.cert is not None, 60, what="the proof of the new configuration")
+        live = s.readout.cert
+        assert abs(live.q[0] - target) < 1e-9 and live.carried == 0.0 and live.inside
+        assert live.budget == LIVE_BUDGET and "proving" not in s.readout.md.content
+        wait_for(lambda: s.readout.cert.budget >= REST_BUDGET, 60, what="the proof at rest")
+        rest = s.readout.cert
+        assert abs(rest.q[0] - target) < 1e-9 and rest.r_lo >= live.r_lo
+        assert len(s.readout.latency) >= 1
+        await c.close()
+
+    try:
+        asyncio.run(scenario())
+    finally:
+        gate.set()
+    assert not explorer.errors
