@@ -34,6 +34,10 @@ from app.scene.map_view import MapView, legend_html
 from app.scene.robot_view import RobotView
 
 
+SCENE_MIN_INTERVAL_S = 0.1
+"""[s] Under load (a newer pose waiting), the scene is drawn at least this often (``Session._update_pose``)."""
+
+
 class Session:
     """The explorer for one client."""
 
@@ -64,6 +68,8 @@ class Session:
         self.slice = SliceState(default_axes(entry.smap, self.robot.n), self.q.copy())
         self._slice_key: tuple | None = None
         self.last_readout = None
+        self._scene_drawn = 0.0
+        """``time.perf_counter()`` when the pose job last drew the scene."""
 
         self.robot_view = RobotView(client, self.robot, visual=explorer.visual)
         self.map_view = MapView(client)
@@ -321,6 +327,14 @@ class Session:
         self._draw_marker()
 
     def _update_pose(self) -> None:
+        """The pose job: the readout first (it is what the latency is timed to), then the scene.
+
+        The scene (robot, spacecraft, marker, nearest box, gizmo) is drawn for the newest
+        configuration; when a newer pose already waits and the scene was drawn less than
+        ``SCENE_MIN_INTERVAL_S`` ago it is left to that job, so that under load the numbers
+        follow every move and the 3-D view at least ``1 / SCENE_MIN_INTERVAL_S`` times a second.
+        The spacecraft's pose is integrated on every job either way (it depends on the path).
+        """
         with self.lock:
             q = self.q.copy()
             q_prev = self.q_drawn.copy()
@@ -330,8 +344,6 @@ class Session:
         t0 = time.perf_counter()
         if floating:
             base = integrate_base(self.robot, q_prev, q, base)
-        self.robot_view.set_configuration(q)
-        self.robot_view.set_base(base)
         smap = entry.smap if entry.ready and not entry.placeholder else None
         r = readout(smap, self.robot, q)
         self.last_readout = r
@@ -339,11 +351,6 @@ class Session:
             self.q_drawn = q
             if floating:
                 self.base = base
-        self._draw_marker()
-        if smap is not None and r.nearest >= 0:
-            self.map_view.set_nearest(smap.lower[r.nearest], smap.upper[r.nearest])
-        else:
-            self.map_view.set_nearest(None, None)
         text = r.markdown(indexing=smap is None and not entry.placeholder, no_map=entry.placeholder)
         pos = ", ".join(f"{x:+.3f}" for x in base.position)
         amp = self.gizmo.stats.amplification
@@ -357,7 +364,17 @@ class Session:
         self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
         if self.first_readout_at is None:
             self.first_readout_at = time.perf_counter()
-        self.gizmo.place(q, base)
+        now = time.perf_counter()
+        if not self.worker.pending("pose") or now - self._scene_drawn >= SCENE_MIN_INTERVAL_S:
+            self._scene_drawn = now
+            self.robot_view.set_configuration(q)
+            self.robot_view.set_base(base)
+            self._draw_marker()
+            if smap is not None and r.nearest >= 0:
+                self.map_view.set_nearest(smap.lower[r.nearest], smap.upper[r.nearest])
+            else:
+                self.map_view.set_nearest(None, None)
+            self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 
     def _draw_marker(self) -> None:

@@ -4,6 +4,7 @@
     python benchmarks/bench_explorer.py --large 10000000  # also a 10M-box map: open, slice (writes a temporary file)
     python benchmarks/bench_explorer.py --clients 5       # only: 5 headless Chromium pages dragging sliders at once
     python benchmarks/bench_explorer.py --clients 20 --scripted            # 20 websocket clients, no rendering
+    python benchmarks/bench_explorer.py --clients 20 --scripted --client-process   # the clients in a process of their own
     python benchmarks/bench_explorer.py --clients 20 --scripted --seconds 600 --churn 15   # clients leave and join; RSS
     python benchmarks/bench_explorer.py --clients 5 --scripted --map data/spatial6-full.h5   # on the whole robot's map
     python benchmarks/bench_explorer.py --first-readout   # only: page open to first readout, headless Chromium
@@ -27,8 +28,10 @@ import argparse
 import asyncio
 import gc
 import os
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 import weakref
 from pathlib import Path
@@ -49,6 +52,8 @@ from smap_core.maps.smap import SMap, load_map, synthetic_map
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "app"))  # the browser helpers of the tests
 from helpers.browser import chromium_path, open_pages, wait_for  # noqa: E402
 from helpers.scripted import ScriptedClient, rss_bytes  # noqa: E402
+
+CLIENT_PROCESS = Path(__file__).resolve().parents[1] / "tests" / "app" / "helpers" / "client_process.py"
 
 
 def tiled_map(boxes: int, seed: int = 1):
@@ -176,7 +181,7 @@ def first_readout(map_path: str | None, robot_name: str | None = None, pages: in
 
 
 def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0, *, churn: float = 0.0,
-                     sample_s: float = 10.0, map_path: str | None = None) -> dict[str, Any]:
+                     sample_s: float = 10.0, map_path: str | None = None, process: bool = False) -> dict[str, Any]:
     """Like ``multi_client`` with websocket clients speaking viser's protocol (no rendering:
     ``tests/app/helpers/scripted.py``).
 
@@ -187,6 +192,9 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     (this process's RSS: the server and its scripted clients) is sampled every ``sample_s``
     seconds, and once more after every client has left. Each readout includes the live
     certificate (``app.logic.certified.LIVE_BUDGET``); the proofs' own times are reported beside.
+    ``process``: the clients run in a process of their own (``helpers/client_process.py``), as
+    real clients do, so the server's process (whose RSS is then the server's alone) does
+    only the server's work; else they share this process and its interpreter lock.
     """
     entry, robot = prepare(map_path or str(DATA_DIR / "spatial6.h5"), None)
     entry.wait_ready()  # the dragging, not the start: a large map's distance index is built first
@@ -258,8 +266,50 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
             task.cancel()
             await c.close()
 
+    def run_process() -> None:
+        """The clients in a process of their own (``tests/app/helpers/client_process.py``)."""
+        nonlocal moves, built
+        child = subprocess.Popen([sys.executable, str(CLIENT_PROCESS), str(ex.port), str(clients), str(seconds),
+                                  str(rate_hz), str(churn)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        seen = set(ex.sessions)
+        stop = threading.Event()
+
+        def sample() -> None:
+            while not stop.wait(sample_s):
+                samples.append((time.perf_counter() - origin[0], rss_bytes(), len(ex.sessions)))
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        try:
+            for line in child.stdout:
+                words = line.split()
+                if words[:1] == ["joined"]:
+                    new = wait_for(lambda: sorted(set(ex.sessions) - seen), 60, what="the new client's session")
+                    seen.add(new[0])
+                    s = ex.sessions[new[0]]
+                    wait_for(lambda: s.last_readout is not None, 60, what="the first readout")
+                    latencies.append(s.timings["latency"])
+                    proofs.append(s.readout.seconds)
+                    certs.append(s.readout.latency)
+                    refs.append(weakref.ref(s))
+                    built += 1
+                    lo, hi = joint_bounds(robot, s.entry.smap)
+                    child.stdin.write(f"slider {words[1]} {s.joint_sliders[2]._impl.uuid} {float(lo[2])!r} {float(hi[2])!r}\n")
+                    child.stdin.flush()
+                    del s
+                elif words[:1] == ["started"]:
+                    origin[0] = time.perf_counter()
+                    samples.append((0.0, rss_bytes(), len(ex.sessions)))
+                    sampler.start()
+                elif words[:1] == ["done"]:
+                    moves = int(words[1])
+                    break
+        finally:
+            stop.set()
+            if child.wait(60) != 0:
+                raise RuntimeError(f"the client process failed (exit status {child.returncode})")
+
     try:
-        asyncio.run(run())
+        run_process() if process else asyncio.run(run())
         wait_for(lambda: not ex.sessions, 60, what="every session to be released")
 
         def freed() -> bool:  # a departed session's worker may still finish its last job
@@ -301,6 +351,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="with --clients: websocket clients speaking viser's protocol instead of Chromium pages")
     p.add_argument("--churn", type=float, default=0.0,
                    help="with --scripted: every this many seconds one client leaves and a new one joins")
+    p.add_argument("--client-process", action="store_true",
+                   help="with --scripted: the clients in a process of their own (as real clients), not the server's")
     p.add_argument("--sample", type=float, default=10.0, help="with --scripted: seconds between RSS samples")
     p.add_argument("--map", default=None, help="with --scripted or --first-readout: the map (default data/spatial6.h5; "
                                                 "for --first-readout the explorer's default; 'none': no map)")
@@ -319,10 +371,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.clients:
         load = os.getloadavg()
         if args.scripted:
-            r = scripted_clients(args.clients, args.seconds, churn=args.churn, sample_s=args.sample, map_path=args.map)
+            r = scripted_clients(args.clients, args.seconds, churn=args.churn, sample_s=args.sample, map_path=args.map,
+                                 process=args.client_process)
         else:
             r = multi_client(args.clients, args.seconds)
-        kind = "scripted websocket" if args.scripted else "Chromium"
+        kind = ("scripted websocket" + (" (in a process of their own)" if args.client_process else "")) if args.scripted \
+            else "Chromium"
         print(f"{kind} clients {args.clients}: {r['updates']:.0f} readout updates in {r['seconds']:.0f} s "
               f"(at least {r['min_per_client']:.0f} per client, {r['moves']:.0f} slider moves sent); server-side latency "
               f"median {r['p50_ms']:.1f} ms, p95 {r['p95_ms']:.1f} ms, max {r['max_ms']:.1f} ms"

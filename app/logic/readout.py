@@ -100,7 +100,7 @@ def readout(smap: Any, robot: Any, q: np.ndarray) -> Readout:
                 f"bounded by the search box's {smap.describe_face(int(c.face_axis), int(c.face_side))}"
     if smap is not None and len(smap):
         d_exact = float(c.distance)
-        nearest = int(smap.nearest(q))
+        nearest = int(c.nearest)  # the same query as the clearance's
         d_sphere = float(smap.distance(q, "sphere"))
     else:
         d_exact = d_sphere = float("inf")

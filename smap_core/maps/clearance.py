@@ -63,6 +63,9 @@ class Clearance:
     outside: np.ndarray
     """(*batch,) bool: q lies outside the search box, where nothing is certified."""
     method: str = "exact"
+    nearest: np.ndarray | None = None
+    """(*batch,) int64 index of the nearest box by ``method`` (the deepest containing one
+    inside; ``SMap.nearest``), -1 for an empty map; from the same query."""
 
     @property
     def certified(self) -> np.ndarray:

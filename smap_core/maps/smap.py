@@ -349,7 +349,7 @@ class SMap:
         from smap_core.maps.clearance import Clearance, clearance_kernel  # lazy: see the imports
 
         qs, batch = self._project(q)
-        d, _, hs = self.index.distance(qs, method)
+        d, idx, hs = self.index.distance(qs, method)
         sub = self.searched
         value, gs, f, axis, side, outside = clearance_kernel(qs, d, hs, self.search_lower[sub], self.search_upper[sub])
         grad = np.zeros(batch + (self.n,))
@@ -358,7 +358,8 @@ class SMap:
         axis_map = np.where(axis >= 0, coords[np.maximum(axis, 0)] if len(coords) else -1, -1)
         return Clearance(value=value.reshape(batch), gradient=grad, distance=d.reshape(batch),
                          face_distance=f.reshape(batch), face_axis=axis_map.reshape(batch).astype(np.int64),
-                         face_side=side.reshape(batch), outside=outside.reshape(batch), method=method)
+                         face_side=side.reshape(batch), outside=outside.reshape(batch), method=method,
+                         nearest=np.asarray(idx, dtype=np.int64).reshape(batch))
 
     def clearance(self, q: Any, method: DistanceMethod = "exact") -> np.ndarray:
         """Certified clearance (*batch,) [rad], >= 0; 0 outside the search box (``certified_clearance``)."""

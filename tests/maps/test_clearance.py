@@ -133,6 +133,7 @@ def test_clearance_inside_a_box_is_zero_and_never_exceeds_either_bound(sheet3: S
         assert np.all(c.value <= np.maximum(np.minimum(d, face), 0.0))
         assert np.all(c.value >= np.minimum(d, face) - 1e-11)
         assert not c.outside.any()
+        np.testing.assert_array_equal(c.nearest, sheet3.nearest(q, method))  # the nearest box of the same query
     inside = sheet3.contains(q)
     assert inside.any()
     np.testing.assert_array_equal(sheet3.clearance(q)[inside], 0.0)
