@@ -12,7 +12,7 @@ from typing import Any
 import viser
 
 from app.logic.maps import MapEntry
-from app.logic.worker import LatestWorker
+from app.logic.worker import DelayedJobs, LatestWorker
 from app.session import Session
 from smap_core.errors import SmapError
 
@@ -38,6 +38,37 @@ def check_port(host: str, port: int) -> None:
     with socket.socket(family, kind, proto) as probe:
         probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server will
         probe.bind(address)
+
+
+TRIM_DELAY_S = 5.0
+"""[s] After a client leaves, when the server gives the freed memory back (``trim_heap``)."""
+
+
+def trim_heap() -> bool:
+    """glibc's ``malloc_trim(0)``: the heap's free memory back to the system; False without glibc.
+
+    A session's scene (meshes, the map's slice, messages) is megabytes of short-lived
+    buffers; freed, they stay in the C heap, so a server whose clients come and go grows by
+    about 0.4 MiB per session without it although nothing is retained
+    (``benchmarks/trace_sessions.py``). ctypes releases the interpreter lock for the call.
+    """
+    global _LIBC
+    if _LIBC is None:
+        import ctypes
+        import ctypes.util
+
+        try:
+            _LIBC = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+            _LIBC.malloc_trim  # noqa: B018 - not glibc: no malloc_trim
+        except (OSError, AttributeError):
+            _LIBC = False
+    if _LIBC is False:
+        return False
+    _LIBC.malloc_trim(0)
+    return True
+
+
+_LIBC = None
 
 
 class Explorer:
@@ -67,6 +98,8 @@ class Explorer:
         self.prover = LatestWorker("live-proofs", on_error=lambda exc: self.errors.append(f"a live proof: {exc!r}"))
         """The one thread of the readouts' live proofs (``app.gui.readout_panel``): one pending
         proof per session, the latest, the sessions in turn."""
+        self.delayed = DelayedJobs("delayed-jobs", on_error=lambda exc: self.errors.append(f"a delayed job: {exc!r}"))
+        """The one timer thread of the sessions' delayed jobs (the readout's proof at rest)."""
         self.server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
         # the robot and the map view left of the control panel (which covers the right third of the page)
         self.server.initial_camera.position = INITIAL_CAMERA[0]
@@ -118,6 +151,10 @@ class Explorer:
                 session.close()
             except Exception as exc:
                 self.errors.append(f"closing client {client.client_id}: {exc}")
+            # once the session's last job has ended and its scene is freed, give the C heap's
+            # free memory back (several disconnects share one trim)
+            if not self.delayed.waiting("trim-heap"):
+                self.delayed.schedule("trim-heap", TRIM_DELAY_S, trim_heap)
 
     def stop(self) -> None:
         with self._lock:
@@ -128,5 +165,6 @@ class Explorer:
                 s.close()
             except Exception:
                 pass
+        self.delayed.stop()
         self.prover.stop()
         self.server.stop()

@@ -252,6 +252,7 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
         while loop.time() < end:
             now = loop.time()
             if now >= next_sample:
+                compact()
                 samples.append((now - t0, rss_bytes(), len(ex.sessions)))
                 next_sample += sample_s
             if now >= next_churn:
@@ -266,6 +267,15 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
             task.cancel()
             await c.close()
 
+    def compact() -> None:
+        """The timings of departed sessions as float arrays (8 bytes per value, not a deque's
+        float objects): what this benchmark keeps must not be what its RSS samples measure."""
+        for i in range(len(refs)):
+            if refs[i]() is None:
+                for record in (latencies, proofs, certs):
+                    if i < len(record) and not isinstance(record[i], np.ndarray):
+                        record[i] = np.array(record[i], dtype=np.float64)
+
     def run_process() -> None:
         """The clients in a process of their own (``tests/app/helpers/client_process.py``)."""
         nonlocal moves, built
@@ -276,6 +286,7 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
 
         def sample() -> None:
             while not stop.wait(sample_s):
+                compact()
                 samples.append((time.perf_counter() - origin[0], rss_bytes(), len(ex.sessions)))
 
         sampler = threading.Thread(target=sample, daemon=True)

@@ -42,7 +42,7 @@ class ReadoutPanel:
         self.cert: CertifiedReadout | None = None
         """The certificate shown: at the current configuration (None while it is being proven)."""
         self.basis: CertifiedReadout | None = None
-        """The latest certificate inside the limits, at whatever configuration: what ``carry`` starts from."""
+        """The latest proof inside the limits, at its own configuration: what ``carry`` starts from."""
         self._key = f"readout-{id(self)}"
         """This session's key on the explorer's prover (one pending proof per session)."""
         self._lock = threading.Lock()
@@ -62,7 +62,6 @@ class ReadoutPanel:
         self._table = self._after = ""
         self.rest_seconds = float("nan")
         """The last proof at rest's own time, s."""
-        self._timer: threading.Timer | None = None
         self._moved = 0
         """Counts the configurations certified live (a rest proof is for the latest only)."""
 
@@ -104,8 +103,8 @@ class ReadoutPanel:
 
     def _shown(self, c: CertifiedReadout, arrived: float | None) -> None:
         self.cert = c
-        if c.inside:
-            self.basis = c
+        if c.inside and (c.carried == 0.0 or self.basis is None):
+            self.basis = c  # carry from the proof itself, not from what it implied elsewhere
         if arrived is not None:
             self.latency.append(time.perf_counter() - arrived)
 
@@ -137,8 +136,7 @@ class ReadoutPanel:
                 arrived = None
             self._shown(c, arrived)
         else:
-            if self.basis is None or c.r_lo > self.basis.r_lo:
-                self.basis = c
+            self.basis = c  # the latest proof: the nearest to where the configuration is
             if old is not None:
                 return
             cc = carry(c, q, self.searched)
@@ -180,11 +178,7 @@ class ReadoutPanel:
 
     # ------------------------------------------------------------------ the larger proof at rest
     def _schedule_rest(self, stamp: int) -> None:
-        if self._timer is not None:
-            self._timer.cancel()
-        self._timer = threading.Timer(REST_DELAY_S, lambda: self._rest(stamp))
-        self._timer.daemon = True
-        self._timer.start()
+        self.s.explorer.delayed.schedule(self._key, REST_DELAY_S, lambda: self._rest(stamp))
 
     def _rest(self, stamp: int) -> None:
         s = self.s
@@ -195,6 +189,5 @@ class ReadoutPanel:
         s.explorer.prover.submit(self._key, lambda: self._prove(q, stamp, None, rest=True))
 
     def close(self) -> None:
-        if self._timer is not None:
-            self._timer.cancel()
+        self.s.explorer.delayed.cancel(self._key)
         self.s.explorer.prover.discard(self._key)

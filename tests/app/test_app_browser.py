@@ -256,10 +256,14 @@ def test_five_pages_each_show_their_own_readout(explorer, browser, main_page) ->
 def test_map_list_opens_maps_and_screenshot(main_page, tmp_path, monkeypatch) -> None:
     page, s = main_page
     monkeypatch.setenv("SMAP_SCREENSHOT_DIR", str(tmp_path / "shots"))
+    if not s.computed:  # run alone: no map was computed in this session by the test above
+        from app.logic.maps import MapEntry
+
+        s.computed.append(MapEntry.from_smap(s.entry.smap, "computed", background=False))
     page.get_by_role("tab", name="Map").click()
     labels = list(s.map_file.list.options())
     assert "shipped: spatial6.h5" in labels and "shipped: planar3.h5" in labels
-    assert any(label.startswith("computed #1") for label in labels)  # the map computed in the test above
+    assert any(label.startswith("computed #1") for label in labels)  # the map computed in this session
     page.get_by_role("button", name="Screenshot").click()
     wait_for(lambda: s.map_file.last_screenshot is not None, 60, what="the screenshot")
     shot = s.map_file.last_screenshot

@@ -216,6 +216,33 @@ def test_latest_worker_runs_only_the_latest() -> None:
     w.stop()
 
 
+def test_delayed_jobs_run_the_latest_per_key_after_its_delay() -> None:
+    from app.logic.worker import DelayedJobs
+
+    ran: list[tuple[str, float]] = []
+    errors: list[BaseException] = []
+    d = DelayedJobs(on_error=errors.append)
+    t0 = time.monotonic()
+    for k in range(20):  # a drag: each move replaces the waiting job
+        d.schedule("a", 0.2, lambda k=k: ran.append((f"a{k}", time.monotonic() - t0)))
+    d.schedule("b", 0.05, lambda: ran.append(("b", time.monotonic() - t0)))
+    d.schedule("c", 0.1, lambda: 1 / 0)
+    d.schedule("e", 0.1, lambda: ran.append(("e", 0.0)))
+    d.cancel("e")
+    deadline = time.monotonic() + 5
+    while len(ran) < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.3)
+    assert [name for name, _ in ran] == ["b", "a19"]  # by deadline; only the latest "a"; "e" cancelled
+    assert ran[0][1] >= 0.05 and ran[1][1] >= 0.2
+    assert len(errors) == 1 and isinstance(errors[0], ZeroDivisionError)
+    assert not d.waiting("a")
+    d.stop()
+    d.schedule("f", 0.0, lambda: ran.append(("f", 0.0)))  # stopped: nothing more runs
+    time.sleep(0.1)
+    assert ran[-1][0] == "a19"
+
+
 # --------------------------------------------------------------------------- maps and entry point
 
 
