@@ -327,14 +327,9 @@ class Session:
         self._draw_marker()
 
     def _update_pose(self) -> None:
-        """The pose job: the readout first (it is what the latency is timed to), then the scene.
-
-        The scene (robot, spacecraft, marker, nearest box, gizmo) is drawn for the newest
-        configuration; when a newer pose already waits and the scene was drawn less than
-        ``SCENE_MIN_INTERVAL_S`` ago it is left to that job, so that under load the numbers
-        follow every move and the 3-D view at least ``1 / SCENE_MIN_INTERVAL_S`` times a second.
-        The spacecraft's pose is integrated on every job either way (it depends on the path).
-        """
+        """The readout first, then the scene (robot, marker, nearest box, gizmo); the scene is left
+        to a newer pose already waiting unless drawn ``SCENE_MIN_INTERVAL_S`` ago or more. The
+        spacecraft's pose is integrated on every job (it depends on the path)."""
         with self.lock:
             q = self.q.copy()
             q_prev = self.q_drawn.copy()
@@ -351,14 +346,10 @@ class Session:
             self.q_drawn = q
             if floating:
                 self.base = base
-        text = r.markdown(indexing=smap is None and not entry.placeholder, no_map=entry.placeholder)
-        pos = ", ".join(f"{x:+.3f}" for x in base.position)
-        amp = self.gizmo.stats.amplification
-        text += (f"| rate amplification (gizmo) | `{amp:.2f}` |\n" if np.isfinite(amp) else "")
         with self.lock:
             arrived, self._unserved = self._unserved, None
-        self.readout.show(text, f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms", q,
-                          arrived=arrived)
+        self.readout.show_readout(r, q, base, self.gizmo.stats.amplification, placeholder=entry.placeholder,
+                                  indexing=smap is None and not entry.placeholder, arrived=arrived)
         if arrived is not None:
             self.timings["latency"].append(time.perf_counter() - arrived)
         self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
@@ -387,18 +378,13 @@ class Session:
 
     def _worker_error(self, exc: BaseException) -> None:
         self.worker_errors.append(f"{type(exc).__name__}: {exc}")
-        if not self.closed:
-            try:
-                self.client.add_notification("Error", str(exc).splitlines()[0] if str(exc) else type(exc).__name__,
-                                             color="red", auto_close_seconds=8.0)
-            except Exception:
-                pass
+        self.notify("Error", str(exc).splitlines()[0] if str(exc) else type(exc).__name__, color="red", seconds=8.0)
 
-    def notify(self, title: str, body: str, *, color: str | None = None) -> None:
+    def notify(self, title: str, body: str, *, color: str | None = None, seconds: float = 6.0) -> None:
         if self.closed:
             return
         try:
-            self.client.add_notification(title, body, color=color, auto_close_seconds=6.0)
+            self.client.add_notification(title, body, color=color, auto_close_seconds=seconds)
         except Exception:
             pass
 

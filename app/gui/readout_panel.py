@@ -74,6 +74,17 @@ class ReadoutPanel:
             return None
         return c
 
+    def show_readout(self, r: Any, q: np.ndarray, base: Any, amplification: float, *, placeholder: bool,
+                     indexing: bool, arrived: float | None = None) -> None:
+        """Show the readout ``r`` (``app.logic.readout``) at ``q``, with the gizmo's rate
+        amplification and the spacecraft's position ``base.position``, and the certificate (``show``)."""
+        text = r.markdown(indexing=indexing, no_map=placeholder)
+        if np.isfinite(amplification):
+            text += f"| rate amplification (gizmo) | `{amplification:.2f}` |\n"
+        pos = ", ".join(f"{x:+.3f}" for x in base.position)
+        self.show(text, f"\nspacecraft position ({pos}) m\n\nreadout computed in {r.seconds * 1e3:.2f} ms", q,
+                  arrived=arrived)
+
     def show(self, table: str, after: str, q: np.ndarray, *, arrived: float | None = None) -> None:
         """Show ``table`` (the readout's rows, to which the interval's are added) and then
         ``after``, with the certificate at ``q`` when the last one carries to it, else
