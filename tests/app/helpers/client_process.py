@@ -22,9 +22,9 @@ import math
 import sys
 
 import msgspec
-import viser
-import websockets
-from viser._messages import GuiUpdateMessage, ViewerCameraMessage
+from viser._messages import GuiUpdateMessage
+
+from scripted import open_socket  # this folder: the script's own, first on sys.path
 
 
 async def _reader() -> asyncio.StreamReader:
@@ -45,20 +45,7 @@ async def run(port: int, clients: int, seconds: float, rate: float, churn: float
         nonlocal joined
         k = joined
         joined += 1
-        ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"],
-                                      max_size=None)
-
-        async def drain() -> None:
-            try:
-                async for _ in ws:
-                    pass
-            except websockets.ConnectionClosed:
-                pass
-
-        drainer = asyncio.create_task(drain())
-        camera = ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.1, -2.7, 1.8), 1.0, 0.01, 100.0, 500, 800,
-                                     (1.25, 0.0, 0.45), (0.0, 0.0, 1.0))
-        await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        ws, drainer = await open_socket(port)
         print(f"joined {k}", flush=True)
         line = (await stdin.readline()).decode().split()
         if len(line) != 5 or line[0] != "slider" or int(line[1]) != k:

@@ -18,6 +18,25 @@ import websockets
 from viser._messages import GuiUpdateMessage, ViewerCameraMessage
 
 
+async def open_socket(port: int) -> tuple[Any, asyncio.Task]:
+    """A websocket to the viser server on ``port`` that has sent its first camera message (viser
+    counts a client from it), and the task draining what the server sends."""
+    ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+
+    async def drain() -> None:
+        try:
+            async for _ in ws:
+                pass
+        except websockets.ConnectionClosed:
+            pass
+
+    drainer = asyncio.create_task(drain())
+    camera = ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.1, -2.7, 1.8), 1.0, 0.01, 100.0, 500, 800,
+                                 (1.25, 0.0, 0.45), (0.0, 0.0, 1.0))
+    await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+    return ws, drainer
+
+
 class ScriptedClient:
     """One websocket client of an ``app.server.Explorer``; ``session`` is its server-side ``Session``."""
 
@@ -28,20 +47,7 @@ class ScriptedClient:
     async def connect(cls, explorer: Any, *, timeout: float = 60.0) -> ScriptedClient:
         """Connect, and return once the explorer has built this client's session."""
         before = set(explorer.sessions)
-        ws = await websockets.connect(f"ws://127.0.0.1:{explorer.port}", subprotocols=[f"viser-v{viser.__version__}"],
-                                      max_size=None)
-
-        async def drain() -> None:
-            try:
-                async for _ in ws:
-                    pass
-            except websockets.ConnectionClosed:
-                pass
-
-        drainer = asyncio.create_task(drain())
-        camera = ViewerCameraMessage((1.0, 0.0, 0.0, 0.0), (0.1, -2.7, 1.8), 1.0, 0.01, 100.0, 500, 800,
-                                     (1.25, 0.0, 0.45), (0.0, 0.0, 1.0))
-        await ws.send(msgspec.msgpack.encode(camera.as_serializable_dict()))
+        ws, drainer = await open_socket(explorer.port)
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout
         while not (new := sorted(set(explorer.sessions) - before)):
