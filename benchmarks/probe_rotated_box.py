@@ -47,7 +47,7 @@ def pivots(model, space, models):
     P, Q, good = cert._svd_factors(coef[..., 0])
     plo, phi = np.empty((B, d)), np.empty((B, d))
     order = space.order
-    tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, space.quad_i, space.quad_j,
+    tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, *tm_kernels.tables(space),
                                       np.ascontiguousarray(space.power_index[:, min(order, 2)]),
                                       tm_tape.kernel_constants(space, max(d, e)), plo, phi)
     return good & np.all((plo > 0) | (phi < 0), axis=1)

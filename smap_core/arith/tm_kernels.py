@@ -1,4 +1,4 @@
-"""Compiled (numba) Taylor-model kernels of order 1 and 2 on raw arrays, one box at a time.
+"""Compiled (numba) Taylor-model kernels of order 1, 2 and 3 on raw arrays, one box at a time.
 
 The ``pa``/``pj`` criteria spend their time in Taylor-model arithmetic on small objects
 (a few thousand scalar models per box). These kernels run that arithmetic box by box in
@@ -39,7 +39,12 @@ errors are bounded a priori and added to the remainder:
   enclosure of ``1 / c_0`` and the Lagrange remainder ``|d|^(k+1) / min|y|^(k+2)``
   (as ``taylor_ops.reciprocal``);
 * range bounds (as ``TaylorModel.bound``): the univariate parts ``a_j x_j + b_j x_j^2``
-  exactly (vertex checked), the mixed monomials in ``[-|c|, |c|]``.
+  exactly (vertex checked), the mixed monomials in ``[-|c|, |c|]``, and at order 3 every
+  cubic monomial (each has an odd power) in ``[-|c|, |c|]``.
+
+Order 1 and 2 have their own loops (the products written out); order 3 takes the
+products' pairs from the space's table (``tables``) and keeps a fourth degree sum ``D_3``.
+The order-1 and order-2 results are those of the kernels before order 3 existed, bit for bit.
 
 Every bound is moved with the scalar forms of ``smap_core.arith.rounding`` (``up1``,
 ``down1``: the bound of a correctly rounded operation's exact result), compiled here;
@@ -62,7 +67,7 @@ import numpy as np
 
 from smap_core.arith import rounding as rnd
 
-__all__ = ["CONST_NAMES", "run_tape", "precondition_eliminate"]
+__all__ = ["CONST_NAMES", "run_tape", "precondition_eliminate", "tables"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _inline = numba.njit(fastmath=False, error_model="numpy", inline="always")
@@ -73,18 +78,39 @@ _op = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _down = _inline(rnd.down1)
 _up = _inline(rnd.up1)
 
-CONST_NAMES = ("u", "u_mulc", "gamma_mul", "pairs_eta", "terms_eta", "sum_lin", "sum_quad", "floor", "gamma_dot", "dot_eta")
+CONST_NAMES = ("u", "u_mulc", "gamma_mul", "pairs_eta", "terms_eta", "sum_lin", "sum_quad", "floor", "gamma_dot", "dot_eta", "sum_cube")
 """Entries of ``consts``: unit roundoff; ``>= u`` for products with a float; ``gamma_M``
 of a product; ``K eta``; ``P eta``; ``sum_factor(n)``; ``sum_factor(n (n + 1) / 2)``;
-the floor of upper bounds; ``gamma_d`` and ``P d eta`` of a float matrix product."""
-U, U_MULC, G_MUL, PAIRS_ETA, TERMS_ETA, F_LIN, F_QUAD, FLOOR, G_DOT, DOT_ETA = range(10)
+the floor of upper bounds; ``gamma_d`` and ``P d eta`` of a float matrix product;
+``sum_factor`` of the number of cubic monomials."""
+U, U_MULC, G_MUL, PAIRS_ETA, TERMS_ETA, F_LIN, F_QUAD, FLOOR, G_DOT, DOT_ETA, F_CUBE = range(11)
+NORM = 4
+"""Index of ``norm`` in a slot's summary ``S[t]``: rows 0 to 3 hold the degree sums D_0 to D_3."""
 
 # Opcodes (as smap_core.robot.interval_tape).
 CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR, RECIP = range(10)
 
-BLOCK = 16
-"""Boxes per pass: every operation runs over a block of boxes (the innermost loops, along
-contiguous memory: slot arrays are ``(slot, coefficient, box)``)."""
+BLOCK = 64
+"""Boxes per pass of the elimination: every operation runs over a block of boxes (the
+innermost loops, along contiguous memory: slot arrays are ``(slot, coefficient, box)``)."""
+TAPE_BLOCK = 64
+"""Boxes per pass of ``run_tape``: a program of about 1,800 operations costs a call per
+operation and block, so wider blocks pay (spatial6's ``J*`` at order 2 in 5 variables:
+90 us per box at 16, 78 at 32, 70 at 64, 72 at 128). Each box is computed alone: the
+block size never changes a result."""
+
+def tables(space) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The monomial tables of ``space`` (a ``taylor_space.TMSpace``) the kernels take:
+    ``qi, qj`` (the factors of the quadratic monomials) and ``pt (3, K)``, the pairs of a
+    product (``mul_i``, ``mul_j``, their target), used at order 3."""
+    qi, qj = space.quad_i, space.quad_j
+    if space.order >= 3:
+        target = np.repeat(np.arange(space.size), np.diff(np.r_[space.first_pair, len(space.mul_i)]))
+        pt = np.ascontiguousarray(np.stack([space.mul_i, space.mul_j, target]).astype(np.int64))
+    else:
+        pt = np.zeros((3, 0), dtype=np.int64)
+    return np.ascontiguousarray(qi), np.ascontiguousarray(qj), pt
+
 
 # Every kernel below works on one block of ``m`` boxes: ``C (slots, P, K)`` coefficients,
 # ``RL``, ``RH (slots, K)`` remainder bounds, ``S (slots, 4, K)`` upper bounds of the degree
@@ -107,38 +133,62 @@ def _mag(lo, hi):
 
 @_op
 def _summary(C, S, t, m, n, order, k):
-    """Upper bounds of ``D_0, D_1, D_2`` and ``norm`` of slot ``t`` into ``S[t]``."""
+    """Upper bounds of ``D_0 .. D_3`` (``D_d = 0`` above the order) and ``norm`` of slot ``t`` into ``S[t]``."""
     P = C.shape[1]
     fl = k[FLOOR]
+    nq = n * (n + 1) // 2
+    top2 = n + 1 + nq if order >= 3 else P
     for r in range(m):
         S[t, 0, r] = abs(C[t, 0, r])
         S[t, 1, r] = 0.0
         S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
     for v in range(1, n + 1):
         for r in range(m):
             S[t, 1, r] += abs(C[t, v, r])
-    for v in range(n + 1, P):
+    for v in range(n + 1, top2):
         for r in range(m):
             S[t, 2, r] += abs(C[t, v, r])
+    for v in range(top2, P):
+        for r in range(m):
+            S[t, 3, r] += abs(C[t, v, r])
     f1 = k[F_LIN]
     f2 = k[F_QUAD]
+    f3 = k[F_CUBE]
     for r in range(m):
         d1 = _ub(S[t, 1, r] * f1, fl)
-        d2 = _ub(S[t, 2, r] * f2, fl) if order == 2 else 0.0
+        d2 = _ub(S[t, 2, r] * f2, fl) if order >= 2 else 0.0
+        d3 = _ub(S[t, 3, r] * f3, fl) if order >= 3 else 0.0
         S[t, 1, r] = d1
         S[t, 2, r] = d2
-        S[t, 3, r] = _ub(_up(S[t, 0, r] + d1) + d2, fl)
+        S[t, 3, r] = d3
+        if order >= 3:
+            S[t, NORM, r] = _ub(_up(_up(S[t, 0, r] + d1) + d2) + d3, fl)
+        else:  # as before order 3 existed, bit for bit
+            S[t, NORM, r] = _ub(_up(S[t, 0, r] + d1) + d2, fl)
 
 
 @_op
-def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, k):
+def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k):
     """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both)."""
     for r in range(m):
         C[t, 0, r] = C[i, 0, r] * C[j, 0, r]
     for v in range(1, n + 1):
         for r in range(m):
             C[t, v, r] = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
-    if order == 2:
+    if order >= 3:  # every coefficient of degree 2 and 3 from the space's pair table (sorted by target)
+        nq = n * (n + 1) // 2
+        for w in range(n + 1, C.shape[1]):
+            for r in range(m):
+                C[t, w, r] = 0.0
+        for q in range(pt.shape[1]):
+            w = pt[2, q]
+            if w > n:
+                ii = pt[0, q]
+                jj = pt[1, q]
+                for r in range(m):
+                    C[t, w, r] += C[i, ii, r] * C[j, jj, r]
+    elif order == 2:
         for q in range(qi.shape[0]):
             w = n + 1 + q
             ii = 1 + qi[q]
@@ -155,9 +205,12 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, k):
     for r in range(m):
         ma = _mag(RL[i, r], RH[i, r])
         mb = _mag(RL[j, r], RH[j, r])
-        na = S[i, 3, r]
-        nb = S[j, 3, r]
-        if order == 2:
+        na = S[i, NORM, r]
+        nb = S[j, NORM, r]
+        if order >= 3:  # sum over d + e > 3 of D^a_d D^b_e
+            trunc = _up(_up(_up(S[i, 1, r] * S[j, 3, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 3, r])))
+                        + _up(S[i, 3, r] * _up(_up(S[j, 1, r] + S[j, 2, r]) + S[j, 3, r])))
+        elif order == 2:
             trunc = _up(_up(S[i, 1, r] * S[j, 2, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 1, r])))
         else:
             trunc = _up(S[i, 1, r] * S[j, 1, r])
@@ -185,7 +238,7 @@ def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
     fl = k[FLOOR]
     u = k[U]
     for r in range(m):
-        e = _ub(u * S[t, 3, r], fl)
+        e = _ub(u * S[t, NORM, r], fl)
         if sign > 0:
             lo = _down(_down(RL[i, r] + RL[j, r]) - e)
             hi = _up(_up(RH[i, r] + RH[j, r]) + e)
@@ -206,7 +259,7 @@ def _neg(C, RL, RH, S, t, i, m):
         hi = -RL[i, r]
         RL[t, r] = lo
         RH[t, r] = hi
-        for d in range(4):
+        for d in range(NORM + 1):
             S[t, d, r] = S[i, d, r]
 
 
@@ -234,7 +287,11 @@ def _addc(C, RL, RH, S, t, i, c, m, k, sign):
         S[t, 0, r] = abs(c0)
         S[t, 1, r] = S[i, 1, r]
         S[t, 2, r] = S[i, 2, r]
-        S[t, 3, r] = _ub(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r], fl)
+        S[t, 3, r] = S[i, 3, r]
+        if S[i, 3, r] != 0.0:  # a cubic part (order 3); else the sum as at order 2, bit for bit
+            S[t, NORM, r] = _ub(_up(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r]) + S[i, 3, r], fl)
+        else:
+            S[t, NORM, r] = _ub(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r], fl)
 
 
 @_op
@@ -243,7 +300,7 @@ def _mulc_lane(C, RL, RH, S, t, i, c, r, k):
     (``sum_t |fl(a_t c) - a_t c| <= u norm |c| + P eta``); the caller updates the summary."""
     for v in range(C.shape[1]):
         C[t, v, r] = C[i, v, r] * c
-    e = _ub(_up(_up(_up(S[i, 3, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
+    e = _ub(_up(_up(_up(S[i, NORM, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
     if c >= 0.0:
         lo = _down(RL[i, r] * c)
         hi = _up(RH[i, r] * c)
@@ -265,7 +322,7 @@ def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
     te = k[TERMS_ETA]
     ac = abs(c)
     for r in range(m):
-        e = _ub(_up(_up(_up(S[i, 3, r] * ac) * u1) + te), fl)
+        e = _ub(_up(_up(_up(S[i, NORM, r] * ac) * u1) + te), fl)
         if c >= 0.0:
             lo = _down(RL[i, r] * c)
             hi = _up(RH[i, r] * c)
@@ -290,14 +347,14 @@ def _const(C, RL, RH, S, t, c, m, n, order, k):
 
 
 @_op
-def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
+def _bound1(C, RL, RH, t, r, n, order, qi, qj, pt, sq):
     """Range enclosure ``[lo, hi]`` of box ``r`` of slot ``t`` over ``[-1, 1]^n`` (as
     ``TaylorModel.bound``: exact univariate parts, mixed monomials in ``[-|c|, |c|]``)."""
     sneg = 0.0
     spos = 0.0
     for v in range(n):
         a = C[t, 1 + v, r]
-        if order == 2:
+        if order >= 2:
             b = C[t, sq[v], r]
             ab = abs(b)
             vertex = 0.0
@@ -321,10 +378,13 @@ def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
         sneg = _up(sneg + neg)
         spos = _up(spos + pos)
     odd = 0.0
-    if order == 2:
+    if order >= 2:
         for q in range(qi.shape[0]):
             if qi[q] != qj[q]:
                 odd = _up(odd + abs(C[t, n + 1 + q, r]))
+    if order >= 3:  # every cubic monomial has an odd power: in [-|c|, |c|]
+        for v in range(n + 1 + qi.shape[0], C.shape[1]):
+            odd = _up(odd + abs(C[t, v, r]))
     c0 = C[t, 0, r]
     lo = _down(_down(c0 - _up(sneg + odd)) + RL[t, r])
     hi = _up(_up(c0 + _up(spos + odd)) + RH[t, r])
@@ -332,7 +392,7 @@ def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
 
 
 @_jit
-def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, k):  # pragma: no cover - compiled
+def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, pt, k):  # pragma: no cover - compiled
     """Replay a program on Taylor models, a block of boxes at a time.
 
     ``op, a, b, c, dst``: the program (opcode, operand slots, float constant, result
@@ -341,18 +401,18 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     (B, n_out, P)``, ``out_lo/out_hi (B, n_out)``.
     """
     B, n_in, P = in_coef.shape
-    K = BLOCK
+    K = TAPE_BLOCK
     work = n_slots  # four scratch slots for reciprocals
     C = np.empty((n_slots + 4, P, K))
     RL = np.empty((n_slots + 4, K))
     RH = np.empty((n_slots + 4, K))
-    S = np.empty((n_slots + 4, 4, K))
+    S = np.empty((n_slots + 4, NORM + 1, K))
     inv_lo = np.empty(K)
     inv_hi = np.empty(K)
     R = np.empty(K)
     alive = np.empty(K, dtype=np.bool_)
-    sq = np.empty(n, dtype=np.int64)  # positions of x_v^2 (order 2)
-    if order == 2:
+    sq = np.empty(n, dtype=np.int64)  # positions of x_v^2 (order 2 and above)
+    if order >= 2:
         for q in range(qi.shape[0]):
             if qi[q] == qj[q]:
                 sq[qi[q]] = n + 1 + q
@@ -371,7 +431,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             i = a[row]
             j = b[row]
             if o == MUL:
-                _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, k)
+                _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k)
             elif o == MULC:
                 _mulc(C, RL, RH, S, t, i, c[row], m, n, order, k)
             elif o == ADD:
@@ -385,11 +445,11 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             elif o == NEG:
                 _neg(C, RL, RH, S, t, i, m)
             elif o == SQR:
-                _mul(C, RL, RH, S, t, i, i, m, n, order, qi, qj, k)
+                _mul(C, RL, RH, S, t, i, i, m, n, order, qi, qj, pt, k)
             elif o == RECIP:
                 for r in range(m):
                     alive[r] = True
-                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, sq, k, inv_lo, inv_hi, R, alive)
+                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive)
                 for r in range(m):
                     if not alive[r]:  # 0 may be in the divisor: the whole line (as on_zero="entire")
                         for v in range(P):
@@ -429,7 +489,7 @@ def _float_matmul_entry(C, RL, RH, S, t, rows, F, frow, fcol, left, d, m, n, ord
                 C[t, v, r] += fv[r] * C[s, v, r]
         for r in range(m):
             af = abs(fv[r])
-            err[r] = _up(err[r] + _up(af * S[s, 3, r]))
+            err[r] = _up(err[r] + _up(af * S[s, NORM, r]))
             rem[r] = _up(rem[r] + _up(af * _mag(RL[s, r], RH[s, r])))
     g = k[G_DOT]
     de = k[DOT_ETA]
@@ -449,14 +509,14 @@ def _mul_interval_lane(C, RL, RH, S, t, i, ilo, ihi, r, k):
     mid = mid if mid >= ilo else ilo
     mid = mid if mid <= ihi else ihi
     dm = _mag(_down(ilo - mid), _up(ihi - mid))
-    extra = _up(_up(S[i, 3, r] + _mag(RL[i, r], RH[i, r])) * dm)
+    extra = _up(_up(S[i, NORM, r] + _mag(RL[i, r], RH[i, r])) * dm)
     _mulc_lane(C, RL, RH, S, t, i, mid, r, k)
     RL[t, r] = _down(RL[t, r] - extra)
     RH[t, r] = _up(RH[t, r] + extra)
 
 
 @_op
-def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_hi, R, alive):
+def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive):
     """Slot ``t`` = 1 / slot ``i`` (as ``taylor_ops.reciprocal``), boxes with ``alive[r]``;
     scratch slots ``w .. w+3``, scratch ``inv_lo``, ``inv_hi``, ``R (K,)``. A box where the
     hull of the range and the constant coefficient contains 0 gets ``alive[r] = False``."""
@@ -474,7 +534,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_h
         RH[d, r] = RH[i, r]
     _summary(C, S, d, m, n, order, k)
     for r in range(m):
-        blo, bhi = _bound1(C, RL, RH, i, r, n, order, qi, qj, sq)
+        blo, bhi = _bound1(C, RL, RH, i, r, n, order, qi, qj, pt, sq)
         c0 = C[i, 0, r]
         ylo = blo if blo <= c0 else c0
         yhi = bhi if bhi >= c0 else c0
@@ -488,7 +548,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_h
         ihi = _up(1.0 / c0)
         inv_lo[r] = ilo
         inv_hi[r] = ihi
-        dlo, dhi = _bound1(C, RL, RH, d, r, n, order, qi, qj, sq)
+        dlo, dhi = _bound1(C, RL, RH, d, r, n, order, qi, qj, pt, sq)
         dmag = _mag(dlo, dhi)
         mig = ylo if ylo > 0.0 else -yhi
         num = dmag
@@ -503,9 +563,12 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_h
     _summary(C, S, g, m, n, order, k)
     _neg(C, RL, RH, S, nw, g, m)  # nw = -d / c0
     _addc(C, RL, RH, S, g, nw, 1.0, m, k, 1.0)  # g = 1 + nw
-    if order == 2:
-        _mul(C, RL, RH, S, p, nw, nw, m, n, order, qi, qj, k)
-        _add(C, RL, RH, S, g, g, p, m, n, order, k, 1.0)
+    if order >= 2:
+        _mul(C, RL, RH, S, p, nw, nw, m, n, order, qi, qj, pt, k)
+        _add(C, RL, RH, S, g, g, p, m, n, order, k, 1.0)  # g = 1 + nw + nw^2
+    if order >= 3:
+        _mul(C, RL, RH, S, d, p, nw, m, n, order, qi, qj, pt, k)  # d is free: nw^3
+        _add(C, RL, RH, S, g, g, d, m, n, order, k, 1.0)
     for r in range(m):
         _mul_interval_lane(C, RL, RH, S, t, g, inv_lo[r], inv_hi[r], r, k)
         RL[t, r] = _down(RL[t, r] - R[r])
@@ -514,7 +577,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, sq, k, inv_lo, inv_h
 
 
 @_jit
-def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, piv_lo, piv_hi):  # pragma: no cover - compiled
+def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq, k, piv_lo, piv_hi):  # pragma: no cover - compiled
     """``X = Pm A Qm`` and Gaussian elimination without pivoting on ``X``, per box.
 
     ``A_coef (B, d, e, P)``, ``A_lo/A_hi (B, d, e)``: Taylor models of ``A`` (square,
@@ -535,7 +598,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, 
     C = np.empty((n_slots, P, K))
     RL = np.empty((n_slots, K))
     RH = np.empty((n_slots, K))
-    S = np.empty((n_slots, 4, K))
+    S = np.empty((n_slots, NORM + 1, K))
     rows = np.empty(e, dtype=np.int64)
     err = np.empty(K)
     rem = np.empty(K)
@@ -586,7 +649,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, 
             n_alive = 0
             for r in range(m):
                 if alive[r]:
-                    lo, hi = _bound1(C, RL, RH, pv, r, n, order, qi, qj, sq)
+                    lo, hi = _bound1(C, RL, RH, pv, r, n, order, qi, qj, pt, sq)
                     piv_lo[start + r, p] = lo
                     piv_hi[start + r, p] = hi
                     if not (lo > 0.0 or hi < 0.0):
@@ -595,10 +658,10 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, sq, k, 
                         n_alive += 1
             if n_alive == 0 or p == d - 1:
                 break
-            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, sq, k, inv_lo, inv_hi, R, alive)
+            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive)
             for i in range(p + 1, d):
-                _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, k)
+                _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, pt, k)
                 for j in range(p + 1, d):
-                    _mul(C, RL, RH, S, prod, fac, base_a + p * d + j, m, n, order, qi, qj, k)
+                    _mul(C, RL, RH, S, prod, fac, base_a + p * d + j, m, n, order, qi, qj, pt, k)
                     x = base_a + i * d + j
                     _add(C, RL, RH, S, x, x, prod, m, n, order, k, -1.0)

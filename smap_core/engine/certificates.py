@@ -36,15 +36,20 @@ the box; ``False`` only means the test failed.
   ``SUBDIVISION_DEPTH`` bisections, given up at the first float sign change): it proves
   boxes below the map's resolution without storing finer boxes, and its map is contained
   in ``pc2``'s.
+* ``pcs3`` — ours, the whole robot's: ``pj2``, then order 3 (``pj3``) where it fails, then
+  on the boxes still open that the search would store, ``pj3`` on a local subdivision, and
+  ``pa2`` on what is left (:func:`pcs3`): about twice ``pc2``'s time for a third of its map.
+* ``pg2``, ``prg2`` — ours, rank tests of a redundant arm on the Gram matrix ``J* J*^T``
+  (:func:`pg`), alone or after ``pr2``.
 
-Speed: ``pa1``, ``pa2``, ``pj1``, ``pj2`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
+Speed: ``pa1..3``, ``pj1..3``, ``pr1..3`` and ``pg2`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
 selects the numpy ``TaylorModel`` path, the reference): the matrix is the generic
 ``dynamics.a_matrix`` / ``generalized_jacobian`` recorded once per model and replayed on
 scalar Taylor models box by box (``smap_core.robot.tm_tape``), then the SVD factors at the
 centre (numpy) and the preconditioned elimination in one compiled loop
 (``smap_core.arith.tm_kernels``). Both paths are enclosures with the same formulas up to
 where rounding errors are bounded; on the benchmark scenarios they give the same verdicts
-and the same maps (``tests/arith/test_tm_kernels.py``). ``pa3``/``pj3`` use the numpy path.
+and the same maps (``tests/arith/test_tm_kernels.py``).
 
 The search runs the float probes and the proofs of singularity (``smap_core.engine.probes``)
 beside these certificates.
@@ -68,7 +73,7 @@ from smap_core.robot.model import ChainModel
 from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pr1", "pr2", "pr3", "fr"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3", "pg2", "prg2", "fr"]
 
 
 def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
@@ -151,8 +156,8 @@ def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2,
-                          matrix: Literal["A", "J"] = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``pa``'s (``matrix="A"``) or ``pj``'s (``"J"``) pivots by the compiled kernels:
+                          matrix: Literal["A", "J", "G"] = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``pa``'s (``matrix="A"``), ``pj``'s (``"J"``) or ``pg``'s (``"G"``: ``J* J*^T``) pivots by the compiled kernels:
     ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
 
     The matrix from the recorded generic ``dynamics.a_matrix`` / ``generalized_jacobian``
@@ -163,25 +168,25 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
     """
     axes = _var_axes(lo, hi)
     space = TMSpace(len(axes), order)
-    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
+    fn = {"A": tm_tape.a_matrix, "J": tm_tape.generalized_jacobian, "G": tm_tape.gram}[matrix]
     coef, rlo, rhi = fn(model, space, lo, hi, axes)
     B, d, e = coef.shape[:3]
     P, Q, good = _svd_factors(coef[..., 0])
     plo, phi = np.empty((B, d)), np.empty((B, d))
-    tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, space.quad_i, space.quad_j,
+    tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, *tm_kernels.tables(space),
                                       np.ascontiguousarray(space.power_index[:, min(order, 2)]),
                                       tm_tape.kernel_constants(space, max(d, e)), plo, phi)
     return plo, phi, good
 
 
 COMPILED = __import__("os").environ.get("SMAP_COMPILED", "1") != "0"
-"""Whether ``pa1``/``pa2``/``pj1``/``pj2`` run the compiled kernels (``SMAP_COMPILED=0``: the numpy path)."""
+"""Whether ``pa``/``pj``/``pr`` of order 1 to 3 run the compiled kernels (``SMAP_COMPILED=0``: the numpy path)."""
 
 
 def pa(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
     """Ours: SVD-preconditioned Taylor model of A, Gaussian-elimination pivots exclude 0."""
     axes = _var_axes(lo, hi)
-    if COMPILED and order <= 2 and axes and len(lo):
+    if COMPILED and order <= 3 and axes and len(lo):
         plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order)
         return good & np.all((plo > 0) | (phi < 0), axis=1)
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
@@ -201,12 +206,43 @@ def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     square ``J*`` this is ``pj``.
     """
     axes = _var_axes(lo, hi)
-    if COMPILED and order <= 2 and axes and len(lo):
+    if COMPILED and order <= 3 and axes and len(lo):
         plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="J")
         return good & np.all((plo > 0) | (phi < 0), axis=1)
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
     X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q))
     return good & _pivots_exclude_zero(X)
+
+
+def pg(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
+    """Ours, the rank test on the Gram matrix: ``G(q) = J*(q) J*(q)^T`` (``m x m``) nonsingular
+    on the whole box, hence ``rank J* = m`` there.
+
+    ``pr`` proves ``det(P J*(q) Q) != 0`` with ``Q`` fixed at the box centre: that set of
+    zeros is a sheet (codimension 1) that passes near the centre wherever the row space of
+    ``J*`` turns across the box, although rank loss itself has codimension ``n - m + 1``.
+    ``G`` follows the row space: ``det G`` is the sum of the squares of the ``m x m`` minors
+    of ``J*`` (Cauchy-Binet), zero exactly where the rank drops. The Taylor models of ``G``
+    come from the recorded ``J* J*^T`` (``tm_tape.gram``), preconditioned by the SVD of
+    ``G(c)`` on both sides and eliminated as in ``pa``: every pivot's bound excludes 0, so
+    ``det G != 0`` on the box. The price: ``G`` is of twice the degree in ``J*``'s entries,
+    so its remainder is larger on small boxes, where ``pr`` is the tighter test.
+    """
+    axes = _var_axes(lo, hi)
+    if not (axes and len(lo)):
+        return np.zeros(len(lo), dtype=bool)
+    plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="G")
+    return good & np.all((plo > 0) | (phi < 0), axis=1)
+
+
+def prg(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
+    """Ours: the cascade ``pr`` then ``pg``, the second only where the first fails (a box
+    is free when either proves it; the map is contained in ``pr``'s)."""
+    ok = pr(model, lo, hi, order=order)
+    rest = np.flatnonzero(~ok)
+    if rest.size:
+        ok[rest] = pg(model, lo[rest], hi[rest], order=order)
+    return ok
 
 
 def fr(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -316,11 +352,39 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     ``pc``'s: never larger. This proves boxes below the map's resolution ``epsilon``
     without storing the finer boxes: the map keeps epsilon-wide boxes, only fewer.
     """
-    ok = pc(model, lo, hi, order=order)
-    rest = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
-    idx = np.flatnonzero(rest)
+    # pc's two tests and the subdivision in the order that costs least, the same verdicts:
+    # pj; on the boxes to subdivide, the subdivision, then pa on what it leaves (pa proves
+    # almost none of the boxes the subdivision fails, and few of those pj fails); pa on the others.
+    ok = pj(model, lo, hi, order=order)
+    deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
+    idx = np.flatnonzero(deep)
     if idx.size:
         ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=order), depth=depth)
+    rest = np.flatnonzero(~ok)
+    if rest.size:
+        ok[rest] = pa(model, lo[rest], hi[rest], order=order)
+    return ok
+
+
+def pcs3(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, final: np.ndarray | None = None,
+         depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+    """Ours: ``pcs`` with an order-3 test between the two: ``pj2``; where it fails, ``pj3``
+    (order-3 Taylor models of ``J*``: on the whole robot's epsilon-wide boxes that ``pc2``
+    fails it proves about three in four, and it proves boxes up to about 1.4 times as wide,
+    where order 2 proves none); on the boxes still open that the search would store
+    (``final``), ``pj3`` on a local subdivision; ``pa2`` on what is left. A box is free when
+    one of them proves it, so the map is contained in ``pcs2``'s and ``pc2``'s."""
+    ok = pj(model, lo, hi, order=2)
+    rest = np.flatnonzero(~ok)
+    if rest.size:
+        ok[rest] = pj(model, lo[rest], hi[rest], order=3)
+    deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
+    idx = np.flatnonzero(deep)
+    if idx.size:
+        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=3), depth=depth)
+    rest = np.flatnonzero(~ok)
+    if rest.size:
+        ok[rest] = pa(model, lo[rest], hi[rest], order=2)
     return ok
 
 
@@ -336,15 +400,18 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pj3": lambda model, lo, hi: pj(model, lo, hi, order=3),
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
     "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
+    "pcs3": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
+    "pg2": lambda model, lo, hi: pg(model, lo, hi, order=2),
+    "prg2": lambda model, lo, hi: prg(model, lo, hi, order=2),
     "fr": fr,
 }
-FINAL_AWARE = frozenset({"pcs2"})
+FINAL_AWARE = frozenset({"pcs2", "pcs3"})
 """Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
 not proven) and spend their stronger test only there."""
-GRID_PROOF = frozenset({"pcs2"})
+GRID_PROOF = frozenset({"pcs2", "pcs3"})
 """Criteria whose maps prove their singular boxes from a grid of samples
 (``probes.proven_singular_grid``, a superset of ``probes.proven_singular``): after
 ``pcs2`` the boxes left undecided mostly hold a sign change of ``det J*`` that the centre and
@@ -353,7 +420,7 @@ face centres miss (on spatial6-full's, 56 % proven singular from those, 90 % fro
 if tuple(CRITERIA) != NAMES:  # the command line offers NAMES without importing this module
     raise ImportError("smap_core.engine.criterion_names.NAMES must list the names of CRITERIA, in order")
 
-RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "fr"})
+RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "pg2", "prg2", "fr"})
 """Criteria that prove ``rank J* = m`` (any ``n >= m``); the others prove ``det != 0`` of
 a square matrix and need ``n == m``."""
 

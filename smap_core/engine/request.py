@@ -184,7 +184,8 @@ class MapRequest:
             raise TypeError(f"MapRequest has no field {sorted(unknown)[0]!r}")
         sc = load_scenario(scenario)
         base = dict(robot=sc.robot, lower=sc.lower, upper=sc.upper, epsilon=sc.epsilon, initial_splits=sc.initial_splits,
-                    search_last=sc.search_last, attempt_width=sc.attempt_width, scenario=str(scenario))
+                    search_last=sc.search_last, attempt_width=sc.attempt_width, criterion=sc.criterion,
+                    scenario=str(scenario))
         base.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**base)
 

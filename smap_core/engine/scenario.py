@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from smap_core.engine.criterion_names import NAMES
 from smap_core.errors import SmapError
 from smap_core.robot.model import ASSETS, read_toml, warn_unknown_keys
 
@@ -71,6 +72,8 @@ class Scenario:
     search_last: bool
     attempt_width: float = float("inf")
     """Widest box the criterion is tried on (``SearchProblem.attempt_width``); default: all."""
+    criterion: str | None = None
+    """The scenario's criterion (``certificates.CRITERIA``); None: the robot's default."""
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
@@ -93,7 +96,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         robot_ref = str((path.parent / robot_ref).resolve())  # a spec beside the scenario
     what = f"scenario {path.name}"
     warn_unknown_keys(data, {"scenario", "search", "planner"}, "", what)
-    warn_unknown_keys(head, {"name", "description", "robot", "epsilon", "initial_splits", "search_last", "attempt_width"}, "scenario", what)
+    warn_unknown_keys(head, {"name", "description", "robot", "epsilon", "initial_splits", "search_last", "attempt_width", "criterion"}, "scenario", what)
     if not robot_ref:
         raise SmapError(f"{what}: [scenario] needs robot = a preset name or a spec file")
     robot = load_robot(robot_ref)
@@ -104,6 +107,10 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     attempt = parse_angle(head["attempt_width"], f"{what}: attempt_width") if "attempt_width" in head else float("inf")
     if not attempt >= epsilon:
         raise SmapError(f"{what}: attempt_width must be at least epsilon ({epsilon:g} rad), got {attempt:g}")
+    criterion = head.get("criterion")
+    if criterion is not None:
+        if criterion not in NAMES:
+            raise SmapError(f"{what}: unknown criterion {criterion!r}: choose one of {', '.join(NAMES)}")
     splits = head.get("initial_splits", 0)
     if isinstance(splits, bool) or not isinstance(splits, int) or not 0 <= splits <= 24:
         raise SmapError(f"{what}: initial_splits must be an integer in [0, 24], got {splits!r}")
@@ -116,6 +123,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         initial_splits=splits,
         search_last=_flag(head, "search_last", what),
         attempt_width=attempt,
+        criterion=criterion,
     )
 
 

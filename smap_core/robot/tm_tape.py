@@ -108,7 +108,7 @@ class TMProgram:
         oc, ol, oh = np.empty((B, m, P)), np.empty((B, m)), np.empty((B, m))
         sp = space
         tk.run_tape(self.op, self.a, self.b, self.c, self.dst, self.n_slots, coef, lo, hi, self.out, oc, ol, oh,
-                    sp.nvars, sp.order, sp.quad_i, sp.quad_j, kernel_constants(sp, 1))
+                    sp.nvars, sp.order, *tk.tables(sp), kernel_constants(sp, 1))
         result, start = {}, 0
         for name, shape in self.shapes.items():
             size = int(np.prod(shape))
@@ -190,6 +190,7 @@ def kernel_constants(space: TMSpace, d: int) -> Array:
     k[tk.TERMS_ETA] = float(rnd.up(P * rnd.ETA))
     k[tk.F_LIN] = sum_factor(max(n, 1))
     k[tk.F_QUAD] = sum_factor(max(n * (n + 1) // 2, 1))
+    k[tk.F_CUBE] = sum_factor(max(n * (n + 1) * (n + 2) // 6, 1))
     k[tk.FLOOR] = BOUND_FLOOR
     k[tk.G_DOT] = rnd.gamma(d)
     k[tk.DOT_ETA] = float(rnd.up(P * d * rnd.ETA))
@@ -222,6 +223,24 @@ def generalized_jacobian_program(model: Any) -> TMProgram:
     from smap_core.robot import dynamics
 
     return program(model, "generalized_jacobian", lambda q: {"J": dynamics.generalized_jacobian(model, q)})
+
+
+def gram_program(model: Any) -> TMProgram:
+    """The program of ``G = J* J*^T`` (output ``"G"``, ``m x m``): nonsingular exactly where
+    ``J*`` (``m x n``, ``n >= m``) has full rank, whose zero set is that of ``det(J* J*^T)``, the
+    sum of the squares of the ``m x m`` minors (Cauchy-Binet)."""
+    from smap_core.robot import dynamics
+
+    def gram(q: Any) -> dict[str, Any]:
+        J = dynamics.generalized_jacobian(model, q)
+        return {"G": J @ J.swapaxes(-1, -2)}
+
+    return program(model, "gram", gram)
+
+
+def gram(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
+    """Taylor models of ``J* J*^T`` on the boxes, as :func:`a_matrix`: ``(coef (B, m, m, P), lo, hi)``."""
+    return gram_program(model).evaluate(space, input_models(space, lo, hi, axes))["G"]
 
 
 def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:

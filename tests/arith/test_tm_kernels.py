@@ -86,7 +86,7 @@ def _random_models(rng: np.random.Generator, B: int, space: TMSpace, regime: str
     return coef, off - rad, off + rad
 
 
-@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("order", [1, 2, 3])
 @pytest.mark.parametrize("regime", ["unit", "huge", "tiny", "mixed"])
 @pytest.mark.parametrize("name", list(OPS))
 def test_tape_operations_enclose(name: str, regime: str, order: int) -> None:
@@ -97,7 +97,7 @@ def test_tape_operations_enclose(name: str, regime: str, order: int) -> None:
     coef, lo, hi = _random_models(rng, B, space, regime)
     prog = (np.array([op]), np.array([a]), np.array([b]), np.array([c]), np.array([2]))
     out_c, out_lo, out_hi = np.empty((B, 1, space.size)), np.empty((B, 1)), np.empty((B, 1))
-    tk.run_tape(*prog, 3, coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, space.nvars, order, space.quad_i, space.quad_j,
+    tk.run_tape(*prog, 3, coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, space.nvars, order, *tk.tables(space),
                 tm_tape.kernel_constants(space, 1))
     checked = 0
     for box in range(B):
@@ -118,7 +118,7 @@ def test_infinite_remainder_propagates() -> None:
     for op in (tk.MUL, tk.ADD, tk.MULC, tk.SUB):
         out_c, out_lo, out_hi = np.empty((1, 1, space.size)), np.empty((1, 1)), np.empty((1, 1))
         tk.run_tape(np.array([op]), np.array([0]), np.array([1]), np.array([0.0 if op == tk.MULC else 1.0]), np.array([2]), 3,
-                    coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, 2, 2, space.quad_i, space.quad_j, tm_tape.kernel_constants(space, 1))
+                    coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, 2, 2, *tk.tables(space), tm_tape.kernel_constants(space, 1))
         assert out_lo[0, 0] == -np.inf and out_hi[0, 0] == np.inf, op  # 0 * inf included: never NaN, never finite
 
 
@@ -170,7 +170,7 @@ def _exact_q(lo: np.ndarray, hi: np.ndarray, axes: list[int], x: list) -> list:
 
 
 @pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
-@pytest.mark.parametrize("order", [1, 2])
+@pytest.mark.parametrize("order", [1, 2, 3])
 def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
     robot = load_robot(robot_name)
     model = robot.model
@@ -195,15 +195,15 @@ def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
     assert np.all(np.isfinite(rhi - rlo)) and np.median(rhi - rlo) < 1e-2  # and the remainders are small on small boxes
 
 
-@pytest.mark.parametrize("robot_name", ["planar3", "spatial6", "spatial7"])
-def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str) -> None:
+@pytest.mark.parametrize("robot_name,order", [("planar3", 2), ("spatial6", 2), ("spatial7", 2), ("spatial6", 3), ("spatial7", 3)])
+def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str, order: int) -> None:
     """J* (eq. 8, with the Taylor-model reciprocal of inverse3's determinant) from the tape."""
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(7)
     lo, hi = _boxes(robot, rng, 3, 0.03)
     axes = var_axes(lo, hi)
-    space = TMSpace(len(axes), 2)
+    space = TMSpace(len(axes), order)
     coef, rlo, rhi = tm_tape.generalized_jacobian(model, space, lo, hi, axes)
     prog = interval_tape.record(lambda q: {"J": dynamics.generalized_jacobian(model, q)}, model.n)
     assert interval_tape.RECIP in prog.op
@@ -229,7 +229,7 @@ def test_reciprocal_where_zero_may_be_in_the_divisor() -> None:
     lo, hi = np.zeros((2, 1)), np.zeros((2, 1))
     out_c, out_lo, out_hi = np.empty((2, 1, space.size)), np.empty((2, 1)), np.empty((2, 1))
     tk.run_tape(np.array([tk.RECIP]), np.array([0]), np.array([-1]), np.array([0.0]), np.array([1]), 2, coef, lo, hi,
-                np.array([1]), out_c, out_lo, out_hi, 2, 2, space.quad_i, space.quad_j, tm_tape.kernel_constants(space, 1))
+                np.array([1]), out_c, out_lo, out_hi, 2, 2, *tk.tables(space), tm_tape.kernel_constants(space, 1))
     assert out_lo[0, 0] == -np.inf and out_hi[0, 0] == np.inf
     assert np.isfinite(out_lo[1, 0]) and np.isfinite(out_hi[1, 0])
     for xv in np.linspace(-1, 1, 9):
@@ -284,9 +284,12 @@ def _mp_pivots(X: mpmath.matrix) -> list:
 
 
 @pytest.mark.parametrize("robot_name,matrix,order", [("planar3", "A", 2), ("planar3", "J", 2), ("spatial6", "A", 2),
-                                                      ("spatial6", "J", 2), ("spatial7", "J", 2), ("spatial7", "J", 1)])
+                                                      ("spatial6", "J", 2), ("spatial7", "J", 2), ("spatial7", "J", 1),
+                                                      ("spatial6", "A", 3), ("spatial6", "J", 3), ("spatial7", "J", 3),
+                                                      ("spatial7", "G", 2), ("spatial7", "G", 3)])
 def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -> None:
-    """Square ``A``/``J*`` and the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6))."""
+    """Square ``A``/``J*``, the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6)) and
+    its Gram matrix ``J* J*^T`` (``pg``)."""
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(21)
@@ -294,11 +297,17 @@ def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -
     axes = var_axes(lo, hi)
     space = TMSpace(len(axes), order)
     plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix)
-    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
+    fn = {"A": tm_tape.a_matrix, "J": tm_tape.generalized_jacobian, "G": tm_tape.gram}[matrix]
     coef, _, _ = fn(model, space, lo, hi, axes)
     Pm, Qm, _ = cert._svd_factors(coef[..., 0])
-    gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
-    prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
+
+    def gen(q):
+        if matrix == "G":
+            J = dynamics.generalized_jacobian(model, q)
+            return J @ J.swapaxes(-1, -2)
+        return dynamics.a_matrix(model, q) if matrix == "A" else dynamics.generalized_jacobian(model, q)
+
+    prog = interval_tape.record(lambda q: {"A": gen(q)}, model.n)
     d, cols = coef.shape[1], coef.shape[2]
     assert Pm.shape[1:] == (d, d) and Qm.shape[1:] == (cols, d)
     finite = 0
@@ -443,3 +452,21 @@ def test_distinct_rows_against_numpy_unique() -> None:
     np.testing.assert_array_equal(a[first][inverse].view(np.int64), a.view(np.int64))
     bits = np.unique(a.view(np.int64), axis=0)
     assert len(first) == len(bits)
+
+
+def test_tape_results_do_not_depend_on_the_block() -> None:
+    """``run_tape`` computes each box alone: a batch that fills several blocks and a last
+    partial one gives, box for box and bit for bit, what each box gives on its own."""
+    model = load_robot("spatial6").model
+    rng = np.random.default_rng(8)
+    B = 2 * tk.TAPE_BLOCK + 7
+    c = rng.uniform(-1.5, 1.5, (B, 6))
+    w = np.r_[rng.uniform(0.01, 0.2, 5), 0.0]
+    lo, hi = c - w, c + w
+    space, axes = TMSpace(5, 2), [0, 1, 2, 3, 4]
+    with np.errstate(all="ignore"):
+        batch = tm_tape.generalized_jacobian(model, space, lo, hi, axes)
+        for b in (0, tk.TAPE_BLOCK - 1, tk.TAPE_BLOCK, B - 1):
+            alone = tm_tape.generalized_jacobian(model, space, lo[b : b + 1], hi[b : b + 1], axes)
+            for x, y in zip(batch, alone):
+                np.testing.assert_array_equal(x[b : b + 1].view(np.int64), y.view(np.int64))

@@ -270,6 +270,20 @@ def test_scenario_attempt_width_is_read_and_checked(tmp_path):
         load_scenario(bad)
 
 
+def test_scenario_criterion_is_read_and_checked(tmp_path):
+    from smap_core.engine.scenario import SCENARIOS_DIR, load_scenario
+
+    assert load_scenario("spatial6-full").criterion == "pcs3"
+    assert load_scenario("spatial6").criterion is None  # the robot's default
+    text = (SCENARIOS_DIR / "spatial6-small.toml").read_text()
+    good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
+    good.write_text(text.replace("[scenario]", '[scenario]\ncriterion = "pa2"', 1))
+    assert load_scenario(good).criterion == "pa2"
+    bad.write_text(text.replace("[scenario]", '[scenario]\ncriterion = "pc9"', 1))
+    with pytest.raises(SmapError, match="unknown criterion 'pc9'"):
+        load_scenario(bad)
+
+
 @pytest.mark.parametrize("width", [0.003, 0.0157, 0.05])
 def test_staged_prepass_gives_the_one_pass_mask_with_fewer_points(width):
     """``staged_sign_change`` decides what ``sign_change_candidates`` decides, on boxes across

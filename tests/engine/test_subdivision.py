@@ -48,6 +48,17 @@ def test_pcs2_proves_what_pc2_proves_and_more(spatial, wide_boxes):
     assert np.count_nonzero(strong & ~base) >= 5, "the subdivision proves nothing more than pc2 on wide boxes"
 
 
+def test_pcs2_verdicts_are_pc2s_or_the_subdivisions(spatial, wide_boxes):
+    """``pcs`` runs pj, the subdivision and pa in the order that costs least: its verdicts
+    are exactly "pc2 proves it, or every sub-box of the subdivision is proven"."""
+    lo, hi = wide_boxes
+    base = _quiet(cert.CRITERIA["pc2"], spatial.model, lo, hi)
+    sub = _quiet(cert.subdivided, spatial.model, lo, hi, lambda m, a, b: cert.pj(m, a, b, order=2))
+    np.testing.assert_array_equal(_quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi), base | sub)
+    final = np.arange(len(lo)) % 2 == 0
+    np.testing.assert_array_equal(_quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi, final=final), base | (sub & final))
+
+
 def test_pcs2_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
     lo, hi = wide_boxes
     base = _quiet(cert.CRITERIA["pc2"], spatial.model, lo, hi)
