@@ -39,10 +39,8 @@ the box; ``False`` only means the test failed.
 * ``pcs3`` — ours, the whole robot's: ``pj2``, then order 3 (``pj3``) where it fails, then
   on the boxes still open that the search would store, ``pj3`` on a local subdivision, and
   ``pa2`` on what is left (:func:`pcs3`): about twice ``pc2``'s time for a third of its map.
-* ``pg2``, ``prg2`` — ours, rank tests of a redundant arm on the Gram matrix ``J* J*^T``
-  (:func:`pg`), alone or after ``pr2``.
 
-Speed: ``pa1..3``, ``pj1..3``, ``pr1..3`` and ``pg2`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
+Speed: ``pa1..3``, ``pj1..3`` and ``pr1..3`` run compiled (``COMPILED``; ``SMAP_COMPILED=0``
 selects the numpy ``TaylorModel`` path, the reference): the matrix is the generic
 ``dynamics.a_matrix`` / ``generalized_jacobian`` recorded once per model and replayed on
 scalar Taylor models box by box (``smap_core.robot.tm_tape``), then the SVD factors at the
@@ -73,7 +71,7 @@ from smap_core.robot.model import ChainModel
 from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3", "pg2", "prg2", "fr"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3", "fr"]
 
 
 def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
@@ -156,8 +154,8 @@ def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2,
-                          matrix: Literal["A", "J", "G"] = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``pa``'s (``matrix="A"``), ``pj``'s (``"J"``) or ``pg``'s (``"G"``: ``J* J*^T``) pivots by the compiled kernels:
+                          matrix: Literal["A", "J"] = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``pa``'s (``matrix="A"``) or ``pj``'s (``"J"``) pivots by the compiled kernels:
     ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
 
     The matrix from the recorded generic ``dynamics.a_matrix`` / ``generalized_jacobian``
@@ -168,7 +166,7 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
     """
     axes = _var_axes(lo, hi)
     space = TMSpace(len(axes), order)
-    fn = {"A": tm_tape.a_matrix, "J": tm_tape.generalized_jacobian, "G": tm_tape.gram}[matrix]
+    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
     coef, rlo, rhi = fn(model, space, lo, hi, axes)
     B, d, e = coef.shape[:3]
     P, Q, good = _svd_factors(coef[..., 0])
@@ -212,37 +210,6 @@ def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
     X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q))
     return good & _pivots_exclude_zero(X)
-
-
-def pg(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
-    """Ours, the rank test on the Gram matrix: ``G(q) = J*(q) J*(q)^T`` (``m x m``) nonsingular
-    on the whole box, hence ``rank J* = m`` there.
-
-    ``pr`` proves ``det(P J*(q) Q) != 0`` with ``Q`` fixed at the box centre: that set of
-    zeros is a sheet (codimension 1) that passes near the centre wherever the row space of
-    ``J*`` turns across the box, although rank loss itself has codimension ``n - m + 1``.
-    ``G`` follows the row space: ``det G`` is the sum of the squares of the ``m x m`` minors
-    of ``J*`` (Cauchy-Binet), zero exactly where the rank drops. The Taylor models of ``G``
-    come from the recorded ``J* J*^T`` (``tm_tape.gram``), preconditioned by the SVD of
-    ``G(c)`` on both sides and eliminated as in ``pa``: every pivot's bound excludes 0, so
-    ``det G != 0`` on the box. The price: ``G`` is of twice the degree in ``J*``'s entries,
-    so its remainder is larger on small boxes, where ``pr`` is the tighter test.
-    """
-    axes = _var_axes(lo, hi)
-    if not (axes and len(lo)):
-        return np.zeros(len(lo), dtype=bool)
-    plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="G")
-    return good & np.all((plo > 0) | (phi < 0), axis=1)
-
-
-def prg(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
-    """Ours: the cascade ``pr`` then ``pg``, the second only where the first fails (a box
-    is free when either proves it; the map is contained in ``pr``'s)."""
-    ok = pr(model, lo, hi, order=order)
-    rest = np.flatnonzero(~ok)
-    if rest.size:
-        ok[rest] = pg(model, lo[rest], hi[rest], order=order)
-    return ok
 
 
 def fr(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
@@ -404,8 +371,6 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
-    "pg2": lambda model, lo, hi: pg(model, lo, hi, order=2),
-    "prg2": lambda model, lo, hi: prg(model, lo, hi, order=2),
     "fr": fr,
 }
 FINAL_AWARE = frozenset({"pcs2", "pcs3"})
@@ -420,7 +385,7 @@ face centres miss (on spatial6-full's, 56 % proven singular from those, 90 % fro
 if tuple(CRITERIA) != NAMES:  # the command line offers NAMES without importing this module
     raise ImportError("smap_core.engine.criterion_names.NAMES must list the names of CRITERIA, in order")
 
-RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "pg2", "prg2", "fr"})
+RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "fr"})
 """Criteria that prove ``rank J* = m`` (any ``n >= m``); the others prove ``det != 0`` of
 a square matrix and need ``n == m``."""
 

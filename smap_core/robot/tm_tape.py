@@ -6,7 +6,7 @@ own Python overhead. As ``smap_core.robot.interval_tape`` does for intervals, th
 generic function is traced once per model (``interval_tape.record``: every scalar
 ``+ - *`` and negation of the generic code, on symbolic scalars) into a straight-line
 program, and ``smap_core.arith.tm_kernels.run_tape`` replays it box by box on scalar
-Taylor models of order 1 or 2, with the rounding rules of that module. The program is
+Taylor models of order 1 to 3, with the rounding rules of that module. The program is
 the generic code's own sequence of operations, not a second copy of the robot.
 
 Before the replay the program is simplified by exact real identities only (``x * 0 = 0``,
@@ -223,24 +223,6 @@ def generalized_jacobian_program(model: Any) -> TMProgram:
     from smap_core.robot import dynamics
 
     return program(model, "generalized_jacobian", lambda q: {"J": dynamics.generalized_jacobian(model, q)})
-
-
-def gram_program(model: Any) -> TMProgram:
-    """The program of ``G = J* J*^T`` (output ``"G"``, ``m x m``): nonsingular exactly where
-    ``J*`` (``m x n``, ``n >= m``) has full rank, whose zero set is that of ``det(J* J*^T)``, the
-    sum of the squares of the ``m x m`` minors (Cauchy-Binet)."""
-    from smap_core.robot import dynamics
-
-    def gram(q: Any) -> dict[str, Any]:
-        J = dynamics.generalized_jacobian(model, q)
-        return {"G": J @ J.swapaxes(-1, -2)}
-
-    return program(model, "gram", gram)
-
-
-def gram(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
-    """Taylor models of ``J* J*^T`` on the boxes, as :func:`a_matrix`: ``(coef (B, m, m, P), lo, hi)``."""
-    return gram_program(model).evaluate(space, input_models(space, lo, hi, axes))["G"]
 
 
 def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:

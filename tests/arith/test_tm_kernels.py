@@ -285,11 +285,9 @@ def _mp_pivots(X: mpmath.matrix) -> list:
 
 @pytest.mark.parametrize("robot_name,matrix,order", [("planar3", "A", 2), ("planar3", "J", 2), ("spatial6", "A", 2),
                                                       ("spatial6", "J", 2), ("spatial7", "J", 2), ("spatial7", "J", 1),
-                                                      ("spatial6", "A", 3), ("spatial6", "J", 3), ("spatial7", "J", 3),
-                                                      ("spatial7", "G", 2), ("spatial7", "G", 3)])
+                                                      ("spatial6", "A", 3), ("spatial6", "J", 3), ("spatial7", "J", 3)])
 def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -> None:
-    """Square ``A``/``J*``, the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6)) and
-    its Gram matrix ``J* J*^T`` (``pg``)."""
+    """Square ``A``/``J*`` and the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6)), orders 1 to 3."""
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(21)
@@ -297,17 +295,11 @@ def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -
     axes = var_axes(lo, hi)
     space = TMSpace(len(axes), order)
     plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix)
-    fn = {"A": tm_tape.a_matrix, "J": tm_tape.generalized_jacobian, "G": tm_tape.gram}[matrix]
+    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
     coef, _, _ = fn(model, space, lo, hi, axes)
     Pm, Qm, _ = cert._svd_factors(coef[..., 0])
-
-    def gen(q):
-        if matrix == "G":
-            J = dynamics.generalized_jacobian(model, q)
-            return J @ J.swapaxes(-1, -2)
-        return dynamics.a_matrix(model, q) if matrix == "A" else dynamics.generalized_jacobian(model, q)
-
-    prog = interval_tape.record(lambda q: {"A": gen(q)}, model.n)
+    gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
+    prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
     d, cols = coef.shape[1], coef.shape[2]
     assert Pm.shape[1:] == (d, d) and Qm.shape[1:] == (cols, d)
     finite = 0
