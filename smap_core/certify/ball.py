@@ -7,10 +7,10 @@ over the searched joints, clipped to the region) is cut at ``q - w0`` and ``q + 
 every searched joint; the inner cube enters as its ``2^k`` orthants (``q`` at a corner
 of each: smaller boxes, which the criterion proves further out than one cube around
 ``q``). Every round tries the open boxes nearest to ``q`` (a shell ``SHELL`` thick, at
-most ``CALL_MAX``) in one call of the engine's criterion (``pj2`` for a square J*, the
+most ``CALL_MAX``) in one call of the engine's criterion (``pj3`` for a square J*, the
 rank test ``pr2`` for a redundant arm: ``smap_core.engine.certificates``). A proven box
 is done; a box not proven is bisected along its widest searched side (cut at ``q`` on
-every side when it holds ``q`` inside). A box wider than ``ATTEMPT_WIDTH`` is bisected
+every side when it holds ``q`` inside). A box wider than the setting's attempt width is bisected
 untried. Boxes outside the region are dropped (nothing is claimed there), and with a
 map, boxes inside the ball the map already certifies. When the budget is spent,
 
@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from smap_core.certify.common import (ATTEMPT_WIDTH, Setting, box_distance, bracket_sign_change, check_budget,
+from smap_core.certify.common import (Setting, box_distance, bracket_sign_change, check_budget,
                                       down, map_radius, prove_crossing, setting, up)
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import ClearanceCertificate
@@ -52,10 +52,11 @@ DEFAULT_BUDGET = 96
 around them; interactive in the explorer), doubled per further joint (spatial7: 192)."""
 R_CAP = 2.0
 """[rad] Half-width of the cube the cover starts from: the largest ``r_lo`` ever given."""
-W0_MAX = 0.12
+W0_MAX = 0.17
 """[rad] Largest half-width of the first cube tried, as its 2^k orthants (``q`` at a
-corner of each): on spatial6 the criterion proves those up to about 0.13-0.17 rad far from
-the singular sheets (a single cube around ``q`` only to about 0.08 rad)."""
+corner of each): on spatial6 order 2 proved those up to about 0.13-0.17 rad far from
+the singular sheets (a single cube around ``q`` only to about 0.08 rad), order 3 (the
+criterion now) about 1.4 times as far."""
 W0_FRACTION = 0.5
 """The first box's half-width as a fraction of the float distance to the nearest sign
 change the ``r_hi`` search saw (the orthants reach 0.5-0.75 of it near a sheet)."""
@@ -207,7 +208,7 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
             break  # the nearest open box lies beyond a box that cannot be refined
         shell = dist <= d_min + SHELL
         width = np.max(np.where(S, hi - lo, 0.0), axis=1)
-        wide = shell & (width > ATTEMPT_WIDTH)
+        wide = shell & (width > st.attempt_width)
         if wide.any():  # bisect the wide boxes of the nearest shell, untried, then look again
             clo, chi = _bisect(lo[wide], hi[wide], S)
             lo, hi = np.concatenate([lo[~wide], clo]), np.concatenate([hi[~wide], chi])

@@ -21,15 +21,18 @@ from smap_core.engine import probes
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import clearance_margin
 
-ATTEMPT_WIDTH = 0.2
+ATTEMPT_WIDTH = 0.28
 """[rad] Boxes wider than this on a searched side are bisected without a certification
-attempt: on spatial6 the criterion proves boxes up to about 0.2 rad wide away from the
-singular sheets and almost never wider ones (the whole-robot map proved none wider than
-0.22 rad), so those attempts would be wasted. Sound either way (untried is unproven)."""
+attempt (sound either way: untried is unproven). On spatial6 the order-3 test ``pj3``
+proves about two thirds of random 0.2-rad boxes over the whole robot, 44 % of boxes 1.4
+times as wide (0.25-0.28 rad) and none twice as wide: wider attempts would be wasted."""
+ATTEMPT_WIDTH_RANK = 0.2
+"""[rad] The same for a redundant arm's ``pr2``, which proves almost no box wider than 0.1 rad
+in 6 searched joints (``benchmarks/bench_spatial7_full.py``)."""
 
 BATCH = 32
 """Boxes per call of the criterion: one call costs about 1.5 ms plus 0.1 ms per box
-(spatial6, ``pj2``), so batches amortise the call."""
+(spatial6, ``pj2``; ``pj3`` about 0.35 ms per box), so batches amortise the call."""
 
 
 @dataclass(frozen=True)
@@ -46,6 +49,8 @@ class Setting:
     rank: bool
     """A redundant arm (``rank J* < m``): no proof of a singular configuration exists."""
     smap: Any = None
+    attempt_width: float = ATTEMPT_WIDTH
+    """[rad] Boxes wider than this are bisected untried (``ATTEMPT_WIDTH``, ``ATTEMPT_WIDTH_RANK``)."""
 
     def run(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """The criterion on boxes ``(B, n)``, in batches: ``(B,)`` bool, True = proven free."""
@@ -87,8 +92,13 @@ def setting(robot: Any, region: Any, smap: Any) -> Setting:
     if smap is not None:
         check_map(robot, smap)
     rank = robot.singularity == "rank"
-    # pj2 (not the cascade pc2): the cascade's second test costs 3x per failed box and proves few more
-    return Setting(robot, lo, hi, searched, "pr2" if rank else "pj2", rank, smap)
+    # Square J*: pj3, order 3 (not the cascade pc2, whose second test costs 3x per failed box and
+    # proves few more): at the same budget of boxes it proves them about 1.4 times as far out as
+    # pj2, for about 1.7 times the time. A redundant arm: pr2 (pr3 gives the same r_lo there at
+    # 2.4 times the time, benchmarks/RESULTS.md).
+    if rank:
+        return Setting(robot, lo, hi, searched, "pr2", rank, smap, ATTEMPT_WIDTH_RANK)
+    return Setting(robot, lo, hi, searched, "pj3", rank, smap, ATTEMPT_WIDTH)
 
 
 def check_map(robot: Any, smap: Any) -> None:
