@@ -50,7 +50,7 @@ def default_map_path() -> Path:
 
 def check_compatible(smap: Any, robot: Any) -> None:
     """``SmapError`` when ``smap`` was not computed for ``robot`` (digest or joints differ)."""
-    if smap.robot_digest and smap.robot_digest != robot.digest:
+    if smap.robot_digest and not robot.matches_digest(smap.robot_digest):
         raise SmapError(f"the map was computed for another robot (map digest {smap.robot_digest[:12]}..., "
                         f"robot {robot.source!r} digest {robot.digest[:12]}...); use the map's robot or recompute the map")
     if tuple(smap.joints) != tuple(robot.joint_names):

@@ -104,7 +104,7 @@ def setting(robot: Any, region: Any, smap: Any) -> Setting:
 def check_map(robot: Any, smap: Any) -> None:
     """``SmapError`` where ``smap`` was computed for another robot."""
     digest = getattr(smap, "robot_digest", "")
-    if digest and digest != robot.digest:
+    if digest and not robot.matches_digest(digest):
         raise SmapError(f"the map was computed for another robot (digest {digest[:12]}..., robot {robot.digest[:12]}...)")
     if tuple(getattr(smap, "joints", ())) != tuple(robot.joint_names):
         raise SmapError(f"the map's joints {list(smap.joints)} differ from the robot's {list(robot.joint_names)}")

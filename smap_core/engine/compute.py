@@ -44,7 +44,7 @@ from smap_core.engine.request import (  # noqa: F401 - re-exported: the names of
 from smap_core.engine.search import SearchProblem, TaskResult, _volume
 from smap_core.errors import SmapError
 
-CERTIFIED_FOR = ("the robot model's float64 parameters (robot_digest) and the float64 constants the engine derives from them (mass sums, 1/m); "
+CERTIFIED_FOR = ("the robot model's float64 parameters on the machine that computed the map (robot_digest: their description to 10 decimals) and the float64 constants the engine derives from them (mass sums, 1/m); "
                  "docs/conventions.md, 'What is certified'")
 """A map's ``certified_for`` provenance: what exactly its proof is about."""
 PROGRESS_INTERVAL_S = 5.0

@@ -150,7 +150,7 @@ def refine_request(smap: Any, around: Any, half_width: float, epsilon: float, *,
     from smap_core.robot.robot import load_robot
 
     robot = load_robot(smap.robot)
-    if smap.robot_digest and robot.digest != smap.robot_digest:
+    if smap.robot_digest and not robot.matches_digest(smap.robot_digest):
         raise SmapError(f"robot {smap.robot!r} has changed since the map was computed (digest differs): "
                         "a refinement would mix two robots")
     splits = default_splits(lo, hi, sub, eps) if initial_splits is None else int(initial_splits)
@@ -207,10 +207,12 @@ def finish_refinement(smap: Any, request: RefineRequest, fine: Any) -> Any:
     if not np.allclose(fine.search_lower[smap.searched], request.lower[smap.searched]) or \
             not np.allclose(fine.search_upper[smap.searched], request.upper[smap.searched]):
         raise SmapError("the refinement's search box is not the requested sub-box")
+    from smap_core.robot.robot import load_robot  # the kernels' layer, loaded where a refinement is merged
+
     return merge_refinement(smap, fine, request.lower, request.upper,
                             record={"around": [float(x) for x in request.around],
                                     "half_width": request.half_width},
-                            prove=lambda lo, hi: prove_pieces(smap, lo, hi))
+                            prove=lambda lo, hi: prove_pieces(smap, lo, hi), robot=load_robot(smap.robot))
 
 
 _RUN_OPTIONS = ("checkpoint", "checkpoint_every", "resume", "progress", "on_boxes", "max_boxes", "progress_interval")

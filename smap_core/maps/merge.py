@@ -95,12 +95,13 @@ def refinements(smap: Any) -> list[dict]:
 
 def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: np.ndarray, *,
                      record: dict | None = None,
-                     prove: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None) -> Any:
+                     prove: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None, robot: Any = None) -> Any:
     """``coarse`` with the boxes of ``fine`` (a map of the sub-box) in place of its own there.
 
     ``sub_lower, sub_upper`` (n,): the sub-box ``fine`` was computed over (inside
     ``coarse``'s search box, full range on the coordinates ``coarse`` does not search).
-    Both maps must share robot digest, coordinates and searched mask.  Returns a new
+    Both maps must share robot digest (or, with ``robot``, both name it:
+    ``Robot.matches_digest``), coordinates and searched mask.  Returns a new
     ``SMap`` with ``coarse``'s provenance plus one entry in ``stats["refinements"]``: the
     sub-box, the fine map's epsilon, criterion, initial splits, seconds, box count, creation
     time, and ``record``'s extra keys.
@@ -116,7 +117,8 @@ def merge_refinement(coarse: Any, fine: Any, sub_lower: np.ndarray, sub_upper: n
     n = coarse.n
     if fine.n != n or tuple(fine.joints) != tuple(coarse.joints):
         raise SmapError("the refinement's coordinates differ from the map's")
-    if coarse.robot_digest and fine.robot_digest and coarse.robot_digest != fine.robot_digest:
+    same = (lambda a, b: robot.matches_digest(a) and robot.matches_digest(b)) if robot is not None else (lambda a, b: a == b)
+    if coarse.robot_digest and fine.robot_digest and not same(coarse.robot_digest, fine.robot_digest):
         raise SmapError("the refinement was computed for another robot (digest differs)")
     if not np.array_equal(fine.searched, coarse.searched):
         raise SmapError("the refinement searches other coordinates than the map")

@@ -101,7 +101,7 @@ def robot_from_spec(spec: dict[str, str], digest: str = "") -> Any:
         _MATERIALISED[key] = tmp
     toml = next(folder.glob("*.toml"))
     robot = load_robot(str(toml))
-    if digest and robot.digest != digest:
+    if digest and not robot.matches_digest(digest):
         raise SmapError(f"the map's embedded robot spec builds another robot (digest {robot.digest[:12]}..., "
                         f"map {digest[:12]}...)")
     return robot
@@ -124,7 +124,7 @@ def map_robot(smap: Any, name: str | None = None) -> tuple[Any, str]:
             raise
         except Exception as exc:
             raise SmapError(f"cannot load robot {name!r}: {exc}".splitlines()[0]) from exc
-        if smap.robot_digest and robot.digest != smap.robot_digest:
+        if smap.robot_digest and not robot.matches_digest(smap.robot_digest):
             raise SmapError(f"robot {name!r} (digest {robot.digest[:12]}...) is not the map's robot "
                             f"(digest {smap.robot_digest[:12]}...)")
         return robot, ""
@@ -137,7 +137,7 @@ def map_robot(smap: Any, name: str | None = None) -> tuple[Any, str]:
         except Exception as exc:  # a map made elsewhere may name a spec path that is not here
             why = str(exc).splitlines()[0] if isinstance(exc, SmapError) else f"cannot load robot {target!r}"
         else:
-            if not smap.robot_digest or robot.digest == smap.robot_digest:
+            if not smap.robot_digest or robot.matches_digest(smap.robot_digest):
                 return robot, ""
             why = (f"robot {target!r} (digest {robot.digest[:12]}...) is not the map's robot "
                    f"(digest {smap.robot_digest[:12]}...)")

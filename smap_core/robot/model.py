@@ -73,7 +73,12 @@ class ChainModel:
     end_effector: str
     base_size: np.ndarray
     digest: str
+    """sha256 of the robot description, its numbers to ``DIGEST_DECIMALS`` decimals
+    (:func:`description_digest`): the same on every machine."""
     spec: dict = field(repr=False)
+    exact_digest: str = ""
+    """sha256 of the same description with every float64 bit (the digest of maps written
+    before the digest rounded; machines whose libm or BLAS round differently disagree on it)."""
     beyond_joint_limits: bool = False
     """``arm.beyond_joint_limits``: search regions may leave the URDF joint limits (not in the digest)."""
 
@@ -221,6 +226,31 @@ def _check_inertia(inertia: np.ndarray, what: str) -> None:
     if w[0] + w[1] < w[2] * (1 - 1e-9):
         raise SmapError(f"robot spec: {what} breaks the triangle inequality: principal moments {moments} kg m^2 "
                         "(the largest may not exceed the sum of the other two)")
+
+
+DIGEST_DECIMALS = 10
+"""Decimals (fixed point, SI units and radians) of the numbers hashed into a robot's digest."""
+
+
+def description_digest(canonical: dict) -> str:
+    """sha256 of a robot description whose numbers are written with ``DIGEST_DECIMALS``
+    decimals. The float64 model differs between machines in its last bits (numpy's
+    ``sin``/``cos`` and BLAS products are not correctly rounded, and how they round depends
+    on the CPU's instruction set: an entry that is 0 on one machine is 1e-17 on another);
+    at 1e-10 those differences vanish (a value would have to lie within an ulp of a
+    rounding boundary), while any change of the robot a user could make shows."""
+
+    def rounded(x):
+        if isinstance(x, float):
+            text = format(x, f".{DIGEST_DECIMALS}f")
+            return "0" if float(text) == 0.0 else text  # -0.000... and 0.000... alike
+        if isinstance(x, list):
+            return [rounded(v) for v in x]
+        if isinstance(x, dict):
+            return {k: rounded(v) for k, v in x.items()}
+        return x
+
+    return hashlib.sha256(json.dumps(rounded(canonical), sort_keys=True).encode()).hexdigest()
 
 
 def _vector(table: dict, key: str, size: int, where: str, default=None) -> np.ndarray:
@@ -425,7 +455,8 @@ def build_model(name_or_path: str | Path) -> ChainModel:
         "axes": axes.tolist(),
         "T_last_ee": T_last_ee.tolist(),
     }
-    digest = hashlib.sha256(json.dumps(canonical, sort_keys=True).encode()).hexdigest()
+    digest = description_digest(canonical)
+    exact_digest = hashlib.sha256(json.dumps(canonical, sort_keys=True).encode()).hexdigest()
     return ChainModel(
         name=name,
         source=source,
@@ -446,6 +477,7 @@ def build_model(name_or_path: str | Path) -> ChainModel:
         end_effector=end_effector,
         base_size=base_size,
         digest=digest,
+        exact_digest=exact_digest,
         spec=spec,
         beyond_joint_limits=beyond_joint_limits,
     )

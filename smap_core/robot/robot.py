@@ -74,8 +74,14 @@ class Robot:
 
     @property
     def digest(self) -> str:
-        """sha256 of the canonical robot description (masses, frames, joints)."""
+        """sha256 of the canonical robot description (masses, frames, joints, to
+        ``model.DIGEST_DECIMALS`` decimals: the same on every machine)."""
         return self.model.digest
+
+    def matches_digest(self, digest: str) -> bool:
+        """Whether a map's ``robot_digest`` names this robot: its digest, or the exact
+        float64 digest that maps written before the digest rounded carry."""
+        return digest in (self.model.digest, self.model.exact_digest)
 
     @property
     def urdf_path(self) -> Path:

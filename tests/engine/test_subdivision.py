@@ -129,14 +129,17 @@ def test_grid_proof_of_singular_boxes(spatial):
     from smap_core.resources import shipped
 
     det = spatial.det_generalized_jacobian
-    # Undecided boxes of the shipped whole-robot map: proven_singular did not prove them.
+    # Boxes of the shipped whole-robot map, a sample of each status (its pcs3 statuses come
+    # from the grid: among the proven singular ones are boxes the sample points miss).
     smap = smap_core.load_map(shipped("data") / "spatial6-full.h5")
-    pick = np.flatnonzero(smap.status == 0)[::2000][:60]
+    pick = np.concatenate([idx[np.linspace(0, len(idx) - 1, min(40, len(idx))).astype(int)]
+                           for idx in (np.flatnonzero(smap.status == k) for k in (0, 2)) if len(idx)])
     lo, hi = smap.lower[pick].copy(), smap.upper[pick].copy()
     lo[:, ~smap.searched] = hi[:, ~smap.searched] = 0.0  # the unsearched joint, held as in the search
     base = _quiet(probes.proven_singular, spatial.model, lo, hi, det)
     grid = _quiet(probes.proven_singular_grid, spatial.model, lo, hi, det)
     assert np.all(grid[base])
+    np.testing.assert_array_equal(grid, smap.status[pick] == 2)  # the map's statuses are the grid's
     gained = np.flatnonzero(grid & ~base)
     assert gained.size, "the grid proved no box the sample points do not: the test proves nothing"
     ref = PinocchioRobot("spatial6")
