@@ -160,7 +160,8 @@ def make_mask(mask: Any, n: int) -> np.ndarray:
 def _check_common(smap: SMap | None, robot: Any, q0: Any, delta: float, beta_min: float, beta_max: float,
                   n: int) -> np.ndarray:
     if robot is not None and smap is not None:
-        if smap.robot_digest and not robot.matches_digest(smap.robot_digest):
+        same = getattr(robot, "matches_digest", lambda d: d == robot.digest)  # any object with a digest
+        if smap.robot_digest and not same(smap.robot_digest):
             raise SmapError(f"the map was computed for another robot (digest {smap.robot_digest[:12]}..., "
                             f"robot {robot.digest[:12]}...)")
         if tuple(robot.joint_names) != tuple(smap.joints):
