@@ -139,7 +139,12 @@ def test_grid_proof_of_singular_boxes(spatial):
     base = _quiet(probes.proven_singular, spatial.model, lo, hi, det)
     grid = _quiet(probes.proven_singular_grid, spatial.model, lo, hi, det)
     assert np.all(grid[base])
-    np.testing.assert_array_equal(grid, smap.status[pick] == 2)  # the map's statuses are the grid's
+    from smap_core.engine.certificates import GRID_PROOF
+
+    if smap.criterion in GRID_PROOF:  # the map's statuses are the grid's
+        np.testing.assert_array_equal(grid, smap.status[pick] == 2)
+    else:  # the sample points' (proven_singular)
+        np.testing.assert_array_equal(base, smap.status[pick] == 2)
     gained = np.flatnonzero(grid & ~base)
     assert gained.size, "the grid proved no box the sample points do not: the test proves nothing"
     ref = PinocchioRobot("spatial6")
