@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import smap_core
 from app.logic.maps import DATA_DIR
 from helpers.browser import chromium_path, wait_for
 
@@ -70,7 +71,8 @@ def test_review_folder_contents(review_folder):
     index = (review_folder / "index.html").read_text()
     assert "viewer.html?playbackPath=scene.viser" in index and "fig4.png" in index
     prov = (review_folder / "provenance.html").read_text()
-    assert "389c8422ee192973" in prov and "epsilon 0.05 rad" in prov  # the map's digest and epsilon, from the file
+    digest = smap_core.load_map(DATA_DIR / "spatial6.h5").robot_digest[:16]
+    assert digest in prov and "epsilon 0.05 rad" in prov  # the map's digest and epsilon, from the file
 
 
 def test_review_page_and_figures_are_served(static_server):

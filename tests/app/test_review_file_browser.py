@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import smap_core
 from app.logic.maps import DATA_DIR
 from helpers.browser import chromium_path, wait_for
 
@@ -35,7 +36,7 @@ def test_one_file_review_is_self_contained(review_file) -> None:
     page = review_file.read_text()
     assert "srcdoc=" in page and "__VISER_EMBED_DATA__" in page and "data:image/png;base64," in page
     assert "viewer.html" not in page and "scene.viser\"" not in page and "provenance.html" not in page
-    assert "389c8422ee192973" in page  # the map's robot digest, from the provenance
+    assert smap_core.load_map(DATA_DIR / "spatial6.h5").robot_digest[:16] in page  # the map's robot digest, from the provenance
 
 
 def test_one_file_review_opens_from_file_url(review_file) -> None:
