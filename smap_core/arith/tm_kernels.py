@@ -62,6 +62,8 @@ one piece and multiplies by float matrices in one product); both are enclosures,
 
 from __future__ import annotations
 
+import functools
+
 import numba
 import numpy as np
 
@@ -90,7 +92,7 @@ NORM = 4
 # Opcodes (as smap_core.robot.interval_tape).
 CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR, RECIP = range(10)
 
-BLOCK = 64
+BLOCK = 16
 """Boxes per pass of the elimination: every operation runs over a block of boxes (the
 innermost loops, along contiguous memory: slot arrays are ``(slot, coefficient, box)``)."""
 TAPE_BLOCK = 64
@@ -99,10 +101,12 @@ operation and block, so wider blocks pay (spatial6's ``J*`` at order 2 in 5 vari
 90 us per box at 16, 78 at 32, 70 at 64, 72 at 128). Each box is computed alone: the
 block size never changes a result."""
 
+@functools.lru_cache(maxsize=None)
 def tables(space) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The monomial tables of ``space`` (a ``taylor_space.TMSpace``) the kernels take:
     ``qi, qj`` (the factors of the quadratic monomials) and ``pt (3, K)``, the pairs of a
-    product (``mul_i``, ``mul_j``, their target), used at order 3."""
+    product (``mul_i``, ``mul_j``, their target), used at order 3. Made once per space
+    (the spaces are cached objects): the arrays are shared, not to be written."""
     qi, qj = space.quad_i, space.quad_j
     if space.order >= 3:
         target = np.repeat(np.arange(space.size), np.diff(np.r_[space.first_pair, len(space.mul_i)]))
@@ -177,7 +181,6 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k):
         for r in range(m):
             C[t, v, r] = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
     if order >= 3:  # every coefficient of degree 2 and 3 from the space's pair table (sorted by target)
-        nq = n * (n + 1) // 2
         for w in range(n + 1, C.shape[1]):
             for r in range(m):
                 C[t, w, r] = 0.0
@@ -347,7 +350,7 @@ def _const(C, RL, RH, S, t, c, m, n, order, k):
 
 
 @_op
-def _bound1(C, RL, RH, t, r, n, order, qi, qj, pt, sq):
+def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
     """Range enclosure ``[lo, hi]`` of box ``r`` of slot ``t`` over ``[-1, 1]^n`` (as
     ``TaylorModel.bound``: exact univariate parts, mixed monomials in ``[-|c|, |c|]``)."""
     sneg = 0.0
@@ -534,7 +537,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
         RH[d, r] = RH[i, r]
     _summary(C, S, d, m, n, order, k)
     for r in range(m):
-        blo, bhi = _bound1(C, RL, RH, i, r, n, order, qi, qj, pt, sq)
+        blo, bhi = _bound1(C, RL, RH, i, r, n, order, qi, qj, sq)
         c0 = C[i, 0, r]
         ylo = blo if blo <= c0 else c0
         yhi = bhi if bhi >= c0 else c0
@@ -548,7 +551,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
         ihi = _up(1.0 / c0)
         inv_lo[r] = ilo
         inv_hi[r] = ihi
-        dlo, dhi = _bound1(C, RL, RH, d, r, n, order, qi, qj, pt, sq)
+        dlo, dhi = _bound1(C, RL, RH, d, r, n, order, qi, qj, sq)
         dmag = _mag(dlo, dhi)
         mig = ylo if ylo > 0.0 else -yhi
         num = dmag
@@ -649,7 +652,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
             n_alive = 0
             for r in range(m):
                 if alive[r]:
-                    lo, hi = _bound1(C, RL, RH, pv, r, n, order, qi, qj, pt, sq)
+                    lo, hi = _bound1(C, RL, RH, pv, r, n, order, qi, qj, sq)
                     piv_lo[start + r, p] = lo
                     piv_hi[start + r, p] = hi
                     if not (lo > 0.0 or hi < 0.0):

@@ -308,7 +308,7 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
 
 
 def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, final: np.ndarray | None = None,
-        depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+        depth: int = SUBDIVISION_DEPTH, strong: int | None = None) -> np.ndarray:
     """Ours: ``pc`` and, where it fails, ``pj`` on a local subdivision of the box (:func:`subdivided`).
 
     A cascade by width: the cheap test first, the stronger one only on the boxes it fails,
@@ -318,15 +318,23 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     fails is subdivided. A box ``pc`` proves is proven here, so the map is contained in
     ``pc``'s: never larger. This proves boxes below the map's resolution ``epsilon``
     without storing the finer boxes: the map keeps epsilon-wide boxes, only fewer.
+    ``strong`` (an order, or None): ``pj`` of that order on the boxes ``pj`` fails, and as
+    the subdivision's test (``pcs3``).
     """
     # pc's two tests and the subdivision in the order that costs least, the same verdicts:
-    # pj; on the boxes to subdivide, the subdivision, then pa on what it leaves (pa proves
-    # almost none of the boxes the subdivision fails, and few of those pj fails); pa on the others.
+    # pj; (pj of order ``strong`` where it fails;) on the boxes to subdivide, the subdivision,
+    # then pa on what it leaves (pa proves almost none of the boxes the subdivision fails,
+    # and few of those pj fails); pa on the others.
     ok = pj(model, lo, hi, order=order)
+    if strong is not None:
+        rest = np.flatnonzero(~ok)
+        if rest.size:
+            ok[rest] = pj(model, lo[rest], hi[rest], order=strong)
+    sub = order if strong is None else strong
     deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
     idx = np.flatnonzero(deep)
     if idx.size:
-        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=order), depth=depth)
+        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub), depth=depth)
     rest = np.flatnonzero(~ok)
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
@@ -341,18 +349,7 @@ def pcs3(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, final: np.ndarray
     where order 2 proves none); on the boxes still open that the search would store
     (``final``), ``pj3`` on a local subdivision; ``pa2`` on what is left. A box is free when
     one of them proves it, so the map is contained in ``pcs2``'s and ``pc2``'s."""
-    ok = pj(model, lo, hi, order=2)
-    rest = np.flatnonzero(~ok)
-    if rest.size:
-        ok[rest] = pj(model, lo[rest], hi[rest], order=3)
-    deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
-    idx = np.flatnonzero(deep)
-    if idx.size:
-        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=3), depth=depth)
-    rest = np.flatnonzero(~ok)
-    if rest.size:
-        ok[rest] = pa(model, lo[rest], hi[rest], order=2)
-    return ok
+    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3)
 
 
 CRITERIA: dict[str, Callable[..., np.ndarray]] = {
