@@ -6,8 +6,8 @@
 # Measured on 2 cores shared with other jobs: 4.4 min at load 6, 9.4 min at load 16, of
 # which 1.1 min CPU; the rest is disk: the install from pip's warm cache (the dependencies
 # are large: pin, viser, dask, numba) and deleting the 1.6 GB venv. It prints the start-up
-# and cold-start figures of the fresh install (SMAP_SMOKE_COLD=1 adds a search with an
-# empty kernel cache, before the post-install `smap warm`).
+# and cold-start figures of the fresh install (SMAP_SMOKE_COLD=1 adds a search that
+# compiles its kernels, as on a host the shipped compiled kernels do not fit).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
@@ -28,6 +28,8 @@ if ! "$WORK/venv/bin/python" -m pip install -q --no-compile --disable-pip-versio
     exit 1
 fi
 BIN="$WORK/venv/bin"
+export XDG_CACHE_HOME="$WORK/user-cache"  # a new user: no kernel cache of an earlier install
+unset NUMBA_CACHE_DIR
 mkdir "$WORK/elsewhere"
 cd "$WORK/elsewhere"
 
@@ -65,12 +67,13 @@ timed() {
 timed "smap info spatial6.h5, first command" "$BIN/smap" info "$DATA/spatial6.h5"
 timed "smap info spatial6.h5 (start-up)" "$BIN/smap" info "$DATA/spatial6.h5"
 "$BIN/smap" info "$DATA/planar3.h5" >/dev/null
-if [ -n "${SMAP_SMOKE_COLD:-}" ]; then  # also the first search without the post-install step (a minute of CPU)
-    timed "first tiny compute, empty kernel cache" env NUMBA_CACHE_DIR="$WORK/cold-cache" \
+if [ -n "${SMAP_SMOKE_COLD:-}" ]; then  # also a search that compiles every kernel it needs (a minute of CPU)
+    timed "first tiny compute, no kernel cache at all" env NUMBA_CACHE_DIR="$WORK/cold-cache" \
         "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out cold.h5
 fi
-# The post-install step: compile the kernels once into the cache (beside the package here).
-timed "smap warm (post-install compile)" "$BIN/smap" warm
-timed "first tiny compute after smap warm" "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny.h5
+# The fresh install's first search, then the same search again: the compiled kernels come
+# from the package (smap_core/_kernels, copied into the user cache folder, empty here).
+timed "first tiny compute of the fresh install" "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny.h5
+timed "the same compute again" "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny2.h5
 "$BIN/smap" info tiny.h5 >/dev/null
 echo "wheel smoke test: passed in $((SECONDS - start)) s"

@@ -55,21 +55,19 @@ changes a result bit (the kernels are elementwise).
 Caching: the kernels are compiled on first use and cached on disk (``cache=True``; the
 first compilation takes several seconds; later, a process's first kernel call costs about
 half a second while numba sets up its code generator, the others milliseconds).
-numba's cache does not notice edits to functions a kernel calls from other modules, so
-``_drop_stale_cache`` flushes the cached kernels whenever ``smap_core/arith/rounding.py``
-changes (the bit-identity tests would also catch a stale kernel).
+Where the cache lives and when it is stale (any edit of a kernel module, ``rounding.py``
+included, whose functions these kernels inline): ``smap_core._kernel_cache``.
 """
 
 from __future__ import annotations
 
-import hashlib
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 from typing import Any
 
 import numba
+from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
 import numpy as np
 from numpy.typing import NDArray
 
@@ -468,38 +466,6 @@ def matmul_infsup(a: tuple[Array, Array] | Array, b: tuple[Array, Array] | Array
 
 _LOOPS = (_matmul_ii, _matmul_if, _matmul_fi, _add_vv, _add_vs, _sub_vv, _sub_vs, _sub_sv, _mul_vv, _mul_vs, _mul_point_vv, _mul_point_vs,
           _div_vv, _div_vs, _div_sv, _square_v, _trig_v, _sin_values, _cos_values)
-
-
-def _drop_stale_cache() -> None:
-    """Drop this module's cached kernels when ``smap_core/arith/rounding.py`` has changed.
-
-    numba keys a cached kernel on its own source file and bytecode, not on the functions
-    (``rounding.down1``, ...) and constants it inlines from another module; a kernel
-    cached before an edit of ``rounding.py`` would otherwise keep the old formulas.  The
-    SHA-256 of ``rounding.py`` is kept next to the cache; on a mismatch every kernel's
-    cache index is flushed (they recompile on first use, a few seconds) and the stamp is
-    rewritten.  Best effort: an unwritable cache folder only costs recompilations.
-    """
-    try:
-        stamp = hashlib.sha256(Path(rnd.__file__).read_bytes()).hexdigest()
-        path = Path(_LOOPS[0]._cache.cache_path) / "interval_kernels.rounding-sha256"
-    except (OSError, AttributeError, TypeError):  # pragma: no cover - no cache available
-        return
-    try:
-        if path.read_text() == stamp:
-            return
-    except OSError:
-        pass
-    for loop in _LOOPS:
-        loop._cache.flush()
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(stamp)
-    except OSError:  # pragma: no cover
-        pass
-
-
-_drop_stale_cache()
 
 
 # commutative operations reuse the vs loop for sv with the operands swapped (the same

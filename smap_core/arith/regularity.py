@@ -47,6 +47,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numba
+from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
 import numpy as np
 from numpy.typing import NDArray
 

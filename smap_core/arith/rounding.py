@@ -543,6 +543,8 @@ def _compile_flat() -> tuple[Any, Any]:
     """``down_raw`` / ``up_raw`` on flat float64 arrays as numba loops of ``down1`` / ``up1``."""
     try:
         import numba
+
+        from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
     except ImportError:  # pragma: no cover - numba is a dependency
         return None, None
     jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")

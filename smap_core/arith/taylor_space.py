@@ -53,6 +53,8 @@ Array = NDArray[np.float64]
 try:  # numba fuses the order <= 2 kernels into one pass; without it numpy runs them
     import numba
 
+    from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
+
     _njit = numba.njit(cache=True, fastmath=False, nogil=True)
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only without numba

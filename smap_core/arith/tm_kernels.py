@@ -65,6 +65,7 @@ from __future__ import annotations
 import functools
 
 import numba
+from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
 import numpy as np
 
 from smap_core.arith import rounding as rnd

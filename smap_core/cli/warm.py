@@ -3,10 +3,12 @@
 Run once after an install (``scripts/wheel_smoke.sh`` does): the first ``smap compute``
 then loads the compiled kernels instead of compiling them (tens of seconds of CPU). It
 computes three tiny maps in this process (a planar arm, a spatial arm with the default
-criterion and ``pcs2``, a redundant arm with the rank test) and queries a shipped map:
-the same kernels, with the same argument types, as any robot or map. The cache lives
-beside the installed package where that folder is writable, else in the user's cache
-folder (numba's own fallback; ``NUMBA_CACHE_DIR`` overrides both).
+criterion and ``pcs2``, a redundant arm with the rank test), queries a shipped map and
+certifies a clearance and a path on a square and a redundant arm: the same kernels, with
+the same argument types, as any robot or map. Where the cache lives, and the compiled
+kernels the package ships (which make this step fast on a fresh install of x86-64-v3
+hosts): ``smap_core._kernel_cache``; ``scripts/build_kernel_cache.py`` runs this
+command to make them.
 """
 
 from __future__ import annotations
@@ -54,5 +56,16 @@ def run(args: argparse.Namespace) -> int:
         smap.certified_clearance(q)
         smap.segment_check(q, np.where(smap.searched, smap.search_upper, q))
         say(f"warm: map queries ready in {time.perf_counter() - t:.1f} s")
+        t = time.perf_counter()
+        from smap_core.certify import certify_clearance, certify_path, warm
+        from smap_core.robot.robot import load_robot
+
+        for name in ("spatial6", "spatial7"):
+            robot = load_robot(name)
+            warm(robot)
+            q = 0.5 * (robot.lower + robot.upper)
+            certify_clearance(robot, q, budget=8)
+            certify_path(robot, np.stack([q, q + 0.05]), margin=0.01)
+        say(f"warm: on-demand certificates ready in {time.perf_counter() - t:.1f} s")
     say(f"warm: done in {time.perf_counter() - start:.1f} s")
     return 0

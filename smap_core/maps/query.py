@@ -47,6 +47,8 @@ import numpy as np
 try:  # numba compiles the tree walks; without it the same code runs as plain Python
     import numba
 
+    from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
+
     _njit = numba.njit(cache=True, fastmath=False, nogil=True)
     _njit_par = numba.njit(cache=True, fastmath=False, nogil=True, parallel=True)
     _prange = numba.prange

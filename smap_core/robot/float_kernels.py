@@ -26,6 +26,7 @@ generic numpy/interval code of ``smap_core.robot.dynamics`` and against pinocchi
 from __future__ import annotations
 
 import numba
+from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
 import numpy as np
 
 from smap_core.errors import SmapError

@@ -22,6 +22,7 @@ from dataclasses import fields, is_dataclass
 from typing import Any
 
 import numba
+from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
 import numpy as np
 
 from smap_core.arith import interval_kernels as ik
