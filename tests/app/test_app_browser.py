@@ -230,24 +230,27 @@ def test_gizmo_keep_clear_slides_along_the_map(explorer, main_page) -> None:
         s.gizmo.keep_clear.value = False
 
 
-@pytest.mark.timeout(600)  # five software-WebGL pages on two shared cores
-def test_five_pages_each_show_their_own_readout(explorer, browser, main_page) -> None:
+@pytest.mark.timeout(600)  # three software-WebGL pages on two shared cores
+def test_three_pages_each_show_their_own_readout(explorer, browser, main_page) -> None:
+    """Three pages at once, each with its own configuration and readout (three rather than
+    five: each page costs about 40 s of software WebGL on two cores; five scripted clients
+    are tested without a browser in test_scripted_clients.py)."""
     page1, s1 = main_page
-    pages = [main_page] + open_pages(browser, explorer, 4)
+    pages = [main_page] + open_pages(browser, explorer, 2)
     try:
         lo, hi = joint_bounds(s1.robot, s1.entry.smap)
         for k, (page, s) in enumerate(pages):
             page.get_by_role("tab", name="Explore").click()
-            set_number(page, 2, float(lo[2] + (0.15 + 0.15 * k) * (hi[2] - lo[2])))
+            set_number(page, 2, float(lo[2] + (0.15 + 0.3 * k) * (hi[2] - lo[2])))
         for k, (page, s) in enumerate(pages):
-            target = float(lo[2] + (0.15 + 0.15 * k) * (hi[2] - lo[2]))
+            target = float(lo[2] + (0.15 + 0.3 * k) * (hi[2] - lo[2]))
             wait_for(lambda: abs(s.q[2] - target) < 1e-5, 60, what=f"page {k}'s joint")
             s.worker.idle(10)
             wait_for(lambda: readout_text(page, "det J*").strip("`") == f"{s.last_readout.det:+.4e}", 60,
                      what=f"page {k}'s own readout")
         dets = {readout_text(page, "det J*") for page, _ in pages}
-        assert len(dets) == 5  # five configurations, five readouts
-        assert len({id(s) for _, s in pages}) == 5 and not explorer.errors
+        assert len(dets) == 3  # three configurations, three readouts
+        assert len({id(s) for _, s in pages}) == 3 and not explorer.errors
     finally:
         for page, _ in pages[1:]:
             page.close()

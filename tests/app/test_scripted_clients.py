@@ -137,3 +137,39 @@ def test_the_readout_never_waits_for_a_proof(explorer) -> None:
     finally:
         gate.set()
     assert not explorer.errors
+
+
+def test_five_clients_each_get_their_own_readout(explorer) -> None:
+    """Five clients connected at once, each moving a joint to its own value: each session's
+    readout is that of its own configuration (det J* by pinocchio; the browser version,
+    with three pages, is in test_app_browser.py)."""
+    from pin_reference import PinocchioRobot
+
+    def own(s, t) -> bool:
+        r = s.last_readout
+        return abs(s.q[2] - t) < 1e-9 and r is not None and r.det == float(s.robot.det_generalized_jacobian(s.q))
+
+    async def scenario():
+        clients = [await ScriptedClient.connect(explorer) for _ in range(5)]
+        for c in clients:
+            await c.ready()
+        slider = clients[0].session.joint_sliders[2]
+        targets = [round(float(slider.min + (0.1 + 0.18 * k) * (slider.max - slider.min)), 4) for k in range(5)]
+        for c, t in zip(clients, targets):
+            await c.set_value(c.session.joint_sliders[2], t)
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 60
+        while loop.time() < deadline and not all(own(c.session, t) for c, t in zip(clients, targets)):
+            await asyncio.sleep(0.05)
+        sessions = [c.session for c in clients]
+        for c in clients:
+            await c.close()
+        return sessions, targets
+
+    sessions, targets = asyncio.run(scenario())
+    ref = PinocchioRobot("spatial6")
+    for s, t in zip(sessions, targets):
+        assert own(s, t), (s.q, t)
+        assert s.last_readout.det == pytest.approx(ref.det_generalized_jacobian(s.q), rel=1e-6)
+    assert len({s.last_readout.det for s in sessions}) == 5 and len({id(s) for s in sessions}) == 5
+    assert not explorer.errors
