@@ -43,7 +43,7 @@ def main() -> int:
         staging = out.with_name(out.name + ".new")
         shutil.rmtree(staging, ignore_errors=True)
         shutil.copytree(tmp, staging)
-        (staging / kc.STAMP_FILE).write_text(kc.stamp() + "\n")
+        (staging / kc.STAMP_FILE).write_text(kc.stamp_text())
         shutil.rmtree(out, ignore_errors=True)
         os.replace(staging, out)
     size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())

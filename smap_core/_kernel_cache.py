@@ -81,13 +81,33 @@ def _select_cpu() -> None:
 
 
 @functools.lru_cache(maxsize=None)
-def stamp() -> str:
-    """SHA-256 (hex) of the kernel modules' sources and numba's version."""
-    h = hashlib.sha256(numba.__version__.encode())
+def source_digest() -> str:
+    """SHA-256 (hex) of the kernel modules' sources."""
+    h = hashlib.sha256()
     for rel in KERNEL_MODULES:
         h.update(rel.encode())
         h.update((PACKAGE / rel).read_bytes())
     return h.hexdigest()
+
+
+@functools.lru_cache(maxsize=None)
+def stamp() -> str:
+    """SHA-256 (hex) of the kernel modules' sources and numba's version: the cache's key."""
+    return hashlib.sha256(f"{source_digest()} numba {numba.__version__}".encode()).hexdigest()
+
+
+def shipped_stamp() -> dict[str, str]:
+    """What the shipped kernels were compiled from: ``sources``, ``numba``, ``stamp`` (empty if none)."""
+    try:
+        lines = (SHIPPED / STAMP_FILE).read_text().split("\n")
+    except OSError:
+        return {}
+    return dict(line.split(" ", 1) for line in lines if " " in line)
+
+
+def stamp_text() -> str:
+    """The content of the shipped ``STAMP`` file for this source version and numba."""
+    return f"sources {source_digest()}\nnumba {numba.__version__}\nstamp {stamp()}\n"
 
 
 def _writable(path: Path) -> bool:
@@ -102,7 +122,7 @@ def _writable(path: Path) -> bool:
 def _seed(root: Path) -> None:
     """Fill a new cache folder from the shipped kernels (copied aside, then renamed: two
     processes starting at once never see half a folder)."""
-    if not (SHIPPED / STAMP_FILE).is_file() or (SHIPPED / STAMP_FILE).read_text().strip() != stamp():
+    if shipped_stamp().get("stamp") != stamp():
         return
     tmp = Path(tempfile.mkdtemp(prefix=root.name + ".", dir=root.parent))
     try:

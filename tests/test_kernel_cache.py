@@ -10,6 +10,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numba
 import pytest
 
 from smap_core import _kernel_cache as kc
@@ -19,20 +20,23 @@ PACKAGE = Path(kc.__file__).resolve().parent
 
 def test_shipped_kernels_are_those_of_the_sources():
     """Fails after an edit of a kernel module until ``python scripts/build_kernel_cache.py`` runs."""
-    assert (kc.SHIPPED / kc.STAMP_FILE).read_text().strip() == kc.stamp(), \
+    shipped = kc.shipped_stamp()
+    assert shipped.get("sources") == kc.source_digest(), \
         "smap_core/_kernels is older than the kernel sources: run python scripts/build_kernel_cache.py"
+    same_numba = shipped["numba"] == numba.__version__
+    assert (shipped["stamp"] == kc.stamp()) == same_numba
     indexes = sorted(kc.SHIPPED.rglob("*.nbi"))
     assert len(indexes) >= 30
     for path in indexes:
         with open(path, "rb") as f:
             version = pickle.load(f)
             stamp, overloads = pickle.loads(f.read())
-        assert stamp == kc.stamp(), path
+        assert stamp == shipped["stamp"], path
+        assert version == shipped["numba"], path
         assert overloads, path
         for key, data in overloads.items():
             assert key[1] == ("x86_64-unknown-linux-gnu", kc.PORTABLE_CPU, ""), (path, key[1])
             assert (path.parent / data).is_file(), (path, data)
-        assert isinstance(version, str)
 
 
 def test_every_kernel_module_is_stamped_and_uses_the_cache():
@@ -56,6 +60,7 @@ def test_every_kernel_module_is_stamped_and_uses_the_cache():
 def test_the_stamp_follows_every_kernel_source(tmp_path, monkeypatch):
     base = kc.stamp()
     kc.stamp.cache_clear()
+    kc.source_digest.cache_clear()
     try:
         fake = tmp_path / "pkg"
         for rel in kc.KERNEL_MODULES:
@@ -64,15 +69,18 @@ def test_the_stamp_follows_every_kernel_source(tmp_path, monkeypatch):
         monkeypatch.setattr(kc, "PACKAGE", fake)
         assert kc.stamp() == base
         kc.stamp.cache_clear()
+        kc.source_digest.cache_clear()
         (fake / "arith/rounding.py").write_bytes((PACKAGE / "arith/rounding.py").read_bytes() + b"\n")
         assert kc.stamp() != base
     finally:
         kc.stamp.cache_clear()
+        kc.source_digest.cache_clear()
         monkeypatch.undo()
     assert kc.stamp() == base
 
 
 @pytest.mark.skipif(not kc.portable_cpu_possible(), reason="this host lacks the x86-64-v3 features the shipped kernels need")
+@pytest.mark.skipif(kc.shipped_stamp().get("numba") != numba.__version__, reason="the shipped kernels are for another numba")
 def test_a_new_user_runs_the_shipped_kernels(tmp_path):
     """A process with an empty user cache: the criterion's and the queries' kernels load
     from the shipped ones (copied into the user cache), none compiles."""
