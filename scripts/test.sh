@@ -13,4 +13,7 @@ PYTHON="${PYTHON:-python3}"
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
 .venv/bin/python -m pip install -q -e ".[test]"
-exec .venv/bin/python -m pytest "$@"
+# Two test processes (pytest-xdist), each test file in one of them (its module fixtures, a
+# browser or an explorer, are made once): the suite's wall time about halves on 2 cores.
+# SMAP_TEST_WORKERS=0 runs it in one process.
+exec .venv/bin/python -m pytest -n "${SMAP_TEST_WORKERS:-2}" --dist loadfile "$@"

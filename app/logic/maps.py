@@ -29,7 +29,7 @@ from smap_core.resources import shipped
 
 BACKGROUND_INDEX = 100_000
 """Maps with more boxes than this build their distance index on a background thread (the
-whole-robot map's 853k boxes take about 4 s): the explorer serves its first page at once,
+whole-robot map's 984k boxes take a few seconds): the explorer serves its first page at once,
 the readout certifies with the on-demand proofs meanwhile and says "indexing" for the map's
 distances."""
 

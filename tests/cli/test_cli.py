@@ -94,9 +94,10 @@ def test_compute_builds_the_request_and_backend_of_its_options(tmp_path):
 def test_ctrl_c_during_compute_exits_cleanly(tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the pool
     works: exit status 130, a one-line message, no traceback, no map written (finished
-    tasks stay in the checkpoint folder for ``--resume``). spatial6, not planar3: its search
-    runs for tens of seconds, so the interrupt comes while it works (planar3's few seconds
-    can end first on a loaded machine)."""
+    tasks stay in the checkpoint folder for ``--resume``). spatial6, whose search outlasts
+    the interrupt on a loaded machine. The child gets SIGINT's default disposition: a test
+    run started in the background of a non-interactive shell ignores SIGINT, and a child
+    would inherit that (Python keeps an ignored SIGINT ignored)."""
     import os
     import signal
     import threading
@@ -104,7 +105,8 @@ def test_ctrl_c_during_compute_exits_cleanly(tmp_path):
 
     out = tmp_path / "map.h5"
     proc = subprocess.Popen([sys.executable, "-m", "smap_core.cli", "compute", "spatial6", "--workers", "2", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     chunks: list[str] = []
     reader = threading.Thread(target=lambda: chunks.extend(iter(lambda: proc.stderr.read(64), "")), daemon=True)
     reader.start()
