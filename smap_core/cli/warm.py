@@ -1,7 +1,9 @@
 """``smap warm``: compile the engine's and the queries' kernels into numba's on-disk cache.
 
-Run once after an install (``scripts/wheel_smoke.sh`` does): the first ``smap compute``
-then loads the compiled kernels instead of compiling them (tens of seconds of CPU). It
+The package ships its kernels compiled for x86-64-v3 hosts (``smap_core._kernel_cache``),
+so on those a fresh install needs no such step. Elsewhere (another CPU family, Python or
+numba) run it once after an install: the first ``smap compute`` then loads the compiled
+kernels instead of compiling them (tens of seconds of CPU). It
 computes three tiny maps in this process (a planar arm, a spatial arm with the default
 criterion and ``pcs2``, a redundant arm with the rank test), queries a shipped map and
 certifies a clearance and a path on a square and a redundant arm: the same kernels, with
@@ -18,7 +20,7 @@ import time
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("warm", help="compile the kernels once into the cache (after an install)")
+    p = sub.add_parser("warm", help="load or compile every kernel into the cache at once (needed only where the shipped compiled kernels do not fit: another CPU family, Python or numba)")
     p.add_argument("--quiet", "-q", action="store_true", help="print nothing")
     p.set_defaults(func=run)
 
