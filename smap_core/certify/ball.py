@@ -133,6 +133,11 @@ def _bisect(lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.nd
     return lo2, hi2
 
 
+def _widest(lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> np.ndarray:
+    """(B,) the widest searched side of each box."""
+    return np.max(np.where(searched, hi - lo, 0.0), axis=1)
+
+
 def _orthants(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Boxes ``(B, n)`` that hold ``q`` cut at ``q`` on every searched joint (``2^k`` children
     each, empty ones dropped; the children share the cut, so no gaps)."""
@@ -197,28 +202,30 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
     inner = box_distance(q, lo, hi, S) == 0  # the inner cube: tried as its 2^k orthants
     olo, ohi = _orthants(q, lo[inner], hi[inner], S)
     lo, hi = np.concatenate([lo[~inner], olo]), np.concatenate([hi[~inner], ohi])
+    # each open box's distance to q and widest searched side, kept beside it (computed once per box)
+    dist, width = box_distance(q, lo, hi, S), _widest(lo, hi, S)
     stuck = np.inf
     tried = 0
     for _ in range(10_000):
         if len(lo) == 0 or tried >= budget:
             break
-        dist = box_distance(q, lo, hi, S)
         d_min = float(dist.min())
         if d_min >= stuck:
             break  # the nearest open box lies beyond a box that cannot be refined
         shell = dist <= d_min + SHELL
-        width = np.max(np.where(S, hi - lo, 0.0), axis=1)
         wide = shell & (width > st.attempt_width)
         if wide.any():  # bisect the wide boxes of the nearest shell, untried, then look again
             clo, chi = _bisect(lo[wide], hi[wide], S)
             lo, hi = np.concatenate([lo[~wide], clo]), np.concatenate([hi[~wide], chi])
+            dist = np.concatenate([dist[~wide], box_distance(q, clo, chi, S)])
+            width = np.concatenate([width[~wide], _widest(clo, chi, S)])
             continue
         cand = np.flatnonzero(shell)
         attempt = cand[np.argsort(dist[cand], kind="stable")][: min(CALL_MAX, budget - tried)]
         ok = st.run(lo[attempt], hi[attempt])
         tried += int(attempt.size)
         failed = attempt[~ok]
-        narrow = np.max(np.where(S, hi[failed] - lo[failed], 0.0), axis=1) < MIN_WIDTH
+        narrow = width[failed] < MIN_WIDTH
         if narrow.any():
             stuck = min(stuck, float(dist[failed[narrow]].min()))
         split = failed[~narrow]
@@ -236,7 +243,8 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         done[attempt] = True  # proven, bisected, or too narrow (then ``stuck`` bounds r_lo)
         lo = np.concatenate([lo[~done], clo])
         hi = np.concatenate([hi[~done], chi])
-    dist = box_distance(q, lo, hi, S) if len(lo) else np.zeros(0)
+        dist = np.concatenate([dist[~done], box_distance(q, clo, chi, S)])
+        width = np.concatenate([width[~done], _widest(clo, chi, S)])
     r = min(stuck, float(dist.min()) if dist.size else np.inf, face, r_cap)
     return float(down(r)), tried
 
