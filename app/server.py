@@ -100,6 +100,13 @@ class Explorer:
         self.delayed = DelayedJobs("delayed-jobs", on_error=lambda exc: self.errors.append(f"a delayed job: {exc!r}"))
         """The one timer thread of the sessions' delayed jobs (the readout's proof at rest)."""
         self.server.gui.configure_theme(control_width="large", show_share_button=False, dark_mode=False)
+        # Direct lights and a hemisphere fill, no environment map and no shadows: a browser
+        # without a GPU builds an environment map's irradiance in about 5 s with the page
+        # frozen, and shadow maps double each frame's work.
+        self.server.scene.configure_environment_map(None)
+        self.server.scene.configure_default_lights(True, cast_shadow=False)
+        self.server.scene.add_light_hemisphere("/lights/fill", sky_color=(255, 255, 255), ground_color=(120, 120, 130),
+                                               intensity=3.0)
         # the robot and the map view left of the control panel (which covers the right third of the page)
         self.server.initial_camera.position = INITIAL_CAMERA[0]
         self.server.initial_camera.look_at = INITIAL_CAMERA[1]

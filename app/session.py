@@ -37,6 +37,12 @@ from app.scene.robot_view import RobotView
 SCENE_MIN_INTERVAL_S = 0.1
 """[s] Under load (a newer pose waiting), the scene is drawn at least this often (``Session._update_pose``)."""
 
+SCENE_REVEAL_S = 1.0
+"""[s] The scene (robot, map view, gizmo, grid) is hidden when a session starts and shown this
+long after its first readout was sent: the page draws the panel and its numbers first. A
+browser without a GPU compiles the scene's shaders on the first frame that shows them, which
+holds that frame (the panel's first paint with it) for about 0.6 s."""
+
 
 class Session:
     """The explorer for one client."""
@@ -73,9 +79,13 @@ class Session:
 
         self.robot_view = RobotView(client, self.robot, visual=explorer.visual)
         self.map_view = MapView(client)
-        client.scene.add_grid("/grid", width=6.0, height=6.0, position=(0.8, 0.0, -0.6), cell_color=(220, 220, 225),
+        self.grid = client.scene.add_grid("/grid", width=6.0, height=6.0, position=(0.8, 0.0, -0.6), cell_color=(220, 220, 225),
                               section_color=(190, 190, 200))
         self._build_gui()
+        self.scene_roots = [self.robot_view.base, self.map_view.root, self.gizmo.handle, self.grid]
+        """The scene's top nodes: hidden until ``SCENE_REVEAL_S`` after the first readout."""
+        for node in self.scene_roots:
+            node.visible = False
         self.set_map(entry, first=True)
         self.built_at = time.perf_counter()
 
@@ -355,6 +365,7 @@ class Session:
         self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
         if self.first_readout_at is None:
             self.first_readout_at = time.perf_counter()
+            self.explorer.delayed.schedule(f"reveal-{self.client.client_id}", SCENE_REVEAL_S, self.reveal_scene)
         now = time.perf_counter()
         if not self.worker.pending("pose") or now - self._scene_drawn >= SCENE_MIN_INTERVAL_S:
             self._scene_drawn = now
@@ -367,6 +378,13 @@ class Session:
                 self.map_view.set_nearest(None, None)
             self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
+
+    def reveal_scene(self) -> None:
+        """Show the scene's top nodes (hidden at the session's start)."""
+        if self.closed:
+            return
+        for node in self.scene_roots:
+            node.visible = True
 
     def _draw_marker(self) -> None:
         if self.map_view.frame is None:
@@ -391,6 +409,7 @@ class Session:
     def close(self) -> None:
         """The client went away: stop the worker and any computation."""
         self.closed = True
+        self.explorer.delayed.cancel(f"reveal-{self.client.client_id}")
         self.worker.stop()
         self.readout.close()
         self.planner.stop()

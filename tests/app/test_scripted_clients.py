@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import os
+import time
 
 import numpy as np
 import pytest
@@ -172,4 +173,32 @@ def test_five_clients_each_get_their_own_readout(explorer) -> None:
         assert own(s, t), (s.q, t)
         assert s.last_readout.det == pytest.approx(ref.det_generalized_jacobian(s.q), rel=1e-6)
     assert len({s.last_readout.det for s in sessions}) == 5 and len({id(s) for s in sessions}) == 5
+    assert not explorer.errors
+
+
+def test_the_panel_comes_first_then_the_scene(explorer, monkeypatch) -> None:
+    """A session's scene (robot, map view, gizmo, grid) is hidden until ``SCENE_REVEAL_S`` after
+    its first readout was sent, then shown: the page paints the panel's numbers first."""
+    import app.session
+
+    monkeypatch.setattr(app.session, "SCENE_REVEAL_S", 2.0)
+
+    async def scenario():
+        client = await ScriptedClient.connect(explorer)
+        s = client.session
+        hidden_at_start = [n.visible for n in s.scene_roots]
+        await client.ready()
+        first = s.first_readout_at
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + 30.0
+        while not all(n.visible for n in s.scene_roots):
+            assert loop.time() < deadline, "the scene was never shown"
+            await asyncio.sleep(0.02)
+        shown = time.perf_counter()
+        await client.close()
+        return s, hidden_at_start, first, shown
+
+    s, hidden_at_start, first, shown = asyncio.run(scenario())
+    assert len(s.scene_roots) == 4 and not any(hidden_at_start)
+    assert shown >= first + 2.0
     assert not explorer.errors
