@@ -7,7 +7,8 @@
 # which 1.1 min CPU; the rest is disk: the install from pip's warm cache (the dependencies
 # are large: pin, viser, dask, numba) and deleting the 1.6 GB venv. It prints the start-up
 # and cold-start figures of the fresh install (SMAP_SMOKE_COLD=1 adds a search that
-# compiles its kernels, as on a host the shipped compiled kernels do not fit).
+# compiles its kernels, as on a host the shipped compiled kernels do not fit;
+# SMAP_SMOKE_BROWSER_PYTHON=PY times the explorer's first readout with PY's playwright).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON="${PYTHON:-python3}"
@@ -76,4 +77,23 @@ fi
 timed "first tiny compute of the fresh install" "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny.h5
 timed "the same compute again" "$BIN/smap" compute planar3 --splits 2 --epsilon 0.2 --workers 1 --no-checkpoint -q --out tiny2.h5
 "$BIN/smap" info tiny.h5 >/dev/null
+# The fresh install's explorer on its default map: its start, then page open to the first
+# readout shown (headless Chromium driven by a Python that has playwright, e.g. the test venv's).
+if [ -n "${SMAP_SMOKE_BROWSER_PYTHON:-}" ]; then
+    t0=$(date +%s.%N)
+    "$BIN/smap-explorer" --host 127.0.0.1 --port 0 >explorer.log 2>&1 &
+    explorer_pid=$!
+    url=""
+    for _ in $(seq 600); do
+        url="$(grep -o 'at http://[^ ]*' explorer.log | head -1 | cut -c4-)" && [ -n "$url" ] && break
+        kill -0 "$explorer_pid" 2>/dev/null || { cat explorer.log >&2; echo "wheel smoke test: the explorer exited" >&2; exit 1; }
+        sleep 0.1
+    done
+    [ -n "$url" ] || { kill "$explorer_pid"; echo "wheel smoke test: the explorer did not start" >&2; exit 1; }
+    t1=$(date +%s.%N)
+    echo "wheel smoke test: the explorer serving its default map: $("$BIN/python" -c "print(f'{$t1 - $t0:.2f}')") s (load $(cut -d' ' -f1 /proc/loadavg))"
+    echo "wheel smoke test: page open to the first readout: $("$SMAP_SMOKE_BROWSER_PYTHON" "$SRC/scripts/first_readout.py" "$url" --pages 3)"
+    kill "$explorer_pid"
+    wait "$explorer_pid" 2>/dev/null || true
+fi
 echo "wheel smoke test: passed in $((SECONDS - start)) s"
