@@ -39,9 +39,11 @@ SCENE_MIN_INTERVAL_S = 0.1
 
 SCENE_REVEAL_S = 1.0
 """[s] The scene (robot, map view, gizmo, grid) is hidden when a session starts and shown this
-long after its first readout was sent: the page draws the panel and its numbers first. A
-browser without a GPU compiles the scene's shaders on the first frame that shows them, which
-holds that frame (the panel's first paint with it) for about 0.6 s."""
+long after its first readout was sent, and the map view's axes, labels and first slice are
+drawn then: the page draws the panel and its numbers first. A browser without a GPU
+compiles the scene's shaders on the first frame that shows them, which holds that frame
+(the panel's first paint with it) for about 0.6 s, and the map view's labels and boxes
+add about 0.2 s more to the page's first work."""
 
 
 class Session:
@@ -287,8 +289,11 @@ class Session:
                 self.slice.values[i] = float(np.clip(self.q[i], s.min, s.max))
                 self._set_silently(s, self.slice.values[i])
             self._slice_key = None
-        self.worker.submit("frame", self._update_frame)
-        self.request_update()
+        if first:  # the readout first; the map view's frame and slice when the scene is shown (reveal_scene)
+            self.worker.submit("pose", self._update_pose)
+        else:
+            self.worker.submit("frame", self._update_frame)
+            self.request_update()
         self.map_file.show(entry)
         self.planner.clear()
 
@@ -385,6 +390,9 @@ class Session:
             return
         for node in self.scene_roots:
             node.visible = True
+        if self.map_view.frame is None:  # not drawn yet (no slider moved since the start)
+            self.worker.submit("frame", self._update_frame)
+        self.request_update(pose=False)
 
     def _draw_marker(self) -> None:
         if self.map_view.frame is None:

@@ -178,7 +178,8 @@ def test_five_clients_each_get_their_own_readout(explorer) -> None:
 
 def test_the_panel_comes_first_then_the_scene(explorer, monkeypatch) -> None:
     """A session's scene (robot, map view, gizmo, grid) is hidden until ``SCENE_REVEAL_S`` after
-    its first readout was sent, then shown: the page paints the panel's numbers first."""
+    its first readout was sent, then shown, and the map view's frame and slice are drawn then:
+    the page paints the panel's numbers first."""
     import app.session
 
     monkeypatch.setattr(app.session, "SCENE_REVEAL_S", 2.0)
@@ -189,16 +190,21 @@ def test_the_panel_comes_first_then_the_scene(explorer, monkeypatch) -> None:
         hidden_at_start = [n.visible for n in s.scene_roots]
         await client.ready()
         first = s.first_readout_at
+        frame_at_first = s.map_view.frame
         loop = asyncio.get_running_loop()
         deadline = loop.time() + 30.0
         while not all(n.visible for n in s.scene_roots):
             assert loop.time() < deadline, "the scene was never shown"
             await asyncio.sleep(0.02)
         shown = time.perf_counter()
+        while s.map_view.frame is None or not s.timings["slice"]:
+            assert loop.time() < deadline, "the map view was never drawn"
+            await asyncio.sleep(0.02)
         await client.close()
-        return s, hidden_at_start, first, shown
+        return s, hidden_at_start, first, shown, frame_at_first
 
-    s, hidden_at_start, first, shown = asyncio.run(scenario())
+    s, hidden_at_start, first, shown, frame_at_first = asyncio.run(scenario())
     assert len(s.scene_roots) == 4 and not any(hidden_at_start)
+    assert frame_at_first is None
     assert shown >= first + 2.0
     assert not explorer.errors
