@@ -22,15 +22,16 @@ from app.gui.gizmo import GizmoPanel
 from app.gui.map_panel import MapFilePanel
 from app.gui.planner_panel import PlannerPanel
 from app.gui.readout_panel import ReadoutPanel
+from app.gui.slice_panel import SlicePanel
 from app.latency import probe_for
 from app.logic.configuration import joint_bounds, start_configuration
 from app.logic.maps import MapEntry
 from app.logic.pose import BasePose, integrate_base
 from app.logic.readout import readout
-from app.logic.slice_state import SliceState, default_axes, set_axis
+from app.logic.slice_state import SliceState, default_axes
 from app.logic.slicing import ViewFrame
 from app.logic.worker import LatestWorker
-from app.scene.map_view import MapView, legend_html
+from app.scene.map_view import MapView
 from app.scene.robot_view import RobotView
 
 
@@ -121,27 +122,9 @@ class Session:
             with gui.add_folder("Drag the end effector"):
                 self.gizmo = GizmoPanel(self)
             with gui.add_folder("Map slice"):
-                self.axis_dropdowns = []
-                for slot, label in enumerate(("x axis", "y axis", "z axis")):
-                    d = gui.add_dropdown(label, options=list(robot.joint_names),
-                                         initial_value=robot.joint_names[self.slice.axes[slot]])
-                    d.on_update(self._axis_callback(slot))
-                    self.axis_dropdowns.append(d)
-                self.thickness = gui.add_slider("half-thickness [rad]", min=0.001, max=0.3, step=0.001,
-                                                initial_value=self.slice.half_thickness)
-                self.thickness.on_update(self._on_thickness)
-                self.follow_box = gui.add_checkbox("slice follows joints", initial_value=True)
-                self.follow_box.on_update(self._on_follow)
-                self.slice_sliders: list[Any] = []
-                for i, name in enumerate(robot.joint_names):
-                    s = gui.add_slider(f"slice {name}", min=0.0, max=1.0, step=0.001, initial_value=0.5)
-                    s.on_update(self._slice_callback(i))
-                    self.slice_sliders.append(s)
-                self.max_cubes = gui.add_number("max cubes (then points)", initial_value=self.map_view.max_cubes,
-                                                min=0, max=1_000_000, step=100)
-                self.max_cubes.on_update(self._on_max_cubes)
-                gui.add_html(legend_html())
-                self.slice_md = gui.add_markdown("")
+                self.slice_panel = SlicePanel(self)
+                self.axis_dropdowns, self.slice_sliders = self.slice_panel.axis_dropdowns, self.slice_panel.sliders
+                self.slice_md = self.slice_panel.md
         with tabs.add_tab("Planner"):
             self.planner = PlannerPanel(self)
         with tabs.add_tab("Compute"):
@@ -168,51 +151,6 @@ class Session:
         with self.lock:
             if self._unserved is None:
                 self._unserved = t
-
-    def _slice_callback(self, i: int):
-        def cb(event: Any) -> None:
-            if event.client is None:
-                return
-            with self.lock:
-                self.slice.values[i] = float(event.target.value)
-            self.request_update(pose=True)
-        return cb
-
-    def _axis_callback(self, slot: int):
-        def cb(event: Any) -> None:
-            if event.client is None:
-                return
-            coord = self.robot.joint_names.index(event.target.value)
-            with self.lock:
-                self.slice.axes = set_axis(self.slice.axes, slot, coord)
-                for k, d in enumerate(self.axis_dropdowns):
-                    self._set_silently(d, self.robot.joint_names[self.slice.axes[k]])
-            self.worker.submit("frame", self._update_frame)
-            self.request_update()
-        return cb
-
-    def _on_thickness(self, event: Any) -> None:
-        if event.client is None:
-            return
-        with self.lock:
-            self.slice.half_thickness = float(event.target.value)
-        self.request_update()
-
-    def _on_follow(self, event: Any) -> None:
-        if event.client is None:
-            return
-        with self.lock:
-            self.slice.follow_joints = bool(event.target.value)
-            if self.slice.follow_joints:
-                self._sync_slice_to_q()
-        self.request_update()
-
-    def _on_max_cubes(self, event: Any) -> None:
-        if event.client is None:
-            return
-        self.map_view.max_cubes = int(event.target.value)
-        self._slice_key = None
-        self.request_update()
 
     def _on_floating(self, event: Any) -> None:
         with self.lock:
