@@ -75,7 +75,7 @@ class BoxPanel:
         smap = self.s.entry.smap
         if not 0 <= row < len(smap):
             return
-        self.picked, self.selection = row, None
+        self.selection = None
         self.md.content = describe_box(smap, row, list(self.s.robot.joint_names))
         self.refine_button.disabled = False
         self.refine_button.label = "Refine this box"
@@ -85,6 +85,7 @@ class BoxPanel:
             self.highlight.position = tuple(float(v) for v in 0.5 * (vlo + vhi))
             self.highlight.dimensions = tuple(float(v) for v in np.maximum(vhi - vlo, 1e-3) * 1.06)
             self.highlight.visible = True
+        self.picked = row  # last: whoever sees it set sees the panel and the highlight updated
 
     def select_rows(self, rows: np.ndarray) -> None:
         """A rectangle selected the map boxes ``rows``: they set the refine region."""
@@ -94,7 +95,7 @@ class BoxPanel:
             self.md.content = "the rectangle holds no box of the slice"
             return
         around, w = region_of(smap.lower[rows], smap.upper[rows], np.asarray(smap.searched))
-        self.selection, self.picked = (around, w, int(rows.size)), None
+        self.picked = None
         refine = self.s.map_file.refine
         refine.set_region(around, w)
         names = [n for i, n in enumerate(self.s.robot.joint_names) if smap.searched[i]]
@@ -104,6 +105,7 @@ class BoxPanel:
         self.refine_button.disabled = False
         self.refine_button.label = "Refine the selection"
         self.highlight.visible = False
+        self.selection = (around, w, int(rows.size))  # last, as in pick
 
     def refine(self) -> None:
         smap = self.s.entry.smap
