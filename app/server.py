@@ -15,6 +15,7 @@ import viser
 
 from app.logic.maps import MapEntry
 from app.logic.worker import DelayedJobs, LatestWorker
+from app.scene.robot_view import preload_urdf
 from app.session import Session
 from smap_core.errors import SmapError
 
@@ -90,6 +91,7 @@ class Explorer:
         self.errors: list[str] = []
         self._lock = threading.Lock()
         check_port(host, port)
+        preload_urdf(str(robot.urdf_path), visual)  # yourdfpy's import and the URDF, beside the server's start
         self.server = viser.ViserServer(host=host, port=port, label="smap explorer", verbose=verbose)
         if port and self.port != port:  # taken between the check and the start: viser moved on
             self.server.stop()

@@ -21,14 +21,15 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yourdfpy
 from viser import transforms as vtf
-from viser.extras import ViserUrdf
 
 from app.logic.pose import BasePose, pose_from_matrix
 
 _URDF_LOCK = threading.Lock()
 """yourdfpy's URDF object holds its configuration: one update at a time across clients."""
+
+_LOAD_LOCK = threading.Lock()
+"""One URDF load at a time (``load_urdf``: a second caller waits and gets the cached one)."""
 
 _PACKAGE_PREFIX = "package://example-robot-data/robots/"
 
@@ -43,19 +44,38 @@ def _robots_folder() -> Path | None:
 
 def _filename_handler(fname: str, *, urdf_dir: Path) -> str:
     """Map ``package://example-robot-data/robots/...`` to the installed files."""
+    import yourdfpy
+
     root = _robots_folder()
     if root is not None and fname.startswith(_PACKAGE_PREFIX):
         return str(root / fname[len(_PACKAGE_PREFIX):])
     return yourdfpy.filename_handler_magic(fname, dir=str(urdf_dir))
 
 
-@lru_cache(maxsize=8)
 def load_urdf(path: str, visual: bool) -> Any:
-    """The yourdfpy URDF with collision meshes (light, default) or visual meshes, cached."""
+    """The yourdfpy URDF with collision meshes (light, default) or visual meshes, cached.
+
+    yourdfpy is imported here, not with this module: with trimesh it takes about 0.9 s,
+    which the explorer spends on a background thread after it starts (``preload_urdf``)."""
+    with _LOAD_LOCK:
+        return _load_urdf(path, visual)
+
+
+@lru_cache(maxsize=8)
+def _load_urdf(path: str, visual: bool) -> Any:
+    import yourdfpy
+
     handler = partial(_filename_handler, urdf_dir=Path(path).parent)
     return yourdfpy.URDF.load(path, build_scene_graph=visual, load_meshes=visual,
                               build_collision_scene_graph=not visual, load_collision_meshes=not visual,
                               filename_handler=handler)
+
+
+def preload_urdf(path: str, visual: bool) -> threading.Thread:
+    """Import yourdfpy and load the URDF on a daemon thread (the first session then finds it)."""
+    thread = threading.Thread(target=load_urdf, args=(path, visual), name="smap-urdf", daemon=True)
+    thread.start()
+    return thread
 
 
 def joint_value(joint: Any, values: dict[str, float]) -> float | None:
@@ -101,6 +121,8 @@ class RobotView:
         pos, wxyz = pose_from_matrix(np.asarray(robot.model.T_S_root))
         self.arm_root = scene.add_frame("/robot/spacecraft/arm", show_axes=False, position=pos, wxyz=wxyz)
         self._urdf = load_urdf(str(robot.urdf_path), visual)
+        from viser.extras import ViserUrdf
+
         with _URDF_LOCK:
             self.urdf = ViserUrdf(target, self._urdf, root_node_name="/robot/spacecraft/arm",
                                   load_meshes=visual, load_collision_meshes=not visual,
