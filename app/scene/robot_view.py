@@ -44,7 +44,7 @@ def _robots_folder() -> Path | None:
 
 def _filename_handler(fname: str, *, urdf_dir: Path) -> str:
     """Map ``package://example-robot-data/robots/...`` to the installed files."""
-    import yourdfpy
+    import yourdfpy  # lazy: with trimesh about 0.9 s, loaded beside the server's start (preload_urdf)
 
     root = _robots_folder()
     if root is not None and fname.startswith(_PACKAGE_PREFIX):
@@ -63,7 +63,7 @@ def load_urdf(path: str, visual: bool) -> Any:
 
 @lru_cache(maxsize=8)
 def _load_urdf(path: str, visual: bool) -> Any:
-    import yourdfpy
+    import yourdfpy  # lazy: with trimesh about 0.9 s, loaded beside the server's start (preload_urdf)
 
     handler = partial(_filename_handler, urdf_dir=Path(path).parent)
     return yourdfpy.URDF.load(path, build_scene_graph=visual, load_meshes=visual,
@@ -121,7 +121,7 @@ class RobotView:
         pos, wxyz = pose_from_matrix(np.asarray(robot.model.T_S_root))
         self.arm_root = scene.add_frame("/robot/spacecraft/arm", show_axes=False, position=pos, wxyz=wxyz)
         self._urdf = load_urdf(str(robot.urdf_path), visual)
-        from viser.extras import ViserUrdf
+        from viser.extras import ViserUrdf  # lazy: it imports yourdfpy
 
         with _URDF_LOCK:
             self.urdf = ViserUrdf(target, self._urdf, root_node_name="/robot/spacecraft/arm",
