@@ -230,32 +230,68 @@ def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes:
     return generalized_jacobian_program(model).evaluate(space, input_models(space, lo, hi, axes))["J"]
 
 
+_MODEL_CACHE: dict[tuple, tuple] = {}
+"""``input_models``' per-coordinate models, by (space, var axes, coordinate, the bits of its
+``(lo, hi)``): ``(cos row (P,), sin row (P,), cos rem lo, hi, sin rem lo, hi)``."""
+_MODEL_CACHE_MAX = 8192
+"""Entries before the cache is emptied (about 0.9 kB each at order 3 in 5 variables)."""
+
+
 def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
     """Taylor models of ``cos q_k`` then ``sin q_k`` on the boxes: ``(coef (B, 2n, P), lo, hi)``.
 
     Each element of ``variables`` and ``sincos`` depends on its own coordinate's
-    ``(lo, hi)`` only, and the boxes of a search batch share few distinct ones per
-    coordinate (they come from bisections): the models are made once per distinct pair
-    (bit for bit, signed zeros included) and gathered, the same arrays as on the whole batch.
+    ``(lo, hi)`` only, and the boxes of a search share few distinct ones per coordinate
+    (they come from bisections of one grid): the models are made once per distinct pair
+    (bit for bit, signed zeros included), kept (``_MODEL_CACHE``: a search meets each pair
+    10 to 30 times over its batches) and gathered, the same arrays as on the whole batch
+    (``tests/robot/test_tm_tape.py``).
     """
     B, n = lo.shape
+    P = space.size
     inverse, distinct = [], []
     for k in range(n):
         first, inv = distinct_rows(np.stack([lo[:, k], hi[:, k]], axis=1))
         inverse.append(inv)
         distinct.append(first)
     U = max((len(f) for f in distinct), default=0)
-    pick = np.stack([np.resize(f, U) for f in distinct], axis=1) if n else np.zeros((0, 0), dtype=np.int64)
-    cols = np.arange(n)
-    Q = variables(space, lo[pick, cols], hi[pick, cols], var_axes=axes)  # (U, n): row u holds pair u of each column
-    S, C = sincos(Q)
+    small = np.empty((U, 2 * n, P))  # row u: pair u of each column, cos then sin
+    rem_lo, rem_hi = np.empty((U, 2 * n)), np.empty((U, 2 * n))
+    tag = (space.nvars, space.order, tuple(int(a) for a in axes))
+    keys, missing = [], []
+    for k in range(n):
+        f = distinct[k]
+        ks = [(tag, k, a, b) for a, b in zip(lo[f, k].view(np.int64).tolist(), hi[f, k].view(np.int64).tolist())]
+        miss = []
+        for u, key in enumerate(ks):
+            hit = _MODEL_CACHE.get(key)
+            if hit is None:
+                miss.append(u)
+            else:
+                small[u, k], small[u, n + k], rem_lo[u, k], rem_hi[u, k], rem_lo[u, n + k], rem_hi[u, n + k] = hit
+        keys.append(ks)
+        missing.append(miss)
+    M = max((len(m) for m in missing), default=0)
+    if M:
+        # the missing pairs of every column in one batch (row i: the i-th missing pair of each column)
+        pick = np.stack([np.resize(distinct[k][missing[k]] if missing[k] else distinct[k][:1], M) for k in range(n)], axis=1)
+        cols = np.arange(n)
+        Q = variables(space, lo[pick, cols], hi[pick, cols], var_axes=axes)
+        S, C = sincos(Q)
+        cc, sc = np.moveaxis(C.coeffs, 0, -1), np.moveaxis(S.coeffs, 0, -1)  # (M, n, P)
+        if len(_MODEL_CACHE) + sum(len(m) for m in missing) > _MODEL_CACHE_MAX:
+            _MODEL_CACHE.clear()
+        for k in range(n):
+            for i, u in enumerate(missing[k]):
+                entry = (cc[i, k].copy(), sc[i, k].copy(), float(C.rem.lo[i, k]), float(C.rem.hi[i, k]),
+                         float(S.rem.lo[i, k]), float(S.rem.hi[i, k]))
+                _MODEL_CACHE[keys[k][u]] = entry
+                small[u, k], small[u, n + k], rem_lo[u, k], rem_hi[u, k], rem_lo[u, n + k], rem_hi[u, n + k] = entry
     rows = np.stack(inverse, axis=1) if n else np.zeros((B, 0), dtype=np.int64)  # (B, n)
     flat = (np.concatenate([rows, rows], axis=1) * (2 * n) + np.arange(2 * n)).reshape(-1)  # into (U, 2n), cos then sin
-    small = np.concatenate([np.moveaxis(C.coeffs, 0, -1), np.moveaxis(S.coeffs, 0, -1)], axis=1)  # (U, 2n, P)
-    P = small.shape[-1]
     coef = np.take(small.reshape(U * 2 * n, P), flat, axis=0).reshape(B, 2 * n, P)
-    rlo = np.take(np.concatenate([C.rem.lo, S.rem.lo], axis=-1).reshape(-1), flat).reshape(B, 2 * n)
-    rhi = np.take(np.concatenate([C.rem.hi, S.rem.hi], axis=-1).reshape(-1), flat).reshape(B, 2 * n)
+    rlo = np.take(rem_lo.reshape(-1), flat).reshape(B, 2 * n)
+    rhi = np.take(rem_hi.reshape(-1), flat).reshape(B, 2 * n)
     return coef, rlo, rhi
 
 

@@ -406,11 +406,12 @@ def test_compiled_map_no_larger(scenario: str, kw: dict, criterion: str, monkeyp
     assert fast.stats["boxes_evaluated"] <= 1.01 * ref.stats["boxes_evaluated"]
 
 
-@pytest.mark.parametrize("n, nvars", [(6, 5), (3, 3)])
-def test_input_models_made_once_per_distinct_pair_are_the_same_bits(n: int, nvars: int) -> None:
+@pytest.mark.parametrize("n, nvars, order", [(6, 5, 2), (3, 3, 2), (6, 5, 3)])
+def test_input_models_made_once_per_distinct_pair_are_the_same_bits(n: int, nvars: int, order: int, monkeypatch) -> None:
     """``tm_tape.input_models`` makes the models of each distinct ``(lo, hi)`` of a coordinate
-    once: the arrays equal, bit for bit, ``sincos(variables(...))`` on the whole batch
-    (dyadic boxes as the search makes them, signed zeros, a held coordinate)."""
+    once and keeps them: the arrays equal, bit for bit, ``sincos(variables(...))`` on the
+    whole batch (dyadic boxes as the search makes them, signed zeros, a held coordinate),
+    with an empty cache, a partly filled one, a full one, and one emptied on the way."""
     from smap_core.arith.taylor import variables
     from smap_core.arith.taylor_ops import sincos
 
@@ -423,14 +424,27 @@ def test_input_models_made_once_per_distinct_pair_are_the_same_bits(n: int, nvar
     zero = lo == 0.0
     zero[::2] = False
     lo[zero] = -0.0
-    space, axes = TMSpace(nvars, 2), list(range(nvars))
-    got = tm_tape.input_models(space, lo, hi, axes)
-    S, C = sincos(variables(space, lo, hi, var_axes=axes))
-    want = (np.moveaxis(np.concatenate([C.coeffs, S.coeffs], axis=-1), 0, -1),
-            np.concatenate([C.rem.lo, S.rem.lo], axis=-1), np.concatenate([C.rem.hi, S.rem.hi], axis=-1))
-    for g, w in zip(got, want):
-        assert g.shape == w.shape and g.flags.c_contiguous
-        np.testing.assert_array_equal(g.view(np.int64), np.ascontiguousarray(w).view(np.int64))
+    space, axes = TMSpace(nvars, order), list(range(nvars))
+
+    def check(lo, hi):
+        got = tm_tape.input_models(space, lo, hi, axes)
+        S, C = sincos(variables(space, lo, hi, var_axes=axes))
+        want = (np.moveaxis(np.concatenate([C.coeffs, S.coeffs], axis=-1), 0, -1),
+                np.concatenate([C.rem.lo, S.rem.lo], axis=-1), np.concatenate([C.rem.hi, S.rem.hi], axis=-1))
+        for g, w in zip(got, want):
+            assert g.shape == w.shape and g.flags.c_contiguous
+            np.testing.assert_array_equal(g.view(np.int64), np.ascontiguousarray(w).view(np.int64))
+
+    tm_tape._MODEL_CACHE.clear()
+    check(lo[:40], hi[:40])  # nothing kept yet
+    kept = len(tm_tape._MODEL_CACHE)
+    assert kept > 0
+    check(lo, hi)  # some pairs kept, most new
+    assert len(tm_tape._MODEL_CACHE) > kept
+    check(lo[::-1], hi[::-1])  # every pair kept
+    monkeypatch.setattr(tm_tape, "_MODEL_CACHE_MAX", 20)
+    check(lo[:300] + 4.0, hi[:300] + 4.0)  # more new pairs than the cache holds: emptied first
+    assert len(tm_tape._MODEL_CACHE) <= 20 + 16 * n
     empty = tm_tape.input_models(space, lo[:0], hi[:0], axes)
     assert [e.shape for e in empty] == [(0, 2 * n, space.size), (0, 2 * n), (0, 2 * n)]
 
