@@ -33,11 +33,18 @@ def main_page(explorer, browser):
     page.close()
 
 
-def _interval(page) -> tuple[float, str]:
+def _interval(page) -> tuple[float, str] | None:
+    """The page's certified interval ``(r_lo, r_hi text)``; None while it reads "proving..."."""
     cell = readout_text(page, "certified interval [r_lo, r_hi]")
     m = re.search(r"\[\s*([0-9.]+)\s*,\s*([0-9.]+|none proven)\s*\]", cell)
-    assert m, cell
-    return float(m.group(1)), m.group(2)
+    assert m or "proving" in cell, cell
+    return (float(m.group(1)), m.group(2)) if m else None
+
+
+def _shows(page, r_lo: float) -> bool:
+    """Whether the page's certified interval starts at ``r_lo`` (to 1e-4)."""
+    shown = _interval(page)
+    return shown is not None and abs(shown[0] - r_lo) < 1e-4
 
 
 def test_certified_readout_without_a_map(main_page) -> None:
@@ -45,8 +52,7 @@ def test_certified_readout_without_a_map(main_page) -> None:
     assert s.entry.placeholder and len(s.entry.smap) == 0
     c = wait_for(lambda: s.readout.cert, 30, what="the certificate")
     assert c.inside and c.r_lo > 0 and c.source == "boxes"
-    r_lo, _ = _interval(page)
-    assert r_lo == pytest.approx(s.readout.cert.r_lo, abs=1e-4)
+    wait_for(lambda: _shows(page, s.readout.cert.r_lo), 60, what="the page's interval")
     assert s.readout.proof.ball.visible and s.readout.proof.radius == pytest.approx(s.readout.cert.r_lo)
     assert "no map" not in readout_text(page, "det J*")  # the robot's rows stay
     # a slider move certifies the new configuration
@@ -56,7 +62,7 @@ def test_certified_readout_without_a_map(main_page) -> None:
     wait_for(lambda: s.readout.cert is not None and abs(s.readout.cert.q[0] - target) < 1e-6, 60,
              what="the certificate at the moved slider")
     s.worker.idle(30)
-    wait_for(lambda: abs(_interval(page)[0] - s.readout.cert.r_lo) < 1e-4, 60, what="the page's interval")
+    wait_for(lambda: _shows(page, s.readout.cert.r_lo), 60, what="the page's interval at the moved slider")
     assert np.allclose(s.readout.proof.ball.position, s.map_view.frame.point(s.readout.cert.q), atol=1e-5)
 
 
