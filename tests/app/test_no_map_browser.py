@@ -52,7 +52,7 @@ def test_certified_readout_without_a_map(main_page) -> None:
     assert s.entry.placeholder and len(s.entry.smap) == 0
     c = wait_for(lambda: s.readout.cert, 30, what="the certificate")
     assert c.inside and c.r_lo > 0 and c.source == "boxes"
-    wait_for(lambda: _shows(page, s.readout.cert.r_lo), 60, what="the page's interval")
+    wait_for(lambda: (c := s.readout.cert) is not None and _shows(page, c.r_lo), 60, what="the page's interval")
     assert s.readout.proof.ball.visible and s.readout.proof.radius == pytest.approx(s.readout.cert.r_lo)
     assert "no map" not in readout_text(page, "det J*")  # the robot's rows stay
     # a slider move certifies the new configuration
@@ -62,7 +62,8 @@ def test_certified_readout_without_a_map(main_page) -> None:
     wait_for(lambda: s.readout.cert is not None and abs(s.readout.cert.q[0] - target) < 1e-6, 60,
              what="the certificate at the moved slider")
     s.worker.idle(30)
-    wait_for(lambda: _shows(page, s.readout.cert.r_lo), 60, what="the page's interval at the moved slider")
+    wait_for(lambda: (c := s.readout.cert) is not None and _shows(page, c.r_lo), 60,
+             what="the page's interval at the moved slider")
     assert np.allclose(s.readout.proof.ball.position, s.map_view.frame.point(s.readout.cert.q), atol=1e-5)
 
 
