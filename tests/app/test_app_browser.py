@@ -280,6 +280,7 @@ def test_map_list_opens_maps_and_screenshot(main_page, tmp_path, monkeypatch) ->
     s.map_file.list.dropdown.value = "shipped: spatial6.h5"
     page.get_by_role("button", name="Open selected").click()
     wait_for(lambda: s.entry.path is not None and s.entry.path.name == "spatial6.h5", 30, what="spatial6 opened")
+    s.worker.idle(30)  # the opening's job ends by setting the list to spatial6: not after the value below
     computed = next(label for label in s.map_file.list.options() if label.startswith("computed #1"))
     s.map_file.list.dropdown.value = computed
     page.get_by_role("button", name="Open selected").click()
