@@ -44,6 +44,7 @@ import numpy as np
 
 from smap_core.certify.common import (Setting, box_distance, bracket_sign_change, check_budget,
                                       down, map_radius, prove_crossing, setting, up)
+from smap_core.engine.search import _widest, bisect
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import ClearanceCertificate
 
@@ -121,23 +122,6 @@ def check_q(robot: Any, q: Any, what: str) -> np.ndarray:
     return q
 
 
-def _bisect(lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Halve every box along its widest searched side (both children share the float midpoint)."""
-    width = np.where(searched, hi - lo, -np.inf)
-    axis = np.argmax(width, axis=1)
-    rows = np.arange(len(lo))
-    mid = 0.5 * (lo[rows, axis] + hi[rows, axis])
-    lo2, hi2 = np.repeat(lo, 2, axis=0), np.repeat(hi, 2, axis=0)
-    hi2[2 * rows, axis] = mid
-    lo2[2 * rows + 1, axis] = mid
-    return lo2, hi2
-
-
-def _widest(lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> np.ndarray:
-    """(B,) the widest searched side of each box."""
-    return np.max(np.where(searched, hi - lo, 0.0), axis=1)
-
-
 def _orthants(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Boxes ``(B, n)`` that hold ``q`` cut at ``q`` on every searched joint (``2^k`` children
     each, empty ones dropped; the children share the cut, so no gaps)."""
@@ -203,7 +187,7 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
     olo, ohi = _orthants(q, lo[inner], hi[inner], S)
     lo, hi = np.concatenate([lo[~inner], olo]), np.concatenate([hi[~inner], ohi])
     # each open box's distance to q and widest searched side, kept beside it (computed once per box)
-    dist, width = box_distance(q, lo, hi, S), _widest(lo, hi, S)
+    dist, width = box_distance(q, lo, hi, S), _widest(lo, hi, S)[1]
     stuck = np.inf
     tried = 0
     for _ in range(10_000):
@@ -215,10 +199,10 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         shell = dist <= d_min + SHELL
         wide = shell & (width > st.attempt_width)
         if wide.any():  # bisect the wide boxes of the nearest shell, untried, then look again
-            clo, chi = _bisect(lo[wide], hi[wide], S)
+            clo, chi = bisect(lo[wide], hi[wide], S)
             lo, hi = np.concatenate([lo[~wide], clo]), np.concatenate([hi[~wide], chi])
             dist = np.concatenate([dist[~wide], box_distance(q, clo, chi, S)])
-            width = np.concatenate([width[~wide], _widest(clo, chi, S)])
+            width = np.concatenate([width[~wide], _widest(clo, chi, S)[1]])
             continue
         cand = np.flatnonzero(shell)
         attempt = cand[np.argsort(dist[cand], kind="stable")][: min(CALL_MAX, budget - tried)]
@@ -231,7 +215,7 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         split = failed[~narrow]
         # a box with q strictly inside: cut at q on every searched joint at once
         at_q = np.all(np.where(S, (lo[split] < q) & (q < hi[split]), True), axis=1)
-        clo, chi = _bisect(lo[split[~at_q]], hi[split[~at_q]], S)
+        clo, chi = bisect(lo[split[~at_q]], hi[split[~at_q]], S)
         if at_q.any():
             olo, ohi = _orthants(q, lo[split[at_q]], hi[split[at_q]], S)
             clo, chi = np.concatenate([clo, olo]), np.concatenate([chi, ohi])
@@ -244,7 +228,7 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         lo = np.concatenate([lo[~done], clo])
         hi = np.concatenate([hi[~done], chi])
         dist = np.concatenate([dist[~done], box_distance(q, clo, chi, S)])
-        width = np.concatenate([width[~done], _widest(clo, chi, S)])
+        width = np.concatenate([width[~done], _widest(clo, chi, S)[1]])
     r = min(stuck, float(dist.min()) if dist.size else np.inf, face, r_cap)
     return float(down(r)), tried
 
