@@ -82,8 +82,8 @@ class Session:
 
         self.robot_view = RobotView(client, self.robot, visual=explorer.visual)
         self.map_view = MapView(client)
-        self.grid = client.scene.add_grid("/grid", width=6.0, height=6.0, position=(0.8, 0.0, -0.6), cell_color=(220, 220, 225),
-                              section_color=(190, 190, 200))
+        self.grid = client.scene.add_grid("/grid", width=6.0, height=6.0, position=(0.8, 0.0, -0.6),
+                                          cell_color=(220, 220, 225), section_color=(190, 190, 200))
         self._build_gui()
         self.scene_roots = [self.robot_view.base, self.map_view.root, self.gizmo.handle, self.grid]
         """The scene's top nodes: hidden until ``SCENE_REVEAL_S`` after the first readout."""
@@ -308,7 +308,7 @@ class Session:
         self.gizmo.md.content = self.gizmo.markdown(self.readout.interval_text(), r.measure)
         if self.first_readout_at is None:
             self.first_readout_at = time.perf_counter()
-            self.explorer.delayed.schedule(f"reveal-{self.client.client_id}", SCENE_REVEAL_S, self.reveal_scene)
+            self.explorer.delayed.schedule(self._reveal_key, SCENE_REVEAL_S, self.reveal_scene)
         now = time.perf_counter()
         if not self.worker.pending("pose") or now - self._scene_drawn >= SCENE_MIN_INTERVAL_S:
             self._scene_drawn = now
@@ -322,15 +322,17 @@ class Session:
             self.gizmo.place(q, base)
         self.timings["pose"].append(time.perf_counter() - t0)
 
+    @property
+    def _reveal_key(self) -> str:
+        return f"reveal-{self.client.client_id}"
+
     def reveal_scene(self) -> None:
         """Show the scene's top nodes (hidden at the session's start)."""
         if self.closed:
             return
         for node in self.scene_roots:
             node.visible = True
-        if self.map_view.frame is None:  # not drawn yet (no slider moved since the start)
-            self.worker.submit("frame", self._update_frame)
-        self.request_update(pose=False)
+        self.request_update(pose=False)  # the slice job draws the frame first if none is drawn yet
 
     def _draw_marker(self) -> None:
         if self.map_view.frame is None:
@@ -355,7 +357,7 @@ class Session:
     def close(self) -> None:
         """The client went away: stop the worker and any computation."""
         self.closed = True
-        self.explorer.delayed.cancel(f"reveal-{self.client.client_id}")
+        self.explorer.delayed.cancel(self._reveal_key)
         self.worker.stop()
         self.readout.close()
         self.planner.stop()

@@ -245,7 +245,7 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
     (they come from bisections of one grid): the models are made once per distinct pair
     (bit for bit, signed zeros included), kept (``_MODEL_CACHE``: a search meets each pair
     10 to 30 times over its batches) and gathered, the same arrays as on the whole batch
-    (``tests/robot/test_tm_tape.py``).
+    (``tests/arith/test_tm_kernels.py``).
     """
     B, n = lo.shape
     P = space.size
@@ -258,6 +258,10 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
     small = np.empty((U, 2 * n, P))  # row u: pair u of each column, cos then sin
     rem_lo, rem_hi = np.empty((U, 2 * n)), np.empty((U, 2 * n))
     tag = (space.nvars, space.order, tuple(int(a) for a in axes))
+
+    def place(u: int, k: int, entry: tuple) -> None:  # pair u of column k: its cos and sin models
+        small[u, k], small[u, n + k], rem_lo[u, k], rem_hi[u, k], rem_lo[u, n + k], rem_hi[u, n + k] = entry
+
     keys, missing = [], []
     for k in range(n):
         f = distinct[k]
@@ -268,7 +272,7 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
             if hit is None:
                 miss.append(u)
             else:
-                small[u, k], small[u, n + k], rem_lo[u, k], rem_hi[u, k], rem_lo[u, n + k], rem_hi[u, n + k] = hit
+                place(u, k, hit)
         keys.append(ks)
         missing.append(miss)
     M = max((len(m) for m in missing), default=0)
@@ -286,7 +290,7 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
                 entry = (cc[i, k].copy(), sc[i, k].copy(), float(C.rem.lo[i, k]), float(C.rem.hi[i, k]),
                          float(S.rem.lo[i, k]), float(S.rem.hi[i, k]))
                 _MODEL_CACHE[keys[k][u]] = entry
-                small[u, k], small[u, n + k], rem_lo[u, k], rem_hi[u, k], rem_lo[u, n + k], rem_hi[u, n + k] = entry
+                place(u, k, entry)
     rows = np.stack(inverse, axis=1) if n else np.zeros((B, 0), dtype=np.int64)  # (B, n)
     flat = (np.concatenate([rows, rows], axis=1) * (2 * n) + np.arange(2 * n)).reshape(-1)  # into (U, 2n), cos then sin
     coef = np.take(small.reshape(U * 2 * n, P), flat, axis=0).reshape(B, 2 * n, P)
