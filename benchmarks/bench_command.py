@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_engine import ROOT, _uptime, baseline_tree  # noqa: E402
+from bench_engine import ROOT, _uptime, baseline_tree, round_order  # noqa: E402
 
 
 def run_command(tree: Path, scenario: str, workers: int, out: Path) -> tuple[float, float]:
@@ -77,7 +77,7 @@ def main() -> None:
                 run_command(tree, scenario, args.workers, outs[who])
             runs: dict[str, list[tuple[float, float]]] = {who: [] for who in trees}
             for rnd in range(args.repeat):
-                for who in (("baseline", "current") if rnd % 2 == 0 else ("current", "baseline")):
+                for who in round_order(rnd):
                     runs[who].append(run_command(trees[who], scenario, args.workers, outs[who]))
                     print(f"  {scenario} {who} round {rnd + 1}: {runs[who][-1][0]:.2f} s wall, {runs[who][-1][1]:.2f} s CPU", flush=True)
             same = boxes_digest(outs["baseline"]) == boxes_digest(outs["current"])

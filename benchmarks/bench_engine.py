@@ -149,6 +149,11 @@ def fine_fraction(criterion: str, k: int) -> dict:
     return dict(tasks=len(tasks), of=problem.n_tasks, cpu=cpu, core_hours=cpu * scale / 3600, evaluated=evaluated * scale, stored=stored * scale, rate=evaluated / cpu)
 
 
+def round_order(rnd: int) -> tuple[str, str]:
+    """Who runs first in round ``rnd``: baseline and current take turns, so both share the load."""
+    return ("baseline", "current") if rnd % 2 == 0 else ("current", "baseline")
+
+
 def _uptime() -> str:
     try:
         return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
@@ -168,8 +173,7 @@ def compare(args: argparse.Namespace) -> None:
         for criterion in args.criteria.split(","):
             runs: dict[str, list[dict]] = {"baseline": [], "current": []}
             for rnd in range(args.repeat):
-                order = ("baseline", "current") if rnd % 2 == 0 else ("current", "baseline")
-                for who in order:
+                for who in round_order(rnd):
                     r = run_one(scenario, criterion, args.workers, args.timeout, trees[who], warm=rnd == 0)
                     if r is not None:
                         runs[who].append(r)
