@@ -49,7 +49,7 @@ def pivots(model, space, models):
     order = space.order
     tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, *tm_kernels.tables(space),
                                       np.ascontiguousarray(space.power_index[:, min(order, 2)]),
-                                      tm_tape.kernel_constants(space, max(d, e)), plo, phi)
+                                      tm_tape.kernel_constants(space, max(d, e)), plo, phi, cert._NO_BALL)
     return good & np.all((plo > 0) | (phi < 0), axis=1)
 
 def frame(model, q, searched):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from fractions import Fraction
 from functools import lru_cache
 from typing import Any
 
@@ -42,6 +43,7 @@ from smap_core.arith.rounding import (
     down_raw,
     gamma,
     matmul_gamma,
+    next_up,
     sub_down,
     sum_gamma,
     up,
@@ -496,6 +498,28 @@ def product_error(
     for t in terms[1:]:
         total = ub_add(total, t)
     return total
+
+
+@lru_cache(maxsize=None)
+def ball_weights(space: TMSpace) -> Array:
+    """``(P,)``: for every monomial ``x^e`` of degree 3 an upper bound of ``max |x^e|`` on the
+    unit ball ``|x|_2 <= 1`` (the others 1.0, unused): by Lagrange the maximum is
+    ``prod (e_i / 3)^(e_i / 2)`` (1 for ``x_i^3``, ``sqrt(4/27)`` for ``x_i^2 x_j``,
+    ``sqrt(1/27)`` for ``x_i x_j x_k``), whose square is rational: the float is raised
+    until its exact square is at least that rational. The array is shared: not to be written."""
+    out = np.ones(space.size)
+    for t, e in enumerate(space.exponents):
+        if int(e.sum()) != 3:
+            continue
+        sq = Fraction(1)
+        for p in e:
+            if p:
+                sq *= Fraction(int(p), 3) ** int(p)
+        w = float(np.sqrt(float(sq)))
+        while Fraction(w) ** 2 < sq:
+            w = float(next_up(w))
+        out[t] = w
+    return out  # writable, as every array the kernels take (a read-only one is another numba type)
 
 
 def range_bound(sp: TMSpace, c: Array, rem_lo: Array, rem_hi: Array) -> tuple[Array, Array]:

@@ -40,7 +40,9 @@ errors are bounded a priori and added to the remainder:
   (as ``taylor_ops.reciprocal``);
 * range bounds (as ``TaylorModel.bound``): the univariate parts ``a_j x_j + b_j x_j^2``
   exactly (vertex checked), the mixed monomials in ``[-|c|, |c|]``, and at order 3 every
-  cubic monomial (each has an odd power) in ``[-|c|, |c|]``.
+  cubic monomial (each has an odd power) in ``[-|c|, |c|]``; on request the elimination
+  also bounds over the unit ball ``|x|_2 <= 1`` inscribed in the box (``_bound_ball``:
+  the linear part by its Euclidean norm), which proves a ball around the box centre.
 
 Order 1 and 2 have their own loops (the products written out); order 3 takes the
 products' pairs from the space's table (``tables``) and keeps a fourth degree sum ``D_3``.
@@ -395,6 +397,61 @@ def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
     return lo, hi
 
 
+@_op
+def _bound_ball(C, RL, RH, t, r, n, order, qi, qj, sq, bw):
+    """Range enclosure ``[lo, hi]`` of box ``r`` of slot ``t`` over the unit ball
+    ``|x|_2 <= 1`` (inside ``[-1, 1]^n``, so the remainder holds there): the linear part
+    in ``[-|a|_2, |a|_2]`` (Cauchy-Schwarz); the squares ``sum b_v x_v^2`` in
+    ``[min(0, min b), max(0, max b)]`` (weights ``x_v^2 >= 0`` of sum at most 1); the mixed
+    quadratic monomials, ``x^T H x`` with ``H`` symmetric and zero-diagonal, in ``[-|H|_F,
+    |H|_F]`` (``|H|_2 <= |H|_F``, ``|H|_F^2 = sum c^2 / 2``); each cubic monomial ``x^e``
+    in ``[-bw, bw]``, ``bw`` an upper bound of its largest magnitude on the ball
+    (``taylor_space.ball_weights``)."""
+    s2 = 0.0
+    for v in range(n):
+        a = C[t, 1 + v, r]
+        s2 = _up(s2 + _up(a * a))
+    lin = _up(np.sqrt(s2))
+    qlo = 0.0
+    qhi = 0.0
+    if order >= 2:
+        bmin = 0.0
+        bmax = 0.0
+        for v in range(n):
+            b = C[t, sq[v], r]
+            bmin = b if b < bmin else bmin
+            bmax = b if b > bmax else bmax
+        f2 = 0.0
+        for q in range(qi.shape[0]):
+            if qi[q] != qj[q]:
+                h = C[t, n + 1 + q, r]
+                f2 = _up(f2 + _up(_up(h * h) * 0.5))
+        off = _up(np.sqrt(f2))
+        qlo = _down(bmin - off)
+        qhi = _up(bmax + off)
+    cub = 0.0
+    if order >= 3:
+        for v in range(n + 1 + qi.shape[0], C.shape[1]):
+            cub = _up(cub + _up(abs(C[t, v, r]) * bw[v]))
+    c0 = C[t, 0, r]
+    lo = _down(_down(_down(c0 - lin) + _down(qlo - cub)) + RL[t, r])
+    hi = _up(_up(_up(c0 + lin) + _up(qhi + cub)) + RH[t, r])
+    return lo, hi
+
+
+@_op
+def _range(C, RL, RH, t, r, n, order, qi, qj, sq, bw):
+    """The range bound the elimination uses: over ``[-1, 1]^n`` (:func:`_bound1`), and with
+    ball weights (``bw`` not empty) also over the unit ball (:func:`_bound_ball`), the two
+    intersected: then every result holds on the ball only (the box's bounds hold there too)."""
+    lo, hi = _bound1(C, RL, RH, t, r, n, order, qi, qj, sq)
+    if bw.shape[0] > 0:
+        blo, bhi = _bound_ball(C, RL, RH, t, r, n, order, qi, qj, sq, bw)
+        lo = blo if blo > lo else lo
+        hi = bhi if bhi < hi else hi
+    return lo, hi
+
+
 @_jit
 def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, pt, k):  # pragma: no cover - compiled
     """Replay a program on Taylor models, a block of boxes at a time.
@@ -415,6 +472,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     inv_hi = np.empty(K)
     R = np.empty(K)
     alive = np.empty(K, dtype=np.bool_)
+    box = np.empty(0)  # no ball weights: reciprocals bounded over the box
     sq = np.empty(n, dtype=np.int64)  # positions of x_v^2 (order 2 and above)
     if order >= 2:
         for q in range(qi.shape[0]):
@@ -453,7 +511,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             elif o == RECIP:
                 for r in range(m):
                     alive[r] = True
-                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive)
+                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, box)
                 for r in range(m):
                     if not alive[r]:  # 0 may be in the divisor: the whole line (as on_zero="entire")
                         for v in range(P):
@@ -520,7 +578,7 @@ def _mul_interval_lane(C, RL, RH, S, t, i, ilo, ihi, r, k):
 
 
 @_op
-def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive):
+def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw):
     """Slot ``t`` = 1 / slot ``i`` (as ``taylor_ops.reciprocal``), boxes with ``alive[r]``;
     scratch slots ``w .. w+3``, scratch ``inv_lo``, ``inv_hi``, ``R (K,)``. A box where the
     hull of the range and the constant coefficient contains 0 gets ``alive[r] = False``."""
@@ -538,7 +596,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
         RH[d, r] = RH[i, r]
     _summary(C, S, d, m, n, order, k)
     for r in range(m):
-        blo, bhi = _bound1(C, RL, RH, i, r, n, order, qi, qj, sq)
+        blo, bhi = _range(C, RL, RH, i, r, n, order, qi, qj, sq, bw)
         c0 = C[i, 0, r]
         ylo = blo if blo <= c0 else c0
         yhi = bhi if bhi >= c0 else c0
@@ -552,7 +610,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
         ihi = _up(1.0 / c0)
         inv_lo[r] = ilo
         inv_hi[r] = ihi
-        dlo, dhi = _bound1(C, RL, RH, d, r, n, order, qi, qj, sq)
+        dlo, dhi = _range(C, RL, RH, d, r, n, order, qi, qj, sq, bw)
         dmag = _mag(dlo, dhi)
         mig = ylo if ylo > 0.0 else -yhi
         num = dmag
@@ -581,7 +639,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
 
 
 @_jit
-def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq, k, piv_lo, piv_hi):  # pragma: no cover - compiled
+def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq, k, piv_lo, piv_hi, bw):  # pragma: no cover - compiled
     """``X = Pm A Qm`` and Gaussian elimination without pivoting on ``X``, per box.
 
     ``A_coef (B, d, e, P)``, ``A_lo/A_hi (B, d, e)``: Taylor models of ``A`` (square,
@@ -592,6 +650,9 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
     contains 0 the remaining ones are ``[-inf, inf]`` (a block stops once all its boxes
     failed). ``k[G_DOT]``, ``k[DOT_ETA]`` must be those of inner dimension ``max(d, e)``
     (they bound both products, ``Pm A`` of inner dimension ``d`` and ``Y Qm`` of ``e``).
+    ``bw``: empty, the pivots are bounded over the box ``[-1, 1]^n``; or
+    ``taylor_space.ball_weights`` of the space, the pivots and the divisors are bounded over the
+    unit ball ``|x|_2 <= 1`` too (:func:`_range`): the bounds then hold on that ball.
     """
     B, d, e, P = A_coef.shape
     K = BLOCK
@@ -653,7 +714,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
             n_alive = 0
             for r in range(m):
                 if alive[r]:
-                    lo, hi = _bound1(C, RL, RH, pv, r, n, order, qi, qj, sq)
+                    lo, hi = _range(C, RL, RH, pv, r, n, order, qi, qj, sq, bw)
                     piv_lo[start + r, p] = lo
                     piv_hi[start + r, p] = hi
                     if not (lo > 0.0 or hi < 0.0):
@@ -662,7 +723,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
                         n_alive += 1
             if n_alive == 0 or p == d - 1:
                 break
-            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive)
+            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw)
             for i in range(p + 1, d):
                 _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, pt, k)
                 for j in range(p + 1, d):

@@ -2,7 +2,13 @@
 
 Method (the measurements behind the choices: docs/certify.md)
 -------------------------------------------------------------
-``r_lo`` -- a best-first cover of the ball. The cube ``[q - R, q + R]`` (``R = R_CAP``
+``r_lo`` -- first the balls around ``q`` (``ball_radius``): a few cubes ``[q - r, q + r]``
+(``BALL_FRACTIONS`` of the float distance to the nearest sign change, capped by
+``BALL_CAPS``) in one call of the criterion's Taylor models with every pivot bounded over
+the ball inscribed in the cube (``certificates.ball_free``: the linear part by its
+Euclidean norm, not the sum of its magnitudes, so the proof reaches about 1.1 times as far
+near a singular sheet, up to 1.7 times); the largest ball proven, rounded down
+(``common.inscribed_radius``), is the floor of the cover. Then a best-first cover of the ball. The cube ``[q - R, q + R]`` (``R = R_CAP``
 over the searched joints, clipped to the region) is cut at ``q - w0`` and ``q + w0`` on
 every searched joint; the inner cube enters as its ``2^k`` orthants (``q`` at a corner
 of each: smaller boxes, which the criterion proves further out than one cube around
@@ -20,7 +26,7 @@ rounded down (``common.down``). Every point of the region within ``r_lo`` of ``q
 in the cube, so in the union of the boxes (every cut point is shared by the two sides,
 so they leave no gap), and in no unproven box, hence in a proven one. Best-first makes
 ``r_lo`` grow as fast as the criterion allows: the nearest unproven boxes are always
-the next ones refined. ``w0`` comes from the float distance to the nearest sign change
+the next ones refined; boxes inside the ball already proven are not tried. ``w0`` comes from the float distance to the nearest sign change
 the ``r_hi`` search saw: a guess that only sizes the first boxes (a bad guess costs
 boxes, never soundness).
 
@@ -33,6 +39,7 @@ A redundant arm gets no ``r_hi``: a rank loss has no sign.
 
 The map, when given, is a cache: its certified clearance (``SMap.certified_clearance``:
 the ball lies in its search box and meets none of its boxes) is taken when larger.
+``r_lo`` is the largest of the ball's, the cover's and the map's radii.
 """
 
 from __future__ import annotations
@@ -43,7 +50,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.certify.common import (Setting, box_distance, bracket_sign_change, check_budget,
-                                      down, map_radius, prove_crossing, setting, up)
+                                      down, inscribed_radius, map_radius, prove_crossing, setting, up)
 from smap_core.engine.search import _widest, bisect
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import ClearanceCertificate
@@ -80,6 +87,18 @@ _SAMPLES = 48
 """Float det J* samples along each ray of the ``r_hi`` search."""
 
 
+BALL_FRACTIONS = np.array([0.3, 0.4, 0.5, 0.6, 0.7, 0.85])
+"""The balls around ``q`` tried first, in one call: these fractions of the float distance
+to the nearest sign change the ``r_hi`` search saw, each capped by ``BALL_CAPS``."""
+BALL_CAPS = np.array([0.08, 0.095, 0.11, 0.125, 0.14, 0.155])
+"""[rad] Caps of the balls tried: far from the singular sheets order 3 proves balls up to
+about 0.1-0.15 rad around ``q`` (on spatial6: of 150 uniform configurations, a ball of
+0.35 times ``min(r_float, 0.3)`` for half, none of 0.95 times it), so there the balls tried
+are a ladder below that instead of fractions of a distance they never reach."""
+BALL_RANK = np.array([0.01, 0.015, 0.02, 0.03, 0.045, 0.065])
+"""[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign)."""
+
+
 def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = None,
                       budget: int | None = None) -> ClearanceCertificate:
     """A certified interval ``[r_lo, r_hi]`` of the distance from ``q`` to the nearest
@@ -104,7 +123,11 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
     r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
     # the float guess only sizes the first box tried; a redundant arm has none (no sign)
     w0 = min(W0_MAX, W0_FRACTION * r_float) if not st.rank else W0_RANK
-    r_box, tried = ball_search(st, q, budget, floor=r_map, w0=w0)
+    radii = BALL_RANK if st.rank else np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS))
+    r_ball, tried = ball_radius(st, q, radii[: budget])
+    r_box, more = ball_search(st, q, budget - tried, floor=max(r_map, r_ball), w0=w0)
+    tried += more
+    r_box = max(r_box, r_ball)
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
     seconds = time.perf_counter() - start
     hi_text = "no singular configuration proven" if r_hi is None else f"a singular configuration within {r_hi:.4g} rad"
@@ -120,6 +143,24 @@ def check_q(robot: Any, q: Any, what: str) -> np.ndarray:
     if q.shape != (robot.n,):
         raise SmapError(f"{what} must be one configuration of shape ({robot.n},), got shape {q.shape}")
     return q
+
+
+def ball_radius(st: Setting, q: np.ndarray, radii: np.ndarray) -> tuple[float, int]:
+    """The largest of the balls of ``radii`` around ``q`` proven free in one call
+    (``Setting.run_ball`` on the cubes ``[q - r, q + r]`` over the searched joints, not
+    clipped to the region: a ball proven beyond the limits is proven inside them), as a
+    radius rounded down (``inscribed_radius``), 0 if none; and the cubes tried."""
+    S = st.searched
+    radii = np.asarray(radii, dtype=float)
+    radii = radii[np.isfinite(radii) & (radii > 0)]
+    if not S.any() or radii.size == 0:
+        return 0.0, 0
+    lo = np.where(S, q - radii[:, None], q)
+    hi = np.where(S, q + radii[:, None], q)
+    ok = st.run_ball(lo, hi)
+    if not ok.any():
+        return 0.0, int(radii.size)
+    return float(inscribed_radius(q, lo[ok], hi[ok], S).max()), int(radii.size)
 
 
 def _orthants(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -169,12 +210,19 @@ def _initial_boxes(st: Setting, q: np.ndarray, c_lo: np.ndarray, c_hi: np.ndarra
     return lo, hi
 
 
+def _within(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, S: np.ndarray, radius: float) -> np.ndarray:
+    """(B,) bool: every point of the box lies within ``radius`` of ``q`` (its farthest corner,
+    rounded up)."""
+    far = np.sqrt(np.sum(np.where(S, np.maximum(np.abs(lo - q), np.abs(hi - q)), 0.0) ** 2, axis=1))
+    return up(far) < radius
+
+
 def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
                 r_cap: float = R_CAP, w0: float = W0_MAX) -> tuple[float, int]:
     """Best-first cover of the ball around ``q`` (module docstring).
 
     Returns ``(r_lo, boxes tried)``; ``r_lo`` is rounded down. ``floor``: a radius already
-    certified (the map's): boxes inside that ball are not tried. ``w0``: half-width of the first box tried (``_initial_boxes``).
+    certified (the map's, the ball's): boxes inside that ball are not tried. ``w0``: half-width of the first box tried (``_initial_boxes``).
     """
     S = st.searched
     c_lo, c_hi, face = _cube(st, q, r_cap)
@@ -186,6 +234,9 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
     inner = box_distance(q, lo, hi, S) == 0  # the inner cube: tried as its 2^k orthants
     olo, ohi = _orthants(q, lo[inner], hi[inner], S)
     lo, hi = np.concatenate([lo[~inner], olo]), np.concatenate([hi[~inner], ohi])
+    if floor > 0:  # boxes inside the ball already certified need no proof
+        keep = ~_within(q, lo, hi, S, floor)
+        lo, hi = lo[keep], hi[keep]
     # each open box's distance to q and widest searched side, kept beside it (computed once per box)
     dist, width = box_distance(q, lo, hi, S), _widest(lo, hi, S)[1]
     stuck = np.inf
@@ -219,10 +270,9 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         if at_q.any():
             olo, ohi = _orthants(q, lo[split[at_q]], hi[split[at_q]], S)
             clo, chi = np.concatenate([clo, olo]), np.concatenate([chi, ohi])
-        if floor > 0:  # boxes inside the ball the map certifies need no proof
-            far = np.sqrt(np.sum(np.where(S, np.maximum(np.abs(clo - q), np.abs(chi - q)), 0.0) ** 2, axis=1))
-            keep = up(far) < floor
-            clo, chi = clo[~keep], chi[~keep]
+        if floor > 0:  # boxes inside the ball already certified need no proof
+            keep = ~_within(q, clo, chi, S, floor)
+            clo, chi = clo[keep], chi[keep]
         done = np.zeros(len(lo), dtype=bool)
         done[attempt] = True  # proven, bisected, or too narrow (then ``stuck`` bounds r_lo)
         lo = np.concatenate([lo[~done], clo])

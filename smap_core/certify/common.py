@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from smap_core.arith import rounding as rnd
 from smap_core.engine import certificates as cert
 from smap_core.engine import probes
 from smap_core.errors import SmapError
@@ -60,6 +61,18 @@ class Setting:
             warnings.simplefilter("ignore", RuntimeWarning)
             for s in range(0, len(lo), 4 * BATCH):
                 out[s:s + 4 * BATCH] = fn(self.robot.model, lo[s:s + 4 * BATCH], hi[s:s + 4 * BATCH])
+        return out
+
+    def run_ball(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """The criterion's Taylor models with every pivot bounded over the ball inscribed in
+        each cube ``(B, n)`` (``certificates.ball_free``, the criterion's order): ``(B,)``
+        bool, True = no singular configuration in that ball."""
+        out = np.zeros(len(lo), dtype=bool)
+        order = int(self.criterion[-1])
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for s in range(0, len(lo), 4 * BATCH):
+                out[s:s + 4 * BATCH] = cert.ball_free(self.robot.model, lo[s:s + 4 * BATCH], hi[s:s + 4 * BATCH], order=order)
         return out
 
     def inside(self, q: np.ndarray) -> np.ndarray:
@@ -123,6 +136,19 @@ def box_distance(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.nda
     searched coordinates (0 inside). Not rounded down: callers subtract ``down``."""
     gap = np.maximum(np.maximum(lo - q, q - hi), 0.0)
     return np.sqrt(np.sum(np.where(searched, gap, 0.0) ** 2, axis=-1))
+
+
+def inscribed_radius(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, searched: np.ndarray) -> np.ndarray:
+    """(B,) a radius, rounded down, whose ball around ``q`` (over the searched coordinates)
+    lies in the ellipsoid inscribed in each box ``(B, n)`` (exact centre ``c``, half-widths
+    ``h``): the ball of radius ``min h - |q - c|`` around ``q`` does."""
+    h = np.where(searched, rnd.sub_down(hi, lo) * 0.5, np.inf)  # halving is exact here
+    a_lo, a_hi = rnd.sub_down(q, lo), rnd.sub_up(q, lo)  # q - c = ((q - lo) - (hi - q)) / 2
+    b_lo, b_hi = rnd.sub_down(hi, q), rnd.sub_up(hi, q)
+    dev = np.maximum(np.abs(rnd.sub_down(a_lo, b_hi)), np.abs(rnd.sub_up(a_hi, b_lo))) * 0.5
+    dev = np.where(searched, dev, 0.0)
+    off = rnd.mul_up(rnd.sqrt_up(float(np.count_nonzero(searched))), dev.max(axis=-1))  # >= |q - c|_2
+    return np.maximum(down(rnd.sub_down(h.min(axis=-1), off)), 0.0)
 
 
 def down(r: np.ndarray | float) -> np.ndarray | float:

@@ -70,6 +70,7 @@ from smap_core.errors import SmapError
 from smap_core.robot.model import ChainModel
 from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_regular, spectral_radius_upper, verified_inverse
 from smap_core.arith.taylor import TMSpace, variables
+from smap_core.arith.taylor_space import ball_weights
 
 CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3", "fr"]
 
@@ -154,7 +155,7 @@ def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2,
-                          matrix: Literal["A", "J"] = "A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                          matrix: Literal["A", "J"] = "A", ball: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``pa``'s (``matrix="A"``) or ``pj``'s (``"J"``) pivots by the compiled kernels:
     ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
 
@@ -162,7 +163,9 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
     replayed on Taylor models (``smap_core.robot.tm_tape``), the SVD factors at the centre
     in numpy, then the preconditioning and the elimination in one compiled loop over the
     boxes (``smap_core.arith.tm_kernels.precondition_eliminate``). After the first pivot
-    whose bound contains 0 the others are ``[-inf, inf]``.
+    whose bound contains 0 the others are ``[-inf, inf]``. ``ball``: the bounds hold on
+    the ellipsoid inscribed in each box (the unit ball of the normalized variables, a ball
+    for a cube) instead of the whole box, and are never wider (:func:`ball_free`).
     """
     axes = _var_axes(lo, hi)
     space = TMSpace(len(axes), order)
@@ -173,8 +176,29 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
     plo, phi = np.empty((B, d)), np.empty((B, d))
     tm_kernels.precondition_eliminate(coef, rlo, rhi, P, Q, space.nvars, order, *tm_kernels.tables(space),
                                       np.ascontiguousarray(space.power_index[:, min(order, 2)]),
-                                      tm_tape.kernel_constants(space, max(d, e)), plo, phi)
+                                      tm_tape.kernel_constants(space, max(d, e)), plo, phi,
+                                      ball_weights(space) if ball else _NO_BALL)
     return plo, phi, good
+
+
+_NO_BALL = np.empty(0)
+"""The elimination's ball weights when the pivots are bounded over the whole box."""
+
+
+def ball_free(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 3,
+              matrix: Literal["A", "J"] = "J") -> np.ndarray:
+    """True where ``rank J* = m`` (``det != 0`` for a square ``J*``) is proven on the
+    ellipsoid inscribed in the box, ``{q : sum_j ((q_j - c_j) / r_j)^2 <= 1}`` over the
+    box's varying coordinates (``c``, ``r`` the exact centre and half-widths): ``pj`` /
+    ``pr`` (``matrix="J"``) or ``pa`` (``"A"``) with every pivot bounded over that
+    ellipsoid (``tm_kernels._bound_ball``: the linear part by its Euclidean norm, not by the
+    sum of its magnitudes). For a cube it is the ball of radius ``r`` around ``c``, which
+    ``smap_core.certify`` proves around a configuration. Compiled path only. Shape: (B,)."""
+    axes = _var_axes(lo, hi)
+    if not axes or not len(lo):
+        return CRITERIA["pj3" if matrix == "J" else "pa3"](model, lo, hi) if len(lo) else np.zeros(0, dtype=bool)
+    plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix, ball=True)
+    return good & np.all((plo > 0) | (phi < 0), axis=1)
 
 
 COMPILED = __import__("os").environ.get("SMAP_COMPILED", "1") != "0"

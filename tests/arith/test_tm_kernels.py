@@ -378,7 +378,16 @@ def test_kernels_contain_no_fma() -> None:
     robot = load_robot("planar3")
     lo, hi = _boxes(robot, np.random.default_rng(0), 2, 0.01)
     cert.pivot_bounds_compiled(robot.model, lo, hi, order=2)  # every kernel has run: signatures known
-    for f in (tk.run_tape, tk.precondition_eliminate, tk._mul, tk._add, tk._mulc, tk._summary, tk._bound1, tk._reciprocal,
+    cert.pivot_bounds_compiled(robot.model, lo, hi, order=2, ball=True)
+    from smap_core.arith.taylor_space import ball_weights
+
+    space = TMSpace(2, 2)
+    qi, qj, _ = tk.tables(space)
+    C, R = np.ones((1, space.size, 1)), np.zeros((1, 1))
+    sq = np.ascontiguousarray(space.power_index[:, 2])
+    for f in (tk._bound1, tk._range, tk._bound_ball):  # called from Python too: a signature even where the callers came from the cache
+        f(C, R, R, 0, 0, 2, 2, qi, qj, sq, *(() if f is tk._bound1 else (ball_weights(space),)))
+    for f in (tk.run_tape, tk.precondition_eliminate, tk._mul, tk._add, tk._mulc, tk._summary, tk._bound1, tk._bound_ball, tk._range, tk._reciprocal,
               tk._float_matmul_entry, tk._addc, tk._mul_interval_lane):
         assert f.signatures, f
         g = numba.njit(fastmath=False, nogil=True, error_model="numpy")(f.py_func)  # as tk._op, uncached
@@ -476,3 +485,93 @@ def test_tape_results_do_not_depend_on_the_block() -> None:
             alone = tm_tape.generalized_jacobian(model, space, lo[b : b + 1], hi[b : b + 1], axes)
             for x, y in zip(batch, alone):
                 np.testing.assert_array_equal(x[b : b + 1].view(np.int64), y.view(np.int64))
+
+
+# ----------------------------------------------------------------- bounds over the unit ball
+def _ball_points(n: int, rng: np.random.Generator, k: int) -> list[list]:
+    """Points of the unit ball ``|x|_2 <= 1`` in 50 digits: random directions normalized in
+    mpmath (on the sphere to 50 digits), random points inside, the maximizers of each kind
+    of cubic monomial (``x_0^2 x_1``: ``(sqrt(2/3), sqrt(1/3))``; ``x_0 x_1 x_2``: ``1/sqrt 3``
+    each), the unit vectors with both signs and the centre."""
+    pts = []
+    for _ in range(k):
+        u = [mpmath.mpf(float(v)) for v in rng.normal(size=n)]
+        norm = mpmath.sqrt(sum(v * v for v in u))
+        scale = 1 if len(pts) % 2 == 0 else mpmath.mpf(float(rng.uniform(0, 1)))
+        pts.append([v / norm * scale for v in u])
+    for s in (1, -1):
+        pts.append([s * mpmath.sqrt(mpmath.mpf(2) / 3), s * mpmath.sqrt(mpmath.mpf(1) / 3)] + [mpmath.mpf(0)] * (n - 2))
+        pts.append([s / mpmath.sqrt(3)] * 3 + [mpmath.mpf(0)] * (n - 3))
+        pts += [[mpmath.mpf(s if v == j else 0) for v in range(n)] for j in range(n)]
+    return pts + [[mpmath.mpf(0)] * n]
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_ball_range_encloses_mpmath(order: int) -> None:
+    """``_range`` with ball weights: the model's exact values at points of the unit ball lie
+    in it, it is never wider than the box's bound (``_bound1``), narrower for most models,
+    and with no weights it is the box's bound."""
+    from smap_core.arith.taylor_space import ball_weights
+
+    n = 5
+    space = TMSpace(n, order)
+    rng = np.random.default_rng(40 + order)
+    K = 12
+    C = rng.normal(size=(1, space.size, K))
+    C[rng.random(size=C.shape) < 0.3] = 0.0
+    C[0, :, 0] = 0.0
+    C[0, space.index((2, 1, 0, 0, 0)) if order >= 3 else 1, 0] = 1.0  # one monomial alone: its maximum on the ball
+    RL = -np.abs(rng.normal(size=(1, K))) * 1e-3
+    RH = np.abs(rng.normal(size=(1, K))) * 1e-3
+    qi, qj, _ = tk.tables(space)
+    sq = np.ascontiguousarray(space.power_index[:, min(order, 2)])
+    bw = ball_weights(space)
+    points = _ball_points(n, rng, 40)
+    narrower = 0
+    for r in range(K):
+        lo, hi = tk._range(C, RL, RH, 0, r, n, order, qi, qj, sq, bw)
+        blo, bhi = tk._bound1(C, RL, RH, 0, r, n, order, qi, qj, sq)
+        assert tk._range(C, RL, RH, 0, r, n, order, qi, qj, sq, np.empty(0)) == (blo, bhi)
+        assert blo <= lo <= hi <= bhi
+        narrower += (hi - lo) < (bhi - blo)
+        for x in points:
+            p = _poly(space, C[0, :, r], x)
+            assert _inside(p + mpmath.mpf(float(RL[0, r])), lo, hi) and _inside(p + mpmath.mpf(float(RH[0, r])), lo, hi), (order, r)
+    assert narrower >= K // 2
+
+
+@pytest.mark.parametrize("robot_name,matrix,order", [("spatial6", "J", 3), ("spatial6", "J", 2), ("spatial6", "A", 3),
+                                                      ("spatial7", "J", 2)])
+def test_ball_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -> None:
+    """``pivot_bounds_compiled(ball=True)``: the exact pivots of ``P A(q) Q`` at points ``q``
+    of the ellipsoid inscribed in each box (``x`` in the unit ball, its sphere included) lie
+    in the bounds, which are never wider than the box's where those are finite."""
+    robot = load_robot(robot_name)
+    model = robot.model
+    rng = np.random.default_rng(23)
+    lo, hi = _boxes(robot, rng, 4, 0.05)
+    axes = var_axes(lo, hi)
+    space = TMSpace(len(axes), order)
+    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix, ball=True)
+    blo, bhi, _ = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix)
+    fin = np.isfinite(blo) & np.isfinite(bhi)
+    assert np.all(plo[fin] >= blo[fin]) and np.all(phi[fin] <= bhi[fin])
+    assert np.any((phi - plo)[fin] < (bhi - blo)[fin])
+    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
+    coef, _, _ = fn(model, space, lo, hi, axes)
+    Pm, Qm, _ = cert._svd_factors(coef[..., 0])
+    gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
+    prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
+    d, cols = coef.shape[1], coef.shape[2]
+    finite = 0
+    for box in range(len(lo)):
+        assert good[box]
+        for x in _ball_points(len(axes), rng, 3)[:5]:
+            A = mpmath.matrix(d, cols)
+            for e, v in enumerate(_mp_program(prog, _exact_q(lo[box], hi[box], axes, x))):
+                A[e // cols, e % cols] = v
+            X = mpmath.matrix(Pm[box].tolist()) * A * mpmath.matrix(Qm[box].tolist())
+            for k, p in enumerate(_mp_pivots(X)):
+                assert _inside(p, plo[box, k], phi[box, k]), (robot_name, box, k)
+                finite += np.isfinite(phi[box, k])
+    assert finite > 0.9 * len(lo) * 5 * d

@@ -150,3 +150,99 @@ def test_redundant_arm_r_lo_keeps_full_rank():
         sig = [np.linalg.svd(ref.generalized_jacobian(p), compute_uv=False)[-1] for p in pts[inside]]
         assert min(sig) > 0.0
     assert certified >= 2
+
+
+def _near_sheet(robot, count: int, seed: int) -> np.ndarray:
+    """Configurations 0.02 to 0.1 rad (along a random ray) before a float det J* sign change."""
+    rng = np.random.default_rng(seed)
+    out = []
+    while len(out) < count:
+        q = rng.uniform(robot.lower, robot.upper)
+        u = rng.normal(size=robot.n)
+        u[~S6] = 0.0
+        u /= np.linalg.norm(u)
+        t = np.linspace(0.0, 1.5, 301)
+        pts = np.clip(q + t[:, None] * u, robot.lower, robot.upper)
+        s = np.sign(robot.det_generalized_jacobian(pts))
+        k = np.flatnonzero(s != s[0])
+        if k.size and t[k[0]] > 0.1:
+            out.append(pts[np.searchsorted(t, t[k[0]] - rng.uniform(0.02, 0.1))])
+    return np.array(out)
+
+
+def test_proven_balls_hold_no_pinocchio_sign_change(robot, ref):
+    """The balls ``ball_radius`` proves around configurations near a singular sheet hold one
+    pinocchio det J* sign on rays to their sphere, along the direction down the gradient of
+    |det J*| (straight at the sheet) and random ones, beyond the joint limits too (the ball is
+    proven whole)."""
+    from smap_core.certify.ball import BALL_CAPS, BALL_FRACTIONS, ball_radius, singular_witness
+    from smap_core.certify.common import setting
+
+    st = setting(robot, None, None)
+    rng = np.random.default_rng(12)
+    proven = 0
+    for q in _near_sheet(robot, 6, seed=5):
+        _, _, r_float = singular_witness(st, q)
+        radii = np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS))
+        rho, tried = ball_radius(st, q, radii)
+        assert tried == len(radii)
+        if rho == 0.0:
+            continue
+        proven += 1
+        d0 = ref.det_generalized_jacobian(q)
+        g = np.array([(ref.det_generalized_jacobian(q + 1e-6 * e) - d0) / 1e-6 for e in np.eye(robot.n)])
+        u = np.vstack([-np.sign(d0) * g, rng.normal(size=(40, robot.n))])
+        u[:, ~S6] = 0.0
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        t = np.r_[np.linspace(0.0, rho, 9), rho]
+        pts = q + t[None, :, None] * u[:, None, :]
+        pts[:, :, -1] = rng.uniform(robot.lower[-1], robot.upper[-1], (len(u), 1))
+        signs = np.array([[np.sign(ref.det_generalized_jacobian(p)) for p in row] for row in pts])
+        assert np.all(signs == np.sign(d0)), f"a det J* sign change within the proven ball {rho} of {q}"
+    assert proven >= 4, proven
+
+
+def test_ball_bound_proves_larger_cubes_than_the_box_bound(robot):
+    """``ball_free`` (pivots bounded over the ball inscribed in the cube) proves every cube
+    around ``q`` that ``pj3`` (over the whole cube) proves, and larger ones: the largest
+    radius each proves, by bisection, near the singular sheets."""
+    from smap_core.engine.certificates import ball_free, pj
+
+    def largest(test, q):
+        a, b = 0.0, 0.5
+        for _ in range(12):
+            m = 0.5 * (a + b)
+            ok = test(robot.model, np.where(S6, q - m, q)[None], np.where(S6, q + m, q)[None])[0]
+            a, b = (m, b) if ok else (a, m)
+        return a
+
+    larger = 0
+    for q in _near_sheet(robot, 6, seed=5):
+        box, ball = largest(lambda m, lo, hi: pj(m, lo, hi, order=3), q), largest(ball_free, q)
+        assert ball >= box > 0.0
+        larger += ball > 1.04 * box
+    assert larger >= 3
+
+
+def test_inscribed_radius_ball_lies_in_the_ellipsoid():
+    """``inscribed_radius``: points at that distance from ``q`` (along axes and along exact
+    rational unit vectors) satisfy ``sum ((t - c) / h)^2 <= 1`` in exact rational arithmetic."""
+    from fractions import Fraction
+
+    from smap_core.certify.common import inscribed_radius
+
+    rng = np.random.default_rng(2)
+    for _ in range(200):
+        q = rng.uniform(-3, 3, size=6)
+        r = 10.0 ** rng.uniform(-8, 0)
+        lo, hi = np.where(S6, q - r, q), np.where(S6, q + r, q)
+        rho = float(inscribed_radius(q, lo[None], hi[None], S6)[0])
+        assert 0.0 < rho <= r
+        c = [(Fraction(a) + Fraction(b)) / 2 for a, b in zip(lo, hi)]
+        h = [(Fraction(b) - Fraction(a)) / 2 for a, b in zip(lo, hi)]
+        dirs = [{j: Fraction(s)} for j in range(5) for s in (1, -1)] + [{0: Fraction(3, 5), 1: Fraction(-4, 5)},
+                                                                         {2: Fraction(-5, 13), 4: Fraction(12, 13)}]
+        for dvec in dirs:
+            t = {j: Fraction(q[j]) + Fraction(rho) * v for j, v in dvec.items()}
+            total = sum(((t.get(j, Fraction(q[j])) - c[j]) / h[j]) ** 2 for j in range(5))
+            assert total <= 1, (q, r, rho)
