@@ -95,8 +95,11 @@ BALL_CAPS = np.array([0.08, 0.095, 0.11, 0.125, 0.14, 0.155])
 about 0.1-0.15 rad around ``q`` (on spatial6: of 150 uniform configurations, a ball of
 0.35 times ``min(r_float, 0.3)`` for half, none of 0.95 times it), so there the balls tried
 are a ladder below that instead of fractions of a distance they never reach."""
-BALL_RANK = np.array([0.01, 0.015, 0.02, 0.03, 0.045, 0.065])
-"""[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign)."""
+BALL_RANK = np.array([0.005, 0.015, 0.04])
+"""[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),
+after the cover and only where it proved nothing: on spatial7 they give the same median
+``r_lo`` as the cover alone, and ``r_lo > 0`` for all of 200 uniform configurations
+instead of 95 %."""
 
 
 def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = None,
@@ -123,11 +126,15 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
     r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
     # the float guess only sizes the first box tried; a redundant arm has none (no sign)
     w0 = min(W0_MAX, W0_FRACTION * r_float) if not st.rank else W0_RANK
-    radii = BALL_RANK if st.rank else np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS))
-    r_ball, tried = ball_radius(st, q, radii[: budget])
-    r_box, more = ball_search(st, q, budget - tried, floor=max(r_map, r_ball), w0=w0)
-    tried += more
-    r_box = max(r_box, r_ball)
+    if st.rank:  # the cover first; the balls only where it proves nothing (5 % of spatial7's configurations)
+        r_box, tried = ball_search(st, q, max(budget - len(BALL_RANK), min(budget, 1)), floor=r_map, w0=w0)
+        if r_box == 0.0:
+            r_ball, more = ball_radius(st, q, BALL_RANK[: budget - tried])
+            r_box, tried = r_ball, tried + more
+    else:
+        r_ball, tried = ball_radius(st, q, np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS))[:budget])
+        r_box, more = ball_search(st, q, budget - tried, floor=max(r_map, r_ball), w0=w0)
+        r_box, tried = max(r_box, r_ball), tried + more
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
     seconds = time.perf_counter() - start
     hi_text = "no singular configuration proven" if r_hi is None else f"a singular configuration within {r_hi:.4g} rad"
