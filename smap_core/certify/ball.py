@@ -109,7 +109,8 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
 
     ``q`` (n,): the robot's full joint vector; ``region`` ``(lo, hi)`` (n,) each, default
     the joint limits; ``smap`` a loaded map of this robot, used as a cache; ``budget`` the
-    boxes the criterion may be tried on (default ``DEFAULT_BUDGET``; 0: the map only).
+    boxes the cover may try (default ``DEFAULT_BUDGET``; 0: the map only), beside the few
+    balls tried first (at most ``len(BALL_FRACTIONS)``, in one call; ``boxes`` counts both).
     Outside the region nothing is certified (``inside`` False, ``r_lo`` 0). Bad input
     (shape, NaN or inf, a map of another robot, a bad budget) raises ``SmapError``.
     """
@@ -132,8 +133,9 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
             r_ball, more = ball_radius(st, q, BALL_RANK[: budget - tried])
             r_box, tried = r_ball, tried + more
     else:
-        r_ball, tried = ball_radius(st, q, np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS))[:budget])
-        r_box, more = ball_search(st, q, budget - tried, floor=max(r_map, r_ball), w0=w0)
+        radii = np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS)) if budget else np.zeros(0)
+        r_ball, tried = ball_radius(st, q, radii)  # beside the budget: a few cubes, one call
+        r_box, more = ball_search(st, q, budget, floor=max(r_map, r_ball), w0=w0)
         r_box, tried = max(r_box, r_ball), tried + more
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
     seconds = time.perf_counter() - start
