@@ -72,7 +72,7 @@ import numpy as np
 
 from smap_core.arith import rounding as rnd
 
-__all__ = ["CONST_NAMES", "run_tape", "precondition_eliminate", "tables"]
+__all__ = ["CONST_NAMES", "affine_sincos", "run_tape", "precondition_eliminate", "tables"]
 
 _jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
 _inline = numba.njit(fastmath=False, error_model="numpy", inline="always")
@@ -453,6 +453,44 @@ def _range(C, RL, RH, t, r, n, order, qi, qj, sq, bw):
 
 
 @_jit
+def affine_sincos(r, rin, dlo, dhi, dmax, invf, invf_up, gam, etas, coef, err):  # pragma: no cover - compiled
+    """The arithmetic of ``taylor_ops.sincos`` on affine models ``c + r x_j`` (the box
+    variables), operation for operation, so the same bits: ``r``, ``rin`` (the input's
+    remainder magnitude) ``(N,)``; ``dlo, dhi (2, k + 1, N)`` bounds of the ``i``-th
+    derivative of sin (row 0) and cos (row 1) at ``c``; ``dmax (2, N)`` bounds of the
+    ``(k + 1)``-th on ``c +- |r|``; ``invf[i] = fl(1 / i!)``, ``invf_up[i] >= 1 / i!``,
+    ``gam[i] = gamma_(i + 2)``, ``etas[i] = (i + 2) eta``. Writes ``coef (2, k + 1, N)``,
+    the coefficient of ``x_j^i``, and ``err (2, N)``, the remainder's magnitude."""
+    k = coef.shape[1] - 1
+    N = r.shape[0]
+    for e in range(N):
+        re = r[e]
+        bh = abs(re)
+        rp = 1.0
+        ub = 1.0
+        ubk = 1.0  # ub of |r|^(k + 1)
+        for _ in range(k + 1):
+            ubk = _up(ubk * bh)
+        for f in range(2):
+            acc = _up(rin[e] + _up(_up(ubk * dmax[f, e]) * invf_up[k + 1]))
+            rp = 1.0
+            ub = 1.0
+            for i in range(k + 1):
+                lo = dlo[f, i, e]
+                hi = dhi[f, i, e]
+                mid = 0.5 * lo + 0.5 * hi
+                a = _up(hi - mid)
+                b = _up(mid - lo)
+                rad = a if a >= b else b
+                coef[f, i, e] = mid * rp * invf[i]
+                term = _up(_up(_up(abs(mid) * gam[i]) + rad) * _up(ub * invf_up[i]))
+                acc = _up(acc + _up(term + etas[i]))
+                rp = rp * re
+                ub = _up(ub * bh)
+            err[f, e] = acc
+
+
+@_jit
 def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, pt, k):  # pragma: no cover - compiled
     """Replay a program on Taylor models, a block of boxes at a time.
 
@@ -462,7 +500,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     (B, n_out, P)``, ``out_lo/out_hi (B, n_out)``.
     """
     B, n_in, P = in_coef.shape
-    K = TAPE_BLOCK
+    K = min(TAPE_BLOCK, max(B, 1))  # a smaller batch needs no wider block (its scratch slots are touched, page by page)
     work = n_slots  # four scratch slots for reciprocals
     C = np.empty((n_slots + 4, P, K))
     RL = np.empty((n_slots + 4, K))

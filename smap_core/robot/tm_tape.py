@@ -25,6 +25,7 @@ Inputs: the Taylor models of ``cos q_k`` and ``sin q_k`` (``taylor_ops.sincos`` 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -35,7 +36,8 @@ from smap_core.arith.algebra import distinct_rows
 from smap_core.arith import tm_kernels as tk
 from smap_core.arith.taylor import TMSpace, variables
 from smap_core.arith.taylor import _U1
-from smap_core.arith.taylor_ops import sincos
+from smap_core.arith.interval import Interval
+from smap_core.arith.taylor_ops import _FACT, _deriv, _derivative_mag, _inv_fact_up, sincos
 from smap_core.arith.taylor_space import BOUND_FLOOR, sum_factor
 from smap_core.robot import interval_tape
 
@@ -280,15 +282,13 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
         # the missing pairs of every column in one batch (row i: the i-th missing pair of each column)
         pick = np.stack([np.resize(distinct[k][missing[k]] if missing[k] else distinct[k][:1], M) for k in range(n)], axis=1)
         cols = np.arange(n)
-        Q = variables(space, lo[pick, cols], hi[pick, cols], var_axes=axes)
-        S, C = sincos(Q)
-        cc, sc = np.moveaxis(C.coeffs, 0, -1), np.moveaxis(S.coeffs, 0, -1)  # (M, n, P)
+        sc, s_lo, s_hi, cc, c_lo, c_hi = sincos_of_variables(space, lo[pick, cols], hi[pick, cols], axes)  # (M, n, P), (M, n)
         if len(_MODEL_CACHE) + sum(len(m) for m in missing) > _MODEL_CACHE_MAX:
             _MODEL_CACHE.clear()
         for k in range(n):
             for i, u in enumerate(missing[k]):
-                entry = (cc[i, k].copy(), sc[i, k].copy(), float(C.rem.lo[i, k]), float(C.rem.hi[i, k]),
-                         float(S.rem.lo[i, k]), float(S.rem.hi[i, k]))
+                entry = (cc[i, k].copy(), sc[i, k].copy(), float(c_lo[i, k]), float(c_hi[i, k]),
+                         float(s_lo[i, k]), float(s_hi[i, k]))
                 _MODEL_CACHE[keys[k][u]] = entry
                 place(u, k, entry)
     rows = np.stack(inverse, axis=1) if n else np.zeros((B, 0), dtype=np.int64)  # (B, n)
@@ -297,6 +297,63 @@ def input_models(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple
     rlo = np.take(rem_lo.reshape(-1), flat).reshape(B, 2 * n)
     rhi = np.take(rem_hi.reshape(-1), flat).reshape(B, 2 * n)
     return coef, rlo, rhi
+
+
+def sincos_of_variables(space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, ...]:
+    """``sincos(variables(space, lo, hi, var_axes=axes))`` as arrays, the same bits: ``(sin
+    coef (B, n, P), sin rem lo, hi (B, n), cos coef, cos rem lo, hi)``.
+
+    Every element of ``variables`` is affine, ``c + r x_j`` (or the point ``c``), so
+    ``taylor_ops.sincos`` takes its affine branch; here that branch's interval parts (sin
+    and cos of ``c`` and of ``c +- |r|``) run as there, in numpy, and its arithmetic in one
+    compiled loop (``tm_kernels.affine_sincos``: the same operations, without a numpy pass
+    per operation). Tested bit for bit against ``sincos`` (``tests/arith/test_tm_kernels.py``).
+    """
+    Q = variables(space, lo, hi, var_axes=axes)
+    n, k, P = space.nvars, space.order, space.size
+    if n == 0:
+        S, C = sincos(Q)
+        return (np.moveaxis(S.coeffs, 0, -1), S.rem.lo, S.rem.hi, np.moveaxis(C.coeffs, 0, -1), C.rem.lo, C.rem.hi)
+    shape = lo.shape
+    flat = Q.coeffs.reshape(P, -1)
+    N = flat.shape[1]
+    c0 = flat[0]
+    rin = np.maximum(np.abs(Q.rem.lo), np.abs(Q.rem.hi)).reshape(-1)
+    lin = flat[1 : n + 1]
+    j = np.argmax(np.abs(lin), axis=0)
+    cols = np.arange(N)
+    r = np.ascontiguousarray(lin[j, cols])
+    pt = Interval._make(c0, c0)
+    s0, c0i = pt.sin(), pt.cos()
+    bh = np.abs(r)
+    xi_lo, xi_hi = rnd.sub_down(c0, bh), rnd.add_up(c0, bh)
+    dmax = np.stack([_derivative_mag(xi_lo, xi_hi, f, k + 1) for f in ("sin", "cos")])
+    dlo = np.empty((2, k + 1, N))
+    dhi = np.empty((2, k + 1, N))
+    for f, func in enumerate(("sin", "cos")):
+        for i in range(k + 1):
+            dlo[f, i], dhi[f, i] = _deriv(s0, c0i, func, i)
+    consts = _sincos_constants(k)
+    coef = np.empty((2, k + 1, N))
+    err = np.empty((2, N))
+    tk.affine_sincos(r, np.ascontiguousarray(rin), dlo, dhi, dmax, *consts, coef, err)
+    out = np.zeros((2, P, N))
+    for i in range(k + 1):
+        out[:, space.power_index[j, i] if i else 0, cols] = coef[:, i]
+    res = np.moveaxis(out.reshape((2, P) + shape), 1, -1)  # (2, B, n, P)
+    e = err.reshape((2,) + shape)
+    return res[0], -e[0], e[0], res[1], -e[1], e[1]
+
+
+@functools.lru_cache(maxsize=None)
+def _sincos_constants(k: int) -> tuple[Array, Array, Array, Array]:
+    """``affine_sincos``' constants for order ``k``: ``fl(1 / i!)``, upper bounds of ``1 / i!``
+    (``i <= k + 1``), ``gamma_(i + 2)`` and ``(i + 2) eta`` (``i <= k``), as ``taylor_ops`` has them."""
+    invf = np.array([1.0 / _FACT[i] for i in range(k + 2)])
+    invf_up = np.array([_inv_fact_up(i) for i in range(k + 2)])
+    gam = np.array([rnd.gamma(i + 2) for i in range(k + 1)])
+    etas = np.array([(i + 2) * rnd.ETA for i in range(k + 1)])
+    return invf, invf_up, gam, etas
 
 
 def a_matrix(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:

@@ -575,3 +575,28 @@ def test_ball_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: i
                 assert _inside(p, plo[box, k], phi[box, k]), (robot_name, box, k)
                 finite += np.isfinite(phi[box, k])
     assert finite > 0.9 * len(lo) * 5 * d
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_sincos_of_variables_is_sincos_bit_for_bit(order: int) -> None:
+    """``tm_tape.sincos_of_variables`` (the affine branch's arithmetic compiled) gives the
+    bits of ``taylor_ops.sincos(variables(...))``: coefficients (signed zeros included) and
+    remainders, on boxes of every width, point coordinates and negative centres among them."""
+    from smap_core.arith.taylor import variables
+    from smap_core.arith.taylor_ops import sincos
+
+    rng = np.random.default_rng(60 + order)
+    B, m = 300, 6
+    c = rng.uniform(-4.0, 4.0, size=(B, m))
+    r = 10.0 ** rng.uniform(-12, 0.5, size=(B, m))
+    r[rng.random(size=r.shape) < 0.2] = 0.0
+    lo, hi = c - r, c + r
+    lo[:, -1] = hi[:, -1] = c[:, -1]
+    axes = var_axes(lo, hi)
+    space = TMSpace(len(axes), order)
+    got = tm_tape.sincos_of_variables(space, lo, hi, axes)
+    S, C = sincos(variables(space, lo, hi, var_axes=axes))
+    want = (np.moveaxis(S.coeffs, 0, -1), S.rem.lo, S.rem.hi, np.moveaxis(C.coeffs, 0, -1), C.rem.lo, C.rem.hi)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        assert np.array_equal(np.ascontiguousarray(g).view(np.int64), np.ascontiguousarray(w).view(np.int64))

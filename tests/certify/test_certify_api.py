@@ -33,9 +33,12 @@ def test_clearance_result(robot):
 
 
 def test_budget_bounds_the_work(robot):
+    from smap_core.certify.ball import BALL_FRACTIONS
+
     small = certify_clearance(robot, Q, budget=1)
     big = certify_clearance(robot, Q, budget=300)
-    assert small.boxes <= 1 and big.boxes <= 300
+    balls = len(BALL_FRACTIONS)  # tried first, beside the cover's budget
+    assert small.boxes <= 1 + balls and 300 < big.boxes <= 300 + balls
     assert big.r_lo >= small.r_lo
     none = certify_clearance(robot, Q, budget=0)
     assert none.boxes == 0 and none.r_lo == 0.0 and none.source == "none"
