@@ -60,11 +60,12 @@ DEFAULT_BUDGET = 96
 around them; interactive in the explorer), doubled per further joint (spatial7: 192)."""
 R_CAP = 2.0
 """[rad] Half-width of the cube the cover starts from: the largest ``r_lo`` ever given."""
-W0_MAX = 0.17
+W0_MAX = 0.22
 """[rad] Largest half-width of the first cube tried, as its 2^k orthants (``q`` at a
 corner of each): on spatial6 order 2 proved those up to about 0.13-0.17 rad far from
 the singular sheets (a single cube around ``q`` only to about 0.08 rad), order 3 (the
-criterion now) about 1.4 times as far."""
+criterion now) about 1.4 times as far, and ``J*`` in the frame of body ``common.ROOT``
+1.3 times as far again; 0.17 times 1.3."""
 W0_FRACTION = 0.5
 """The first box's half-width as a fraction of the float distance to the nearest sign
 change the ``r_hi`` search saw (the orthants reach 0.5-0.75 of it near a sheet)."""
@@ -75,8 +76,11 @@ call of at most ``CALL_MAX`` boxes: a call costs more than its boxes (about 1.5 
 quiet core, plus 0.1 ms per box), so rounds are few and wide."""
 CALL_MAX = 128
 """Most boxes one round tries."""
-W0_RANK = 0.06
-"""[rad] The first cube's half-width for a redundant arm (6 searched joints, 64 orthants)."""
+W0_RANK = 0.078
+"""[rad] The first cube's half-width for a redundant arm (6 searched joints, 64 orthants):
+0.06 with ``J*`` in the spacecraft's frame, 1.3 times that in the frame of body
+``common.ROOT`` (spatial7, 200 uniform configurations: median ``r_lo`` 0.135 rad instead
+of 0.104; 0.09 and 0.1 stop at themselves, their outer cells unproven within the budget)."""
 MIN_WIDTH = 1e-9
 """[rad] A box this narrow that is not proven is not bisected further."""
 _RAYS = 16
@@ -90,11 +94,12 @@ _SAMPLES = 48
 BALL_FRACTIONS = np.array([0.3, 0.4, 0.5, 0.6, 0.7, 0.85])
 """The balls around ``q`` tried first, in one call: these fractions of the float distance
 to the nearest sign change the ``r_hi`` search saw, each capped by ``BALL_CAPS``."""
-BALL_CAPS = np.array([0.08, 0.095, 0.11, 0.125, 0.14, 0.155])
+BALL_CAPS = np.array([0.1, 0.125, 0.145, 0.165, 0.18, 0.2])
 """[rad] Caps of the balls tried: far from the singular sheets order 3 proves balls up to
-about 0.1-0.15 rad around ``q`` (on spatial6: of 150 uniform configurations, a ball of
-0.35 times ``min(r_float, 0.3)`` for half, none of 0.95 times it), so there the balls tried
-are a ladder below that instead of fractions of a distance they never reach."""
+about 0.1-0.15 rad around ``q`` with ``J*`` in the spacecraft's frame (on spatial6: of 150
+uniform configurations, a ball of 0.35 times ``min(r_float, 0.3)`` for half, none of 0.95
+times it), about 1.3 times that in the frame of body ``common.ROOT``; so there the balls
+tried are a ladder below that instead of fractions of a distance they never reach."""
 BALL_RANK = np.array([0.005, 0.015, 0.04])
 """[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),
 after the cover and only where it proved nothing: on spatial7 they give the same median

@@ -155,7 +155,8 @@ def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2,
-                          matrix: Literal["A", "J"] = "A", ball: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                          matrix: Literal["A", "J"] = "A", ball: bool = False,
+                          root: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``pa``'s (``matrix="A"``) or ``pj``'s (``"J"``) pivots by the compiled kernels:
     ``(lo, hi)`` of shape ``(B, d)`` and ``good (B,)``.
 
@@ -166,11 +167,15 @@ def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, 
     whose bound contains 0 the others are ``[-inf, inf]``. ``ball``: the bounds hold on
     the ellipsoid inscribed in each box (the unit ball of the normalized variables, a ball
     for a cube) instead of the whole box, and are never wider (:func:`ball_free`).
+    ``root`` (``matrix="J"``): ``J*`` with its twists in the frame of that body
+    (``dynamics.rooted_kinematics``: the same determinant and rank, less remainder).
     """
     axes = _var_axes(lo, hi)
     space = TMSpace(len(axes), order)
-    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
-    coef, rlo, rhi = fn(model, space, lo, hi, axes)
+    if matrix == "A":
+        coef, rlo, rhi = tm_tape.a_matrix(model, space, lo, hi, axes)
+    else:
+        coef, rlo, rhi = tm_tape.generalized_jacobian(model, space, lo, hi, axes, root=root)
     B, d, e = coef.shape[:3]
     P, Q, good = _svd_factors(coef[..., 0])
     plo, phi = np.empty((B, d)), np.empty((B, d))
@@ -186,7 +191,7 @@ _NO_BALL = np.empty(0)
 
 
 def ball_free(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 3,
-              matrix: Literal["A", "J"] = "J") -> np.ndarray:
+              matrix: Literal["A", "J"] = "J", root: int = 0) -> np.ndarray:
     """True where ``rank J* = m`` (``det != 0`` for a square ``J*``) is proven on the
     ellipsoid inscribed in the box, ``{q : sum_j ((q_j - c_j) / r_j)^2 <= 1}`` over the
     box's varying coordinates (``c``, ``r`` the exact centre and half-widths): ``pj`` /
@@ -197,7 +202,7 @@ def ball_free(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int =
     axes = _var_axes(lo, hi)
     if not axes or not len(lo):
         return CRITERIA["pj3" if matrix == "J" else "pa3"](model, lo, hi) if len(lo) else np.zeros(0, dtype=bool)
-    plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix, ball=True)
+    plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix, ball=True, root=root)
     return good & np.all((plo > 0) | (phi < 0), axis=1)
 
 
@@ -216,7 +221,7 @@ def pa(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     return good & _pivots_exclude_zero(X)
 
 
-def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
+def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, root: int = 0) -> np.ndarray:
     """Ours, the rank test of a redundant arm: ``rank J* = m`` on the whole box.
 
     ``J*`` is ``m x n`` (``n >= m``). At the box centre ``J*(c) = U S V^T`` (float); with
@@ -225,14 +230,15 @@ def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> 
     Gaussian-elimination pivots of ``X`` in Taylor-model arithmetic all exclude 0 (as
     ``pj``), ``det X != 0`` on the box, and ``m = rank X <= rank J*(q)`` for every ``q``
     in it. Any float ``P``, ``Q`` keep the proof valid; the SVD only makes it tight. On a
-    square ``J*`` this is ``pj``.
+    square ``J*`` this is ``pj``. ``root``: ``J*`` in the frame of that body
+    (``dynamics.rooted_kinematics``; the engine's criteria use 0, the spacecraft's).
     """
     axes = _var_axes(lo, hi)
     if COMPILED and order <= 3 and axes and len(lo):
-        plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="J")
+        plo, phi, good = pivot_bounds_compiled(model, lo, hi, order=order, matrix="J", root=root)
         return good & np.all((plo > 0) | (phi < 0), axis=1)
     Q = variables(TMSpace(len(axes), order), lo, hi, var_axes=axes)
-    X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q))
+    X, good = _svd_preconditioned(dynamics.generalized_jacobian(model, Q, root=root))
     return good & _pivots_exclude_zero(X)
 
 

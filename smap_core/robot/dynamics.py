@@ -149,6 +149,56 @@ def chain_kinematics(model: ChainModel, q: Any, *, inertias: bool = True) -> Cha
     return ChainKinematics(R=R, p_joint=p_joint, z=z, r_com=r_com, I_com=I_com, p_ee=p_ee, R_ee=R_ee)
 
 
+def rooted_kinematics(model: ChainModel, q: Any, root: int) -> ChainKinematics:
+    """``chain_kinematics`` in the frame of body ``root`` (``0``: the spacecraft, ``S``)
+    instead of ``S``: every placement ``F_root^-1 F_k``. Bodies after the root are placed
+    forward from it, the bodies before it (the spacecraft last) backward, by the inverse
+    joint rotations. The system and its motion are the same, seen from a frame moved by
+    the rigid motion ``F_root(q)``: every twist is mapped by its adjoint, of determinant 1,
+    so ``det J*`` and ``rank J*`` are those of ``S`` (tested against pinocchio). Each body
+    is reached through at most ``max(root, n - root)`` joint rotations instead of up to
+    ``n``: Taylor models of ``J*`` over a box accumulate less remainder (a middle root
+    proves larger cubes: docs/certify.md). Spatial chains only. ``root = 0`` gives
+    ``chain_kinematics`` (the same operations).
+    """
+    n = model.n
+    if root == 0:
+        return chain_kinematics(model, q)
+    if not 0 < root <= n or model.motion != "spatial":
+        raise ValueError(f"root must be a body 0..{n} of a spatial chain, got {root}")
+    U, V = model.axis_bases
+    c, s = alg.cos(q), alg.sin(q)
+    batch = tuple(q.shape[:-1])
+    R: list = [None] * (n + 1)
+    p: list = [None] * (n + 1)
+    z: list = [None] * (n + 1)
+    R[root] = np.broadcast_to(np.eye(3), batch + (3, 3))
+    p[root] = np.zeros(batch + (3,))
+    for k in range(root + 1, n + 1):  # forward, as chain_kinematics: F_k = F_k-1 T_k Rot_k
+        i = k - 1
+        p[k] = p[k - 1] + _matvec(R[k - 1], model.Ts_prev_joint[i, :3, 3])
+        R1 = R[k - 1] @ model.Ts_prev_joint[i, :3, :3]
+        x_u, x_v, z[k] = _matvec(R1, U[i]), _matvec(R1, V[i]), _matvec(R1, model.axes[i])
+        ck, sk = c[..., i, None], s[..., i, None]
+        y_u, y_v = ck * x_u + sk * x_v, ck * x_v - sk * x_u
+        R[k] = z[k][..., :, None] * model.axes[i] + y_u[..., :, None] * U[i] + y_v[..., :, None] * V[i]
+    for k in range(root, 0, -1):  # backward: F_k-1 = F_k Rot_k^T T_k^-1
+        i = k - 1
+        M = R[k]
+        m_u, m_v, m_a = _matvec(M, U[i]), _matvec(M, V[i]), _matvec(M, model.axes[i])
+        ck, sk = c[..., i, None], s[..., i, None]
+        a_u, a_v = ck * m_u - sk * m_v, sk * m_u + ck * m_v  # M Rot_k^T = m_a a^T + a_u u^T + a_v v^T
+        R1 = m_a[..., :, None] * model.axes[i] + a_u[..., :, None] * U[i] + a_v[..., :, None] * V[i]
+        R[k - 1] = R1 @ model.Ts_prev_joint[i, :3, :3].T
+        p[k - 1] = p[k] - _matvec(R[k - 1], model.Ts_prev_joint[i, :3, 3])
+        z[k] = m_a  # the axis is fixed by its own rotation: R_k a = R_k-1 T_k a
+    r_com = [p[k] + _matvec(R[k], model.coms[k]) for k in range(n + 1)]
+    I_com = [_rotate_inertia(R[k], model.inertias[k]) for k in range(n + 1)]
+    p_ee = p[n] + _matvec(R[n], model.T_last_ee[:3, 3])
+    return ChainKinematics(R=R, p_joint=[None] + p[1:], z=z, r_com=r_com, I_com=I_com, p_ee=p_ee,
+                           R_ee=R[n] @ model.T_last_ee[:3, :3])
+
+
 def _block(rows: list[list[Any]]) -> Any:
     return alg.concatenate([alg.concatenate(row, axis=-1) for row in rows], axis=-2)
 
@@ -365,8 +415,11 @@ def inverse3(M: Any) -> Any:
     return alg.stack(rows, axis=-2)
 
 
-def generalized_jacobian(model: ChainModel, q: Any) -> Any:
+def generalized_jacobian(model: ChainModel, q: Any, *, root: int = 0) -> Any:
     """J* (eq. 8), generic over the scalar type, with no general matrix inverse.
+
+    ``root``: the body whose frame the twists are expressed in (``rooted_kinematics``; 0:
+    ``S``, the spacecraft); any root gives the same ``det J*`` and ``rank J*``.
 
     Spatial: ``M_b^-1`` in closed form by its block structure (only the 3x3 inertia about
     the system CoM, ``I_c``, is inverted); planar: the 3x3 planar ``M_b`` is inverted.
@@ -379,7 +432,7 @@ def generalized_jacobian(model: ChainModel, q: Any) -> Any:
     if model.motion != "spatial":
         sm = system_matrices(model, q)
         return sm.J_m - sm.J_b @ (inverse3(sm.M_b) @ sm.M_bm)
-    mt = momentum_terms(model, q)
+    mt = momentum_terms(model, q, rooted_kinematics(model, q, root) if root else None)
     kin = mt.kin
     c = mt.first * (1.0 / mt.mass)
     I_c_inv = inverse3(mt.inertia_O + mt.mass * skew_squared(c))

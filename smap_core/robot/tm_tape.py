@@ -219,17 +219,20 @@ def a_matrix_program(model: Any) -> TMProgram:
     return program(model, "a_matrix", lambda q: {"A": dynamics.a_matrix(model, q)})
 
 
-def generalized_jacobian_program(model: Any) -> TMProgram:
-    """The program of ``dynamics.generalized_jacobian(model, q)`` (output ``"J"``; its one
-    reciprocal, of ``det`` in ``inverse3``, runs as the kernel's Taylor-model reciprocal)."""
+def generalized_jacobian_program(model: Any, root: int = 0) -> TMProgram:
+    """The program of ``dynamics.generalized_jacobian(model, q, root=root)`` (output ``"J"``;
+    its one reciprocal, of ``det`` in ``inverse3``, runs as the kernel's Taylor-model reciprocal)."""
     from smap_core.robot import dynamics
 
-    return program(model, "generalized_jacobian", lambda q: {"J": dynamics.generalized_jacobian(model, q)})
+    name = "generalized_jacobian" if root == 0 else f"generalized_jacobian@{root}"
+    return program(model, name, lambda q: {"J": dynamics.generalized_jacobian(model, q, root=root)})
 
 
-def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int]) -> tuple[Array, Array, Array]:
-    """Taylor models of ``J*`` (eq. 8) on the boxes, as :func:`a_matrix`: ``(coef (B, m, n, P), lo, hi)``."""
-    return generalized_jacobian_program(model).evaluate(space, input_models(space, lo, hi, axes))["J"]
+def generalized_jacobian(model: Any, space: TMSpace, lo: Array, hi: Array, axes: list[int], *,
+                         root: int = 0) -> tuple[Array, Array, Array]:
+    """Taylor models of ``J*`` (eq. 8) on the boxes, as :func:`a_matrix`: ``(coef (B, m, n, P), lo, hi)``;
+    ``root``: the body whose frame the twists are expressed in (``dynamics.rooted_kinematics``)."""
+    return generalized_jacobian_program(model, root).evaluate(space, input_models(space, lo, hi, axes))["J"]
 
 
 _MODEL_CACHE: dict[tuple, tuple] = {}

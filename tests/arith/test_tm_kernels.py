@@ -195,17 +195,20 @@ def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
     assert np.all(np.isfinite(rhi - rlo)) and np.median(rhi - rlo) < 1e-2  # and the remainders are small on small boxes
 
 
-@pytest.mark.parametrize("robot_name,order", [("planar3", 2), ("spatial6", 2), ("spatial7", 2), ("spatial6", 3), ("spatial7", 3)])
-def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str, order: int) -> None:
-    """J* (eq. 8, with the Taylor-model reciprocal of inverse3's determinant) from the tape."""
+@pytest.mark.parametrize("robot_name,order,root", [("planar3", 2, 0), ("spatial6", 2, 0), ("spatial7", 2, 0), ("spatial6", 3, 0),
+                                                   ("spatial7", 3, 0), ("spatial6", 3, 2), ("spatial7", 2, 2), ("spatial6", 2, 5)])
+def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str, order: int, root: int) -> None:
+    """J* (eq. 8, with the Taylor-model reciprocal of inverse3's determinant) from the tape,
+    in the spacecraft's frame and in the frame of another body (``root``: the program's
+    float values are the float J* rotated into that body's frame)."""
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(7)
     lo, hi = _boxes(robot, rng, 3, 0.03)
     axes = var_axes(lo, hi)
     space = TMSpace(len(axes), order)
-    coef, rlo, rhi = tm_tape.generalized_jacobian(model, space, lo, hi, axes)
-    prog = interval_tape.record(lambda q: {"J": dynamics.generalized_jacobian(model, q)}, model.n)
+    coef, rlo, rhi = tm_tape.generalized_jacobian(model, space, lo, hi, axes, root=root)
+    prog = interval_tape.record(lambda q: {"J": dynamics.generalized_jacobian(model, q, root=root)}, model.n)
     assert interval_tape.RECIP in prog.op
     m_, n_ = coef.shape[1], coef.shape[2]
     for box in range(len(lo)):
@@ -213,7 +216,11 @@ def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str, order: int) 
             q = _exact_q(lo[box], hi[box], axes, x)
             exact = _mp_program(prog, q)
             qf = np.array([float(v) for v in q])
-            assert np.allclose(np.array([float(v) for v in exact]).reshape(m_, n_), robot.generalized_jacobian(qf[None])[0], rtol=1e-8, atol=1e-9)
+            J = robot.generalized_jacobian(qf[None])[0]
+            if root:  # the twists of S seen from body root: both halves rotated by its R^T
+                Rt = dynamics.chain_kinematics(model, qf[None]).R[root][0].T
+                J = np.vstack([Rt @ J[:3], Rt @ J[3:]])
+            assert np.allclose(np.array([float(v) for v in exact]).reshape(m_, n_), J, rtol=1e-8, atol=1e-9)
             for e in range(m_ * n_):
                 i, j = divmod(e, n_)
                 assert _inside(exact[e] - _poly(space, coef[box, i, j], x), rlo[box, i, j], rhi[box, i, j]), (robot_name, box, i, j)

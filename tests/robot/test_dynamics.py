@@ -202,3 +202,28 @@ def test_planar_matrices_are_the_restricted_spatial_ones():
         for encl, v in zip((enclosure.M_b, enclosure.M_bm, enclosure.J_b, enclosure.J_m), values):
             b = encl if isinstance(encl, Interval) else encl.bound()
             assert np.all((v >= b.lo) & (v <= b.hi))
+
+
+@pytest.mark.parametrize("name", ["spatial6", "spatial7"])
+def test_rooted_jacobian_has_pinocchio_determinant_and_singular_values(name):
+    """``generalized_jacobian(..., root=k)`` (the twists seen from body ``k``,
+    ``dynamics.rooted_kinematics``): its determinant (square J*) and singular values are
+    pinocchio's J*'s at every root, and it is pinocchio's J* with both halves rotated by
+    that body's orientation."""
+    from smap_core.robot import dynamics
+
+    robot, ref = smap_core.load_robot(name), PinocchioRobot(name)
+    q = _configs(robot, 200, 4)
+    expected = np.array([ref.generalized_jacobian(x) for x in q])
+    sv_ref = np.linalg.svd(expected, compute_uv=False)
+    R = dynamics.chain_kinematics(robot.model, q).R
+    for root in range(robot.model.n + 1):
+        J = dynamics.generalized_jacobian(robot.model, q, root=root)
+        Rt = np.swapaxes(R[root], -1, -2)
+        assert _rel(J, np.concatenate([Rt @ expected[:, :3], Rt @ expected[:, 3:]], axis=1)) < 1e-9, root
+        assert _rel(np.linalg.svd(J, compute_uv=False), sv_ref) < 1e-9, root
+        if J.shape[-1] == J.shape[-2]:
+            det, det_ref = np.linalg.det(J), np.linalg.det(expected)
+            assert np.max(np.abs(det - det_ref) / np.maximum(np.abs(det_ref), 1e-12)) < 1e-7, root
+    with pytest.raises(ValueError):
+        dynamics.rooted_kinematics(robot.model, q, robot.model.n + 1)
