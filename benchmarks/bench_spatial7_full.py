@@ -7,7 +7,8 @@ Over panda_joint1 to 6 at their URDF limits (panda_joint7 held at 0):
 1. the finest cells of the scenario's search (epsilon 0.2 rad: the search box bisected
    along its widest side until every side is at most 0.2), and boxes of twice, half and a
    quarter of that width, ``--boxes`` of each drawn uniformly: the fraction ``pr2`` and ``pr3``
-   prove, and their CPU time per box;
+   prove (with ``J*`` in the spacecraft's frame, and in the frame of body 2: ``NAMES``), and
+   their CPU time per box;
 2. ``--points`` configurations drawn uniformly: the smallest singular value of ``J*``
    against the largest (how much of the joint space is near rank loss);
 3. a lower bound of the cost of the whole map at epsilon 0.2: where the criterion proves
@@ -26,6 +27,20 @@ import numpy as np
 
 import smap_core
 from smap_core.engine import certificates as cert
+
+
+NAMES = ("pr2", "pr3", "pr2@2", "pr3@2")
+"""The criteria measured: the engine's ``pr2`` and ``pr3`` (``J*`` in the spacecraft's frame)
+and the same with ``J*`` in the frame of body 2 (``@2``: ``dynamics.rooted_kinematics``, as
+the on-demand proofs take it)."""
+
+
+def _criterion(name: str):
+    """``pr2``/``pr3`` of the engine, or ``prK@R``: ``cert.pr`` of order K with ``J*`` in the frame of body R."""
+    if "@" not in name:
+        return cert.CRITERIA[name]
+    order, root = int(name[2]), int(name.split("@")[1])
+    return lambda model, lo, hi: cert.pr(model, lo, hi, order=order, root=root)
 
 
 def finest(width: np.ndarray, epsilon: float) -> tuple[np.ndarray, int]:
@@ -61,8 +76,8 @@ def main() -> None:
         lo = rng.uniform(lo_s, hi_s - w, (args.boxes, 7))
         lo[:, 6] = 0.0
         hi = lo + w
-        for name in ("pr2", "pr3"):
-            fn = cert.CRITERIA[name]
+        for name in NAMES:
+            fn = _criterion(name)
             fn(model, lo[:2], hi[:2])  # load the kernels
             t0 = time.process_time()
             ok = fn(model, lo, hi)
@@ -74,7 +89,7 @@ def main() -> None:
     ratio = s[:, -1] / s[:, 0]
     print(f"sigma_min / sigma_max of J* at {args.points} uniform configurations: median {np.median(ratio):.3g}, "
           + ", ".join(f"below {t:g}: {100 * np.mean(ratio < t):.1f} %" for t in (0.01, 0.03, 0.1)))
-    for name in ("pr2", "pr3"):
+    for name in NAMES:
         dt, proven = times[(1.0, name)]
         cpu = cells * dt
         print(f"{name}: whole map at epsilon 0.2 >= {cells:,} criterion calls at the finest level = {cpu / 3600:,.0f} CPU-hours "

@@ -31,6 +31,14 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
+* ``pr2r``, ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
+  (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
+  the same determinant and rank, every body at most four joint rotations away instead of
+  six), whose Taylor models carry less remainder: on the whole 7-DOF Panda's finest cells
+  at epsilon 0.2 ``pr3r`` proves 84-87 % where ``pr3`` proves 66-69 %, and 82 % of the cells
+  with two sides doubled where ``pr3`` proves 1 % (``benchmarks/bench_spatial7_full.py``);
+  the on-demand proofs take ``J*`` in that frame too (``smap_core.certify``).
+
 * ``pcs2`` — ours: ``pc2``, then, on the boxes it fails and the search would store (those
   at epsilon), ``pj2`` on a local subdivision of the box (:func:`subdivided`: up to
   ``SUBDIVISION_DEPTH`` bisections, given up at the first float sign change): it proves
@@ -72,7 +80,8 @@ from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_
 from smap_core.arith.taylor import TMSpace, variables
 from smap_core.arith.taylor_space import ball_weights
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3", "fr"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3",
+                        "pr2r", "pr3r", "fr"]
 
 
 def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
@@ -242,6 +251,15 @@ def pr(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, roo
     return good & _pivots_exclude_zero(X)
 
 
+ROOT = 2
+"""The body whose frame ``pr2r`` / ``pr3r`` express ``J*`` in (``dynamics.rooted_kinematics``)."""
+
+
+def rooted(model: ChainModel) -> int:
+    """``ROOT`` for a spatial chain (at most its last body), 0 (the spacecraft) for a planar one."""
+    return min(ROOT, model.n) if model.motion == "spatial" else 0
+
+
 def fr(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Shary's full-rank test (ref. [36] of the paper) on interval ``J*`` (``m x n``, ``n >= m``).
 
@@ -398,6 +416,8 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
+    "pr2r": lambda model, lo, hi: pr(model, lo, hi, order=2, root=rooted(model)),
+    "pr3r": lambda model, lo, hi: pr(model, lo, hi, order=3, root=rooted(model)),
     "fr": fr,
 }
 FINAL_AWARE = frozenset({"pcs2", "pcs3"})
@@ -412,7 +432,7 @@ face centres miss (on spatial6-full's, 56 % proven singular from those, 90 % fro
 if tuple(CRITERIA) != NAMES:  # the command line offers NAMES without importing this module
     raise ImportError("smap_core.engine.criterion_names.NAMES must list the names of CRITERIA, in order")
 
-RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "fr"})
+RANK_CRITERIA = frozenset({"pr1", "pr2", "pr3", "pr2r", "pr3r", "fr"})
 """Criteria that prove ``rank J* = m`` (any ``n >= m``); the others prove ``det != 0`` of
 a square matrix and need ``n == m``."""
 

@@ -177,3 +177,23 @@ def test_dask_local_cluster_gives_the_same_rank_map(rank_map, tmp_path):
     dask = compute_map(REQ, backend="dask:2", checkpoint=tmp_path / "c.ckpt")
     assert_same_map(dask, rank_map)
     assert dask.singularity == "rank"
+
+
+def test_rooted_rank_criterion_map_is_sound_and_tighter(rank_map, ref):
+    """``pr2r`` (``pr2`` with J* in the frame of body 2): rank-deficient configurations lie
+    in its map, its certified-free part has full rank by pinocchio, and its map is no larger
+    than ``pr2``'s (on spatial7-small both are at the floor: the same volume)."""
+    other = compute_map(REQ.replace(criterion="pr2r"), backend="process")
+    assert other.criterion == "pr2r" and other.singularity == "rank"
+    x = _rank_deficient(ref, other.search_lower, other.search_upper, starts=6, seed=3)
+    assert len(x) and _in_map(other, np.column_stack([x, np.zeros(len(x))])).all()
+    q = np.random.default_rng(7).uniform(other.search_lower, other.search_upper, (2000, 7))
+    free = q[~_in_map(other, q)]
+    assert len(free) > 300
+    s = np.array([np.linalg.svd(ref.generalized_jacobian(v), compute_uv=False) for v in free])
+    assert np.min(s[:, -1] / s[:, 0]) > 1e-5
+
+    def volume(m):
+        return float(np.prod(np.where(m.searched, m.upper - m.lower, 1.0), axis=1).sum())
+
+    assert volume(other) <= volume(rank_map), (volume(other), volume(rank_map))
