@@ -31,6 +31,11 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
+* ``pcs3r`` — ours: ``pcs3`` with ``J*`` in the frame of body 2 in its ``pj`` tests (``pa2``,
+  on ``A``, keeps the spacecraft's frame): on a quarter of the whole robot's joint space
+  (panda_joint1 and 2 over the lower halves of their limits, the scenario ``spatial6-full``
+  otherwise) 700.6 s on 2 cores against 1,136.3 s for ``pcs3``, 299,465 boxes against
+  299,348, a map of 21.79 % of the region against 21.84 % (benchmarks/RESULTS.md).
 * ``pr2r``, ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
   (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
   the same determinant and rank, every body at most four joint rotations away instead of
@@ -80,7 +85,7 @@ from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_
 from smap_core.arith.taylor import TMSpace, variables
 from smap_core.arith.taylor_space import ball_weights
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pr1", "pr2", "pr3",
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pcs3r", "pr1", "pr2", "pr3",
                         "pr2r", "pr3r", "fr"]
 
 
@@ -272,10 +277,10 @@ def fr(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return ok & full_rank(J_star)
 
 
-def pj(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
+def pj(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, root: int = 0) -> np.ndarray:
     """Ours: like ``pa`` on the Taylor model of J* itself (closed-form ``M_b^-1``, 6x6 pivots):
-    ``pr`` on a square J*."""
-    return pr(model, lo, hi, order=order)
+    ``pr`` on a square J* (``root``: J* in the frame of that body)."""
+    return pr(model, lo, hi, order=order, root=root)
 
 
 def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
@@ -356,7 +361,7 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
 
 
 def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, final: np.ndarray | None = None,
-        depth: int = SUBDIVISION_DEPTH, strong: int | None = None) -> np.ndarray:
+        depth: int = SUBDIVISION_DEPTH, strong: int | None = None, root: int = 0) -> np.ndarray:
     """Ours: ``pc`` and, where it fails, ``pj`` on a local subdivision of the box (:func:`subdivided`).
 
     A cascade by width: the cheap test first, the stronger one only on the boxes it fails,
@@ -373,16 +378,16 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     # pj; (pj of order ``strong`` where it fails;) on the boxes to subdivide, the subdivision,
     # then pa on what it leaves (pa proves almost none of the boxes the subdivision fails,
     # and few of those pj fails); pa on the others.
-    ok = pj(model, lo, hi, order=order)
+    ok = pj(model, lo, hi, order=order, root=root)
     if strong is not None:
         rest = np.flatnonzero(~ok)
         if rest.size:
-            ok[rest] = pj(model, lo[rest], hi[rest], order=strong)
+            ok[rest] = pj(model, lo[rest], hi[rest], order=strong, root=root)
     sub = order if strong is None else strong
     deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
     idx = np.flatnonzero(deep)
     if idx.size:
-        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub), depth=depth)
+        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub, root=root), depth=depth)
     rest = np.flatnonzero(~ok)
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
@@ -390,14 +395,14 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
 
 
 def pcs3(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, final: np.ndarray | None = None,
-         depth: int = SUBDIVISION_DEPTH) -> np.ndarray:
+         depth: int = SUBDIVISION_DEPTH, root: int = 0) -> np.ndarray:
     """Ours: ``pcs`` with an order-3 test between the two: ``pj2``; where it fails, ``pj3``
     (order-3 Taylor models of ``J*``: on the whole robot's epsilon-wide boxes that ``pc2``
     fails it proves about three in four, and it proves boxes up to about 1.4 times as wide,
     where order 2 proves none); on the boxes still open that the search would store
     (``final``), ``pj3`` on a local subdivision; ``pa2`` on what is left. A box is free when
     one of them proves it, so the map is contained in ``pcs2``'s and ``pc2``'s."""
-    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3)
+    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3, root=root)
 
 
 CRITERIA: dict[str, Callable[..., np.ndarray]] = {
@@ -413,6 +418,7 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
     "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pcs3": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final),
+    "pcs3r": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final, root=rooted(model)),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
@@ -420,10 +426,10 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pr3r": lambda model, lo, hi: pr(model, lo, hi, order=3, root=rooted(model)),
     "fr": fr,
 }
-FINAL_AWARE = frozenset({"pcs2", "pcs3"})
+FINAL_AWARE = frozenset({"pcs2", "pcs3", "pcs3r"})
 """Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
 not proven) and spend their stronger test only there."""
-GRID_PROOF = frozenset({"pcs2", "pcs3"})
+GRID_PROOF = frozenset({"pcs2", "pcs3", "pcs3r"})
 """Criteria whose maps prove their singular boxes from a grid of samples
 (``probes.proven_singular_grid``, a superset of ``probes.proven_singular``): after
 ``pcs2`` the boxes left undecided mostly hold a sign change of ``det J*`` that the centre and

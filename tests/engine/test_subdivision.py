@@ -152,3 +152,18 @@ def test_grid_proof_of_singular_boxes(spatial):
         pts = probes.grid_points(lo[b : b + 1], hi[b : b + 1])[0]
         dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
         assert dets.max() > 0 > dets.min(), f"box {b} proven singular, but pinocchio's det J* keeps its sign on the grid"
+
+
+def test_pcs3r_map_never_larger_than_pcs3s_and_holds_pinocchio_singularities():
+    """``pcs3r`` (``pcs3`` with J* in the frame of body 2): its map on spatial6-small has at
+    most ``pcs3``'s volume, and the singular configurations pinocchio finds on random
+    segments lie in it."""
+    base = compute_map("spatial6-small", criterion="pcs3", workers=1)
+    rooted = compute_map("spatial6-small", criterion="pcs3r", workers=1)
+    assert rooted.criterion == "pcs3r"
+    s = rooted.searched
+    vol = lambda m: float(np.sum(np.prod((m.upper - m.lower)[:, s], axis=1)))  # noqa: E731
+    assert vol(rooted) <= vol(base)
+    from test_soundness import _check
+
+    assert _check(rooted, "spatial6", segments=60, seed=4) >= 10
