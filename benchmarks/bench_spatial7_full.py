@@ -7,7 +7,7 @@ Over panda_joint1 to 6 at their URDF limits (panda_joint7 held at 0):
 1. the finest cells of the scenario's search (epsilon 0.2 rad: the search box bisected
    along its widest side until every side is at most 0.2), and boxes of twice, half and a
    quarter of that width, ``--boxes`` of each drawn uniformly: the fraction ``pr2`` and ``pr3``
-   prove (with ``J*`` in the spacecraft's frame, and in the frame of body 2: ``NAMES``), and
+   prove (``NAMES``: ``J*`` in the spacecraft's frame, and in the frame of body 2), and
    their CPU time per box;
 2. ``--points`` configurations drawn uniformly: the smallest singular value of ``J*``
    against the largest (how much of the joint space is near rank loss);
@@ -29,18 +29,9 @@ import smap_core
 from smap_core.engine import certificates as cert
 
 
-NAMES = ("pr2", "pr3", "pr2@2", "pr3@2")
-"""The criteria measured: the engine's ``pr2`` and ``pr3`` (``J*`` in the spacecraft's frame)
-and the same with ``J*`` in the frame of body 2 (``@2``: ``dynamics.rooted_kinematics``, as
-the on-demand proofs take it)."""
-
-
-def _criterion(name: str):
-    """``pr2``/``pr3`` of the engine, or ``prK@R``: ``cert.pr`` of order K with ``J*`` in the frame of body R."""
-    if "@" not in name:
-        return cert.CRITERIA[name]
-    order, root = int(name[2]), int(name.split("@")[1])
-    return lambda model, lo, hi: cert.pr(model, lo, hi, order=order, root=root)
+NAMES = ("pr2", "pr3", "pr2r", "pr3r")
+"""The criteria measured: ``pr2`` and ``pr3`` (``J*`` in the spacecraft's frame) and
+``pr2r``, ``pr3r`` (the same in the frame of body 2, ``dynamics.rooted_kinematics``)."""
 
 
 def finest(width: np.ndarray, epsilon: float) -> tuple[np.ndarray, int]:
@@ -77,7 +68,7 @@ def main() -> None:
         lo[:, 6] = 0.0
         hi = lo + w
         for name in NAMES:
-            fn = _criterion(name)
+            fn = cert.CRITERIA[name]
             fn(model, lo[:2], hi[:2])  # load the kernels
             t0 = time.process_time()
             ok = fn(model, lo, hi)

@@ -64,7 +64,7 @@ W0_MAX = 0.22
 """[rad] Largest half-width of the first cube tried, as its 2^k orthants (``q`` at a
 corner of each): on spatial6 order 2 proved those up to about 0.13-0.17 rad far from
 the singular sheets (a single cube around ``q`` only to about 0.08 rad), order 3 (the
-criterion now) about 1.4 times as far, and ``J*`` in the frame of body ``common.ROOT``
+criterion now) about 1.4 times as far, and ``J*`` in the frame of body ``certificates.ROOT``
 1.3 times as far again; 0.17 times 1.3."""
 W0_FRACTION = 0.5
 """The first box's half-width as a fraction of the float distance to the nearest sign
@@ -79,7 +79,7 @@ CALL_MAX = 128
 W0_RANK = 0.078
 """[rad] The first cube's half-width for a redundant arm (6 searched joints, 64 orthants):
 0.06 with ``J*`` in the spacecraft's frame, 1.3 times that in the frame of body
-``common.ROOT`` (spatial7, 200 uniform configurations: median ``r_lo`` 0.135 rad instead
+``certificates.ROOT`` (spatial7, 200 uniform configurations: median ``r_lo`` 0.135 rad instead
 of 0.104; 0.09 and 0.1 stop at themselves, their outer cells unproven within the budget)."""
 MIN_WIDTH = 1e-9
 """[rad] A box this narrow that is not proven is not bisected further."""
@@ -98,7 +98,7 @@ BALL_CAPS = np.array([0.1, 0.125, 0.145, 0.165, 0.18, 0.2])
 """[rad] Caps of the balls tried: far from the singular sheets order 3 proves balls up to
 about 0.1-0.15 rad around ``q`` with ``J*`` in the spacecraft's frame (on spatial6: of 150
 uniform configurations, a ball of 0.35 times ``min(r_float, 0.3)`` for half, none of 0.95
-times it), about 1.3 times that in the frame of body ``common.ROOT``; so there the balls
+times it), about 1.3 times that in the frame of body ``certificates.ROOT``; so there the balls
 tried are a ladder below that instead of fractions of a distance they never reach."""
 BALL_RANK = np.array([0.005, 0.015, 0.04])
 """[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),

@@ -27,20 +27,12 @@ ATTEMPT_WIDTH = 0.36
 attempt (sound either way: untried is unproven). On spatial6 the order-3 test ``pj3``
 proves about two thirds of random 0.2-rad boxes over the whole robot, 44 % of boxes 1.4
 times as wide (0.25-0.28 rad) and none twice as wide, with ``J*`` in the spacecraft's
-frame; in the frame of body ``ROOT`` it proves cubes about 1.3 times as wide, so the
+frame; in the frame of body ``certificates.ROOT`` it proves cubes about 1.3 times as wide, so the
 limit is 1.3 times 0.28 (200 uniform configurations: ``r_lo >= d / 2`` for 43 % with it
 and the other widths scaled alike, 38 % with the widths of the spacecraft's frame)."""
 ATTEMPT_WIDTH_RANK = 0.2
 """[rad] The same for a redundant arm's ``pr2``, which proves almost no box wider than 0.1 rad
 in 6 searched joints (``benchmarks/bench_spatial7_full.py``)."""
-
-ROOT = 2
-"""The body whose frame the proofs express ``J*`` in (``dynamics.rooted_kinematics``: the same
-determinant and rank, every body two or three joint rotations from the root instead of up to
-six): on spatial6 and spatial7 ``pj3`` / ``pr2`` then prove cubes around a configuration
-about 1.3 times as wide (median of 16 uniform configurations, the largest proven by
-bisection; 1.23 with the root at body 1, 1.02 at body 3, 0.85 at body 4), at the same cost.
-Planar chains keep ``S`` (0)."""
 
 BATCH = 32
 """Boxes per call of the criterion: one call costs about 1.5 ms plus 0.1 ms per box
@@ -64,31 +56,28 @@ class Setting:
     attempt_width: float = ATTEMPT_WIDTH
     """[rad] Boxes wider than this are bisected untried (``ATTEMPT_WIDTH``, ``ATTEMPT_WIDTH_RANK``)."""
     root: int = 0
-    """The body whose frame ``J*`` is expressed in (``ROOT``; 0 for a planar chain)."""
+    """The body whose frame ``J*`` is expressed in (``certificates.rooted``: body 2, the
+    spacecraft's for a planar chain)."""
 
     def run(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """The criterion on boxes ``(B, n)``, in batches: ``(B,)`` bool, True = proven free
         (``pj3`` / ``pr2`` on ``J*`` in the frame of body ``root``)."""
-        out = np.zeros(len(lo), dtype=bool)
-        order = int(self.criterion[-1])
-        fn = lambda model, a, b: cert.pr(model, a, b, order=order, root=self.root)  # noqa: E731
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore", RuntimeWarning)
-            for s in range(0, len(lo), 4 * BATCH):
-                out[s:s + 4 * BATCH] = fn(self.robot.model, lo[s:s + 4 * BATCH], hi[s:s + 4 * BATCH])
-        return out
+        return self._batched(cert.pr, lo, hi)
 
     def run_ball(self, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
         """The criterion's Taylor models with every pivot bounded over the ball inscribed in
         each cube ``(B, n)`` (``certificates.ball_free``, the criterion's order): ``(B,)``
         bool, True = no singular configuration in that ball."""
+        return self._batched(cert.ball_free, lo, hi)
+
+    def _batched(self, fn: Any, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+        """``fn(model, lo, hi, order=, root=)`` (the criterion's order, this root) in batches of ``4 BATCH``."""
         out = np.zeros(len(lo), dtype=bool)
         order = int(self.criterion[-1])
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             for s in range(0, len(lo), 4 * BATCH):
-                out[s:s + 4 * BATCH] = cert.ball_free(self.robot.model, lo[s:s + 4 * BATCH], hi[s:s + 4 * BATCH], order=order,
-                                                      root=self.root)
+                out[s:s + 4 * BATCH] = fn(self.robot.model, lo[s:s + 4 * BATCH], hi[s:s + 4 * BATCH], order=order, root=self.root)
         return out
 
     def inside(self, q: np.ndarray) -> np.ndarray:
@@ -125,7 +114,7 @@ def setting(robot: Any, region: Any, smap: Any) -> Setting:
     # proves few more): at the same budget of boxes it proves them about 1.4 times as far out as
     # pj2, for about 1.7 times the time. A redundant arm: pr2 (pr3 gives the same r_lo there at
     # 2.4 times the time, benchmarks/RESULTS.md).
-    root = min(ROOT, n) if robot.model.motion == "spatial" else 0
+    root = cert.rooted(robot.model)
     if rank:
         return Setting(robot, lo, hi, searched, "pr2", rank, smap, ATTEMPT_WIDTH_RANK, root)
     return Setting(robot, lo, hi, searched, "pj3", rank, smap, ATTEMPT_WIDTH, root)

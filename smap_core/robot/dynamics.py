@@ -115,7 +115,6 @@ def chain_kinematics(model: ChainModel, q: Any, *, inertias: bool = True) -> Cha
     ``(u, v, a)`` a right-handed orthonormal basis: 12 products per joint, not 27.
     """
     A0, A1, A2 = model.rot_terms
-    U, V = model.axis_bases
     c, s = alg.cos(q), alg.sin(q)
     batch = tuple(q.shape[:-1])
     R_prev: Any = np.broadcast_to(np.eye(3), batch + (3, 3))
@@ -129,11 +128,7 @@ def chain_kinematics(model: ChainModel, q: Any, *, inertias: bool = True) -> Cha
             R_k = R_prev @ local
             z_k = _matvec(R_k, model.axes[k])
         else:
-            R1 = R_prev @ model.Ts_prev_joint[k, :3, :3]
-            x_u, x_v, z_k = _matvec(R1, U[k]), _matvec(R1, V[k]), _matvec(R1, model.axes[k])
-            ck, sk = c[..., k, None], s[..., k, None]
-            y_u, y_v = ck * x_u + sk * x_v, ck * x_v - sk * x_u
-            R_k = z_k[..., :, None] * model.axes[k] + y_u[..., :, None] * U[k] + y_v[..., :, None] * V[k]
+            R_k, z_k = _joint_rotation(model, R_prev, c, s, k)
         R.append(R_k)
         p_joint.append(p_k)
         z.append(z_k)
@@ -147,6 +142,17 @@ def chain_kinematics(model: ChainModel, q: Any, *, inertias: bool = True) -> Cha
     p_ee = p_joint[-1] + _matvec(R[-1], model.T_last_ee[:3, 3])
     R_ee = R[-1] @ model.T_last_ee[:3, :3]
     return ChainKinematics(R=R, p_joint=p_joint, z=z, r_com=r_com, I_com=I_com, p_ee=p_ee, R_ee=R_ee)
+
+
+def _joint_rotation(model: ChainModel, R_prev: Any, c: Any, s: Any, k: int) -> tuple[Any, Any]:
+    """``(R_k, z_k)``: the rotation of the body after joint ``k`` (0-based) from the one before it,
+    ``R_prev T_k Rot(a, q_k)`` by ``a a^T + (c u + s v) u^T + (c v - s u) v^T``, and the joint's axis."""
+    U, V = model.axis_bases
+    R1 = R_prev @ model.Ts_prev_joint[k, :3, :3]
+    x_u, x_v, z_k = _matvec(R1, U[k]), _matvec(R1, V[k]), _matvec(R1, model.axes[k])
+    ck, sk = c[..., k, None], s[..., k, None]
+    y_u, y_v = ck * x_u + sk * x_v, ck * x_v - sk * x_u
+    return z_k[..., :, None] * model.axes[k] + y_u[..., :, None] * U[k] + y_v[..., :, None] * V[k], z_k
 
 
 def rooted_kinematics(model: ChainModel, q: Any, root: int) -> ChainKinematics:
@@ -175,13 +181,8 @@ def rooted_kinematics(model: ChainModel, q: Any, root: int) -> ChainKinematics:
     R[root] = np.broadcast_to(np.eye(3), batch + (3, 3))
     p[root] = np.zeros(batch + (3,))
     for k in range(root + 1, n + 1):  # forward, as chain_kinematics: F_k = F_k-1 T_k Rot_k
-        i = k - 1
-        p[k] = p[k - 1] + _matvec(R[k - 1], model.Ts_prev_joint[i, :3, 3])
-        R1 = R[k - 1] @ model.Ts_prev_joint[i, :3, :3]
-        x_u, x_v, z[k] = _matvec(R1, U[i]), _matvec(R1, V[i]), _matvec(R1, model.axes[i])
-        ck, sk = c[..., i, None], s[..., i, None]
-        y_u, y_v = ck * x_u + sk * x_v, ck * x_v - sk * x_u
-        R[k] = z[k][..., :, None] * model.axes[i] + y_u[..., :, None] * U[i] + y_v[..., :, None] * V[i]
+        p[k] = p[k - 1] + _matvec(R[k - 1], model.Ts_prev_joint[k - 1, :3, 3])
+        R[k], z[k] = _joint_rotation(model, R[k - 1], c, s, k - 1)
     for k in range(root, 0, -1):  # backward: F_k-1 = F_k Rot_k^T T_k^-1
         i = k - 1
         M = R[k]

@@ -302,6 +302,14 @@ def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -
     axes = var_axes(lo, hi)
     space = TMSpace(len(axes), order)
     plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix)
+    finite, d = _pivots_inside(model, matrix, space, lo, hi, axes, plo, phi, good, lambda: _points(len(axes), rng, 1)[-3:])
+    assert finite > 0.9 * len(lo) * 3 * d  # the bounds were finite: the test checked them
+
+
+def _pivots_inside(model, matrix: str, space: TMSpace, lo, hi, axes, plo, phi, good, points) -> tuple[int, int]:
+    """Assert the exact pivots of ``P A(q) Q`` (elimination in mpmath, ``P``, ``Q`` the
+    kernel's SVD factors) lie in ``[plo, phi]`` at the points ``points()`` of each box;
+    returns ``(bounds checked that were finite, d)``."""
     fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
     coef, _, _ = fn(model, space, lo, hi, axes)
     Pm, Qm, _ = cert._svd_factors(coef[..., 0])
@@ -312,15 +320,15 @@ def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -
     finite = 0
     for box in range(len(lo)):
         assert good[box]
-        for x in _points(len(axes), rng, 1)[-3:]:
+        for x in points():
             A = mpmath.matrix(d, cols)
             for e, v in enumerate(_mp_program(prog, _exact_q(lo[box], hi[box], axes, x))):
                 A[e // cols, e % cols] = v
             X = mpmath.matrix(Pm[box].tolist()) * A * mpmath.matrix(Qm[box].tolist())
             for k, p in enumerate(_mp_pivots(X)):
-                assert _inside(p, plo[box, k], phi[box, k]), (robot_name, box, k)
+                assert _inside(p, plo[box, k], phi[box, k]), (matrix, box, k)
                 finite += np.isfinite(phi[box, k])
-    assert finite > 0.9 * len(lo) * 3 * d  # the bounds were finite: the test checked them
+    return finite, d
 
 
 # ----------------------------------------------------------------- against the numpy path
@@ -564,23 +572,7 @@ def test_ball_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: i
     fin = np.isfinite(blo) & np.isfinite(bhi)
     assert np.all(plo[fin] >= blo[fin]) and np.all(phi[fin] <= bhi[fin])
     assert np.any((phi - plo)[fin] < (bhi - blo)[fin])
-    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
-    coef, _, _ = fn(model, space, lo, hi, axes)
-    Pm, Qm, _ = cert._svd_factors(coef[..., 0])
-    gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
-    prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
-    d, cols = coef.shape[1], coef.shape[2]
-    finite = 0
-    for box in range(len(lo)):
-        assert good[box]
-        for x in _ball_points(len(axes), rng, 3)[:5]:
-            A = mpmath.matrix(d, cols)
-            for e, v in enumerate(_mp_program(prog, _exact_q(lo[box], hi[box], axes, x))):
-                A[e // cols, e % cols] = v
-            X = mpmath.matrix(Pm[box].tolist()) * A * mpmath.matrix(Qm[box].tolist())
-            for k, p in enumerate(_mp_pivots(X)):
-                assert _inside(p, plo[box, k], phi[box, k]), (robot_name, box, k)
-                finite += np.isfinite(phi[box, k])
+    finite, d = _pivots_inside(model, matrix, space, lo, hi, axes, plo, phi, good, lambda: _ball_points(len(axes), rng, 3)[:5])
     assert finite > 0.9 * len(lo) * 5 * d
 
 
