@@ -176,8 +176,14 @@ def _summary(C, S, t, m, n, order, k):
 
 
 @_op
-def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k):
-    """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both)."""
+def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
+    """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both).
+
+    ``mono`` (P,): the variables of each monomial as bits (empty: every pair, as ``mi`` or
+    ``mj`` -1); ``mi``, ``mj``: bits of the variables slot ``i`` / ``j`` may depend on. At order 3 the pairs with a
+    monomial outside a factor's variables are skipped: their coefficient there is an exact
+    zero, so the product is a signed zero and the sum the same bits (it starts at +0 and
+    never becomes -0: ``x + (+-0) = x``, ``+0 + (-0) = +0``)."""
     for r in range(m):
         C[t, 0, r] = C[i, 0, r] * C[j, 0, r]
     for v in range(1, n + 1):
@@ -187,11 +193,14 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k):
         for w in range(n + 1, C.shape[1]):
             for r in range(m):
                 C[t, w, r] = 0.0
+        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
         for q in range(pt.shape[1]):
             w = pt[2, q]
             if w > n:
                 ii = pt[0, q]
                 jj = pt[1, q]
+                if skip and ((mono[ii] & ~mi) != 0 or (mono[jj] & ~mj) != 0):
+                    continue
                 for r in range(m):
                     C[t, w, r] += C[i, ii, r] * C[j, jj, r]
     elif order == 2:
@@ -491,13 +500,19 @@ def affine_sincos(r, rin, dlo, dhi, dmax, invf, invf_up, gam, etas, coef, err): 
 
 
 @_jit
-def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, pt, k):  # pragma: no cover - compiled
+def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, pt, k,
+             mono, in_vars):  # pragma: no cover - compiled
     """Replay a program on Taylor models, a block of boxes at a time.
 
     ``op, a, b, c, dst``: the program (opcode, operand slots, float constant, result
     slot); slots ``0 .. n_in - 1`` hold the inputs ``in_coef (B, n_in, P)``,
     ``in_lo/in_hi (B, n_in)``; ``out`` lists the output slots, copied to ``out_coef
-    (B, n_out, P)``, ``out_lo/out_hi (B, n_out)``.
+    (B, n_out, P)``, ``out_lo/out_hi (B, n_out)``. ``mono (P,)``: the variables of each
+    monomial as bits; ``in_vars (n_in,)``: bits of the variables each input's
+    coefficients may be nonzero in (every other coefficient an exact zero in every box;
+    ``tm_tape.input_vars``), followed through the program (a sum or product depends on
+    the variables of its operands), so that a product skips the pairs that are exactly
+    zero (:func:`_mul`: the same bits). Empty ``in_vars``: every pair.
     """
     B, n_in, P = in_coef.shape
     K = min(TAPE_BLOCK, max(B, 1))  # a smaller batch needs no wider block (its scratch slots are touched, page by page)
@@ -516,8 +531,13 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
         for q in range(qi.shape[0]):
             if qi[q] == qj[q]:
                 sq[qi[q]] = n + 1 + q
+    V = np.full(n_slots + 4, -1, dtype=np.int64)  # per slot: bits of the variables it may depend on
+    track = in_vars.shape[0] == n_in and mono.shape[0] == P
     for start in range(0, B, K):
         m = min(K, B - start)
+        if track:
+            for s in range(n_in):
+                V[s] = in_vars[s]
         for s in range(n_in):
             for r in range(m):
                 for v in range(P):
@@ -530,8 +550,15 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             t = dst[row]
             i = a[row]
             j = b[row]
+            if track:  # slots are reused: follow them row by row, in every block
+                if o == CONST:
+                    V[t] = 0
+                elif o == ADD or o == SUB or o == MUL:
+                    V[t] = V[i] | V[j] if (V[i] != -1 and V[j] != -1) else -1
+                else:  # MULC, ADDC, CSUB, NEG, SQR, RECIP: the operand's variables
+                    V[t] = V[i]
             if o == MUL:
-                _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k)
+                _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, V[i], V[j])
             elif o == MULC:
                 _mulc(C, RL, RH, S, t, i, c[row], m, n, order, k)
             elif o == ADD:
@@ -545,7 +572,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             elif o == NEG:
                 _neg(C, RL, RH, S, t, i, m)
             elif o == SQR:
-                _mul(C, RL, RH, S, t, i, i, m, n, order, qi, qj, pt, k)
+                _mul(C, RL, RH, S, t, i, i, m, n, order, qi, qj, pt, k, mono, V[i], V[i])
             elif o == RECIP:
                 for r in range(m):
                     alive[r] = True
@@ -664,10 +691,10 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
     _neg(C, RL, RH, S, nw, g, m)  # nw = -d / c0
     _addc(C, RL, RH, S, g, nw, 1.0, m, k, 1.0)  # g = 1 + nw
     if order >= 2:
-        _mul(C, RL, RH, S, p, nw, nw, m, n, order, qi, qj, pt, k)
+        _mul(C, RL, RH, S, p, nw, nw, m, n, order, qi, qj, pt, k, pt[0, :0], -1, -1)
         _add(C, RL, RH, S, g, g, p, m, n, order, k, 1.0)  # g = 1 + nw + nw^2
     if order >= 3:
-        _mul(C, RL, RH, S, d, p, nw, m, n, order, qi, qj, pt, k)  # d is free: nw^3
+        _mul(C, RL, RH, S, d, p, nw, m, n, order, qi, qj, pt, k, pt[0, :0], -1, -1)  # d is free: nw^3
         _add(C, RL, RH, S, g, g, d, m, n, order, k, 1.0)
     for r in range(m):
         _mul_interval_lane(C, RL, RH, S, t, g, inv_lo[r], inv_hi[r], r, k)
@@ -763,8 +790,8 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
                 break
             _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw)
             for i in range(p + 1, d):
-                _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, pt, k)
+                _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, pt, k, pt[0, :0], -1, -1)
                 for j in range(p + 1, d):
-                    _mul(C, RL, RH, S, prod, fac, base_a + p * d + j, m, n, order, qi, qj, pt, k)
+                    _mul(C, RL, RH, S, prod, fac, base_a + p * d + j, m, n, order, qi, qj, pt, k, pt[0, :0], -1, -1)
                     x = base_a + i * d + j
                     _add(C, RL, RH, S, x, x, prod, m, n, order, k, -1.0)

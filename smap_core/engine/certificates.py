@@ -76,7 +76,7 @@ import numpy as np
 from smap_core.arith import tm_kernels
 from smap_core.robot import dynamics, float_kernels, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
-from smap_core.engine.boxes import var_axes as _var_axes
+from smap_core.engine.boxes import corner_points, var_axes as _var_axes
 from smap_core.engine.criterion_names import DEFAULT_CRITERION, DEFAULT_RANK_CRITERION, NAMES
 from smap_core.engine.probes import CORNER_MAX_AXES, sample_points
 from smap_core.errors import SmapError
@@ -357,8 +357,9 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
     rests on ``test`` alone). A box is given up as soon as the float ``det J*`` changes sign
     among the sample points of one of its sub-boxes (``probes.sample_points``: a zero of
     ``det J*`` inside, so no subdivision can succeed), or when a sub-box at the last level
-    fails. The float values only decide where to cut and where to stop trying, never what
-    is proven. Shape: (B,).
+    fails; with ``"sensitive"`` also, before the first cut, when it changes sign among the
+    box's corners. The float values only decide where to cut and where to stop trying,
+    never what is proven. Shape: (B,).
     """
     B = len(lo)
     alive = np.ones(B, dtype=bool)
@@ -372,7 +373,17 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
         return float_kernels.det_generalized_jacobian(model, pts.reshape(-1, pts.shape[-1])).reshape(pts.shape[:2])
 
     sensitive = axis == "sensitive"
-    det = sample_dets(lo, hi) if sensitive else None
+    det = None
+    if sensitive:
+        # A float sign change at the corners: a zero of det J* inside (no subdivision can
+        # prove the box), seen at 2^v evaluations before any test is spent on its sub-boxes.
+        pts = corner_points(lo, hi, list(axes))
+        cd = float_kernels.det_generalized_jacobian(model, pts.reshape(-1, pts.shape[-1])).reshape(pts.shape[:2])
+        alive &= ~((cd.max(axis=1) > 0) & (cd.min(axis=1) < 0))
+        lo, hi, owner = lo[alive], hi[alive], owner[alive]
+        if not len(lo):
+            return alive
+        det = sample_dets(lo, hi)
     for level in range(1, depth + 1):
         lo, hi = _bisect_widest(lo, hi, axes, _sensitivity(lo, hi, axes, det) if sensitive else None)
         owner = np.repeat(owner, 2)

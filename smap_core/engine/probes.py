@@ -267,10 +267,23 @@ def proven_singular_grid(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_
     ``point_det_sign`` (interval Gaussian elimination at the point), and opposite proven
     signs prove a zero of ``det J*`` inside the connected box, as in ``proven_singular``.
     More samples find sign changes the centre and face centres miss (a sheet that crosses
-    near an edge or a corner). Shape: (B,).
+    near an edge or a corner). The ``2^v`` corners are tried first (a grid of 2 per axis,
+    part of the 3 per axis): most boxes are proven from them, with an eighth of the float
+    evaluations; the whole grid runs on the others, so every box the whole grid alone
+    proves is proven. Shape: (B,).
     """
     out = proven_singular(model, lo, hi, det_fn)
-    rest = np.flatnonzero(~out)
+    for per in (2, per_axis) if per_axis > 2 else (per_axis,):
+        rest = np.flatnonzero(~out)
+        if rest.size:
+            out[rest] = _grid_proof(model, lo[rest], hi[rest], det_fn, per)
+    return out
+
+
+def _grid_proof(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray], per_axis: int) -> np.ndarray:
+    """``proven_singular_grid``'s proof from the samples of ``grid_points(lo, hi, per_axis)``. Shape: (B,)."""
+    out = np.zeros(len(lo), dtype=bool)
+    rest = np.arange(len(lo))
     if rest.size:
         pts = grid_points(lo[rest], hi[rest], per_axis)
         B, S, n = pts.shape

@@ -110,7 +110,7 @@ class TMProgram:
         oc, ol, oh = np.empty((B, m, P)), np.empty((B, m)), np.empty((B, m))
         sp = space
         tk.run_tape(self.op, self.a, self.b, self.c, self.dst, self.n_slots, coef, lo, hi, self.out, oc, ol, oh,
-                    sp.nvars, sp.order, *tk.tables(sp), kernel_constants(sp, 1))
+                    sp.nvars, sp.order, *tk.tables(sp), kernel_constants(sp, 1), monomial_vars(sp), input_vars(sp, coef))
         result, start = {}, 0
         for name, shape in self.shapes.items():
             size = int(np.prod(shape))
@@ -118,6 +118,23 @@ class TMProgram:
             result[name] = (oc[:, part].reshape((B, *shape, P)), ol[:, part].reshape((B, *shape)), oh[:, part].reshape((B, *shape)))
             start += size
         return result
+
+
+@functools.lru_cache(maxsize=None)
+def monomial_vars(space: TMSpace) -> Array:
+    """The variables of each monomial of ``space`` as bits (bit ``j``: ``x_j`` appears). Shape: (P,) int64."""
+    return np.ascontiguousarray((space.exponents > 0).astype(np.int64) @ (np.int64(1) << np.arange(space.nvars, dtype=np.int64)))
+
+
+def input_vars(space: TMSpace, coef: Array) -> Array:
+    """Per input model of ``coef (B, n_in, P)``: the bits (``monomial_vars``) of the
+    variables of its coefficients that are not exactly zero in some box (a NaN counts as
+    nonzero): every coefficient outside them is an exact zero in every box, which
+    ``tm_kernels.run_tape`` follows through the program to skip products of zeros (the
+    input ``cos q_k``, ``sin q_k`` depends on one variable, or none for a held joint).
+    Shape: (n_in,) int64."""
+    nz = np.any(coef != 0.0, axis=0)  # (n_in, P)
+    return np.ascontiguousarray(np.bitwise_or.reduce(np.where(nz, monomial_vars(space)[None, :], 0), axis=1).astype(np.int64))
 
 
 def _simplify(prog: interval_tape.Program, n_in: int) -> tuple[list[tuple[int, int, int, float, int]], Array]:

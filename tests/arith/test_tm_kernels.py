@@ -98,7 +98,7 @@ def test_tape_operations_enclose(name: str, regime: str, order: int) -> None:
     prog = (np.array([op]), np.array([a]), np.array([b]), np.array([c]), np.array([2]))
     out_c, out_lo, out_hi = np.empty((B, 1, space.size)), np.empty((B, 1)), np.empty((B, 1))
     tk.run_tape(*prog, 3, coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, space.nvars, order, *tk.tables(space),
-                tm_tape.kernel_constants(space, 1))
+                tm_tape.kernel_constants(space, 1), *_EVERY_PAIR)
     checked = 0
     for box in range(B):
         for x in _points(3, rng, 3):
@@ -118,7 +118,7 @@ def test_infinite_remainder_propagates() -> None:
     for op in (tk.MUL, tk.ADD, tk.MULC, tk.SUB):
         out_c, out_lo, out_hi = np.empty((1, 1, space.size)), np.empty((1, 1)), np.empty((1, 1))
         tk.run_tape(np.array([op]), np.array([0]), np.array([1]), np.array([0.0 if op == tk.MULC else 1.0]), np.array([2]), 3,
-                    coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, 2, 2, *tk.tables(space), tm_tape.kernel_constants(space, 1))
+                    coef, lo, hi, np.array([2]), out_c, out_lo, out_hi, 2, 2, *tk.tables(space), tm_tape.kernel_constants(space, 1), *_EVERY_PAIR)
         assert out_lo[0, 0] == -np.inf and out_hi[0, 0] == np.inf, op  # 0 * inf included: never NaN, never finite
 
 
@@ -236,7 +236,7 @@ def test_reciprocal_where_zero_may_be_in_the_divisor() -> None:
     lo, hi = np.zeros((2, 1)), np.zeros((2, 1))
     out_c, out_lo, out_hi = np.empty((2, 1, space.size)), np.empty((2, 1)), np.empty((2, 1))
     tk.run_tape(np.array([tk.RECIP]), np.array([0]), np.array([-1]), np.array([0.0]), np.array([1]), 2, coef, lo, hi,
-                np.array([1]), out_c, out_lo, out_hi, 2, 2, *tk.tables(space), tm_tape.kernel_constants(space, 1))
+                np.array([1]), out_c, out_lo, out_hi, 2, 2, *tk.tables(space), tm_tape.kernel_constants(space, 1), *_EVERY_PAIR)
     assert out_lo[0, 0] == -np.inf and out_hi[0, 0] == np.inf
     assert np.isfinite(out_lo[1, 0]) and np.isfinite(out_hi[1, 0])
     for xv in np.linspace(-1, 1, 9):
@@ -500,6 +500,59 @@ def test_tape_results_do_not_depend_on_the_block() -> None:
             alone = tm_tape.generalized_jacobian(model, space, lo[b : b + 1], hi[b : b + 1], axes)
             for x, y in zip(batch, alone):
                 np.testing.assert_array_equal(x[b : b + 1].view(np.int64), y.view(np.int64))
+
+
+_EVERY_PAIR = (np.zeros(0, np.int64), np.zeros(0, np.int64))
+"""``run_tape``'s ``mono, in_vars`` when no variables are followed: every product pair."""
+
+
+@pytest.mark.parametrize("robot_name", ["planar3", "spatial6", "spatial7"])
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_products_skip_exact_zeros_bit_for_bit(robot_name: str, order: int) -> None:
+    """Following each slot's variables (``tm_tape.input_vars``) skips only products of exact
+    zeros: the robots' recorded ``A`` and ``J*`` (spacecraft's frame and body 2's), on every
+    joint and on two, give the same bits as every pair (``_EVERY_PAIR``), blocks and the
+    reuse of slots included."""
+    model = load_robot(robot_name).model
+    rng = np.random.default_rng(11 + order)
+    progs = [tm_tape.a_matrix_program(model), tm_tape.generalized_jacobian_program(model, 0),
+             tm_tape.generalized_jacobian_program(model, min(2, model.n))]
+    B = tk.TAPE_BLOCK + 5
+    skipped = 0
+    for axes in (list(range(model.n - 1)), sorted({1, model.n - 2})):
+        space = TMSpace(len(axes), order)
+        c = rng.uniform(-1.5, 1.5, (B, model.n))
+        w = np.zeros_like(c)
+        w[:, axes] = rng.uniform(0.01, 0.4, (B, len(axes)))
+        coef, lo, hi = tm_tape.input_models(space, c - w, c + w, axes)
+        vars_ = tm_tape.input_vars(space, coef)
+        assert np.all(np.isin(vars_, [0] + [1 << j for j in range(len(axes))])), vars_  # one variable, or none
+        skipped += int(np.sum(vars_ == 0))
+        for prog in progs:
+            runs = []
+            for tail in ((tm_tape.monomial_vars(space), vars_), _EVERY_PAIR):
+                oc, ol, oh = np.empty((B, len(prog.out), space.size)), np.empty((B, len(prog.out))), np.empty((B, len(prog.out)))
+                with np.errstate(all="ignore"):
+                    tk.run_tape(prog.op, prog.a, prog.b, prog.c, prog.dst, prog.n_slots, coef, lo, hi, prog.out, oc, ol, oh,
+                                space.nvars, order, *tk.tables(space), tm_tape.kernel_constants(space, 1), *tail)
+                runs.append((oc, ol, oh))
+            for x, y in zip(*runs):
+                np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
+    assert skipped > 0  # the held joints' models are constants
+
+
+def test_input_vars_counts_every_nonzero_coefficient() -> None:
+    """A coefficient that is not exactly zero in one box (a NaN included) puts its
+    monomial's variables in the input's bits; signed zeros do not."""
+    space = TMSpace(3, 3)
+    mono = tm_tape.monomial_vars(space)
+    assert mono[0] == 0 and list(mono[1:4]) == [1, 2, 4]
+    coef = np.zeros((4, 3, space.size))
+    coef[2, 0, space.index((0, 1, 1))] = 1e-300
+    coef[1, 1, space.index((0, 0, 2))] = np.nan
+    coef[3, 2, space.index((1, 0, 0))] = -0.0
+    coef[:, :, 0] = 1.0
+    assert list(tm_tape.input_vars(space, coef)) == [6, 4, 0]
 
 
 # ----------------------------------------------------------------- bounds over the unit ball

@@ -86,7 +86,8 @@ def test_final_mask_limits_the_subdivision(spatial, wide_boxes):
     np.testing.assert_array_equal(some[~half], base[~half])
 
 
-def test_subdivided_gives_up_where_det_changes_sign(spatial):
+@pytest.mark.parametrize("axis", ["widest", "sensitive"])
+def test_subdivided_gives_up_where_det_changes_sign(spatial, axis):
     """A box around a singular configuration is never proven, whatever the test says;
     a box far from it is proven exactly when every sub-box passes the test."""
     # A zero of det J* on a segment (bisection on the float det J*).
@@ -101,10 +102,69 @@ def test_subdivided_gives_up_where_det_changes_sign(spatial):
     lo, hi = np.stack([q - w, q + 4 * w]), np.stack([q + w, q + 5 * w])
     always = lambda m, x, y: np.ones(len(x), dtype=bool)  # noqa: E731
     never = lambda m, x, y: np.zeros(len(x), dtype=bool)  # noqa: E731
-    out = _quiet(cert.subdivided, spatial.model, lo, hi, always, depth=4)
+    out = _quiet(cert.subdivided, spatial.model, lo, hi, always, depth=4, axis=axis)
     assert not out[0], "a box with a zero of det J* inside was called free"
     assert out[1], "a box whose sub-boxes all pass the test was not proven"
-    assert not _quiet(cert.subdivided, spatial.model, lo, hi, never, depth=4).any()
+    assert not _quiet(cert.subdivided, spatial.model, lo, hi, never, depth=4, axis=axis).any()
+
+
+@pytest.mark.parametrize("v", [2, 5])
+def test_sensitivity_is_the_variation_along_each_side(v):
+    """For a linear ``det`` ``sum a_i x_i``, the variation along side ``i`` is ``|a_i| w_i``
+    from the face centres (``v > 3``) and from the corners (``v <= 3``) alike; the score is
+    that times ``w_i``, and the cut goes across the side of the largest score."""
+    from smap_core.engine import probes
+
+    rng = np.random.default_rng(v)
+    n = v + 1
+    lo = rng.uniform(-1, 0, (6, n))
+    hi = lo + np.r_[rng.uniform(0.1, 0.5, v), 0.0]
+    hi[:, -1] = lo[:, -1]
+    a = rng.normal(size=n)
+    pts = probes.sample_points(lo, hi)
+    det = pts @ a
+    axes = np.arange(v)
+    score = cert._sensitivity(lo, hi, axes, det)
+    np.testing.assert_allclose(score, np.abs(a[:v]) * (hi - lo)[:, :v] ** 2, rtol=1e-12, atol=1e-15)
+    lo2, hi2 = cert._bisect_widest(lo, hi, axes, score)
+    cut = np.argmax(score, axis=1)
+    rows = np.arange(len(lo))
+    np.testing.assert_array_equal(hi2[2 * rows, cut], 0.5 * (lo[rows, cut] + hi[rows, cut]))
+    np.testing.assert_array_equal(lo2[2 * rows + 1, cut], hi2[2 * rows, cut])
+
+
+def test_pcs3r_is_the_strong_test_alone_above_epsilon(spatial, wide_boxes):
+    """``pcs3r`` on the boxes the search bisects (``final`` False) gives exactly ``pj3``'s
+    verdicts in the frame of body 2; on the others, ``pcs3``'s cascade (in that frame, cut by
+    sensitivity)."""
+    lo, hi = wide_boxes
+    lo2, hi2 = lo.copy(), lo + 2 * (hi - lo)  # wider boxes, as the search tries above epsilon
+    root = cert.rooted(spatial.model)
+    final = np.arange(len(lo)) % 2 == 0
+    L, H = np.where(final[:, None], lo, lo2), np.where(final[:, None], hi, hi2)
+    got = _quiet(cert.CRITERIA["pcs3r"], spatial.model, L, H, final=final)
+    np.testing.assert_array_equal(got[~final], _quiet(cert.pj, spatial.model, L[~final], H[~final], order=3, root=root))
+    np.testing.assert_array_equal(got[final], _quiet(cert.pcs3, spatial.model, L[final], H[final], root=root, axis="sensitive"))
+    assert got[final].any() and got[~final].any() and not got.all()
+
+
+def test_pcs3r_subdivision_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
+    """Boxes ``pcs3r`` proves only through its subdivision (cut by sensitivity, given up at
+    a corner sign change): no pinocchio sign change at their corners and inside."""
+    lo, hi = wide_boxes
+    root = cert.rooted(spatial.model)
+    base = _quiet(cert.pj, spatial.model, lo, hi, order=3, root=root)
+    strong = _quiet(cert.CRITERIA["pcs3r"], spatial.model, lo, hi, final=np.ones(len(lo), bool))
+    assert np.all(strong[base])
+    gained = np.flatnonzero(strong & ~base)[:8]
+    assert gained.size, "no box proven by the subdivision alone: the check proves nothing"
+    ref = PinocchioRobot("spatial6")
+    rng = np.random.default_rng(12)
+    for b in gained:
+        corners = np.array(np.meshgrid(*[[lo[b, i], hi[b, i]] for i in range(6)], indexing="ij")).reshape(6, -1).T
+        pts = np.concatenate([corners, lo[b] + rng.random((40, 6)) * (hi[b] - lo[b])])
+        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
+        assert np.all(dets > 0) or np.all(dets < 0), f"box {b} called free, but pinocchio's det J* changes sign in it"
 
 
 def test_pcs2_map_never_larger_than_pc2(small_spatial_map):
