@@ -31,11 +31,13 @@ the box; ``False`` only means the test failed.
   confines the large relative variation to the last row, which enters the pivots
   linearly.
 
-* ``pcs3r`` — ours: ``pcs3`` with ``J*`` in the frame of body 2 in its ``pj`` tests (``pa2``,
-  on ``A``, keeps the spacecraft's frame): on a quarter of the whole robot's joint space
-  (panda_joint1 and 2 over the lower halves of their limits, the scenario ``spatial6-full``
-  otherwise) 700.6 s on 2 cores against 1,136.3 s for ``pcs3``, 299,465 boxes against
-  299,348, a map of 21.79 % of the region against 21.84 % (benchmarks/RESULTS.md).
+* ``pcs3r`` — ours, the whole robot's (scenario ``spatial6-full``): ``pcs3`` with ``J*`` in
+  the frame of body 2 in its ``pj`` tests (``pa2``, on ``A``, keeps the spacecraft's
+  frame), ``pj3`` alone on the boxes wider than epsilon (in that frame it proves boxes up
+  to 0.375 rad wide far from the sheets, so the scenario tries it up to 0.38 rad), and its
+  subdivision cut by sensitivity (:func:`subdivided`, ``axis="sensitive"``): the whole
+  robot's map in 14 min 40 s on 2 cores instead of 66 min for ``pcs3``, 18.94 % of the
+  joint space instead of 19.09 % (benchmarks/RESULTS.md).
 * ``pr2r``, ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
   (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
   the same determinant and rank, every body at most four joint rotations away instead of
@@ -49,7 +51,7 @@ the box; ``False`` only means the test failed.
   ``SUBDIVISION_DEPTH`` bisections, given up at the first float sign change): it proves
   boxes below the map's resolution without storing finer boxes, and its map is contained
   in ``pc2``'s.
-* ``pcs3`` — ours, the whole robot's: ``pj2``, then order 3 (``pj3``) where it fails, then
+* ``pcs3`` — ours: ``pj2``, then order 3 (``pj3``) where it fails, then
   on the boxes still open that the search would store, ``pj3`` on a local subdivision, and
   ``pa2`` on what is left (:func:`pcs3`): about twice ``pc2``'s time for a third of its map.
 
@@ -418,7 +420,10 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     ``pc``'s: never larger. This proves boxes below the map's resolution ``epsilon``
     without storing the finer boxes: the map keeps epsilon-wide boxes, only fewer.
     ``strong`` (an order, or None): ``pj`` of that order on the boxes ``pj`` fails, and as
-    the subdivision's test (``pcs3``).
+    the subdivision's test (``pcs3``). ``coarse_strong`` (with ``final`` and ``strong``):
+    on the boxes wider than epsilon (not ``final``) only ``pj`` of order ``strong`` (the
+    others prove almost none there; ``pcs3r``). ``axis``: how the subdivision cuts
+    (:func:`subdivided`).
     """
     if coarse_strong and final is not None and strong is not None:
         # The boxes the search bisects when they fail: the strong test alone (the cheap one

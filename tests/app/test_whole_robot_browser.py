@@ -1,4 +1,4 @@
-"""The explorer on its default map, the whole robot's (data/spatial6-full.h5, 984,073 boxes),
+"""The explorer on its default map, the whole robot's (data/spatial6-full.h5, 981,663 boxes),
 in headless Chromium: the certified readout, the camera clear of the control panel, a click
 on a box of the slice and a rectangle selection (Shift + drag) that sets the refine region.
 
@@ -54,7 +54,7 @@ def _cube_corners(session) -> np.ndarray:
 
 def test_opens_on_the_whole_robot_with_the_certified_interval(main_page) -> None:
     page, s = main_page
-    assert s.entry.name == "spatial6-full.h5" and len(s.entry.smap) == 984_073
+    assert s.entry.name == "spatial6-full.h5" and len(s.entry.smap) == 981_663
     wait_for(lambda: s.readout.cert is not None, 30, what="the certificate")
     cell = readout_text(page, "certified interval [r_lo, r_hi]")
     m = re.search(r"\[\s*([0-9.]+)\s*,\s*([0-9.]+|none proven)\s*\]", cell)

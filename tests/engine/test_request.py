@@ -31,7 +31,7 @@ def test_from_scenario_takes_the_scenario_and_the_overrides():
     assert (r.robot, r.epsilon, r.initial_splits, r.search_last, r.attempt_width, r.scenario) == \
         (sc.robot, sc.epsilon, sc.initial_splits, sc.search_last, sc.attempt_width, "spatial6-full")
     assert r.lower == tuple(sc.lower) and r.upper == tuple(sc.upper)
-    assert r.criterion == sc.criterion == "pcs3" and MapRequest.from_scenario("spatial6").criterion is None
+    assert r.criterion == sc.criterion == "pcs3r" and MapRequest.from_scenario("spatial6").criterion is None
     o = MapRequest.from_scenario("spatial6-full", epsilon=0.15, criterion="pa2", initial_splits=None)
     assert (o.epsilon, o.criterion, o.initial_splits) == (0.15, "pa2", sc.initial_splits)  # None keeps the scenario's
     assert o == r.replace(epsilon=0.15, criterion="pa2") and hash(o) == hash(r.replace(epsilon=0.15, criterion="pa2"))

@@ -259,7 +259,7 @@ def test_attempt_width_tries_only_narrow_boxes_and_stores_the_same_sheet(fake_cr
 def test_scenario_attempt_width_is_read_and_checked(tmp_path):
     from smap_core.engine.scenario import load_scenario
 
-    assert load_scenario("spatial6-full").attempt_width == pytest.approx(0.2)
+    assert load_scenario("spatial6-full").attempt_width == pytest.approx(0.38)
     assert load_scenario("spatial6").attempt_width == np.inf
     from smap_core.engine.scenario import SCENARIOS_DIR
 
@@ -273,7 +273,7 @@ def test_scenario_attempt_width_is_read_and_checked(tmp_path):
 def test_scenario_criterion_is_read_and_checked(tmp_path):
     from smap_core.engine.scenario import SCENARIOS_DIR, load_scenario
 
-    assert load_scenario("spatial6-full").criterion == "pcs3"
+    assert load_scenario("spatial6-full").criterion == "pcs3r"
     assert load_scenario("spatial6").criterion is None  # the robot's default
     text = (SCENARIOS_DIR / "spatial6-small.toml").read_text()
     good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"

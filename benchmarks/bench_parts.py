@@ -1,0 +1,63 @@
+"""The whole robot's search on a few random parts of its joint space, in one process.
+
+Run:  python benchmarks/bench_parts.py [--seed 0] [--parts 8] [CRITERION@ATTEMPT_WIDTH ...]
+      python benchmarks/bench_parts.py --seed 0 --parts 8 pcs3@0.2 pcs3r@0.2 pcs3r@0.38
+
+The scenario ``spatial6-full`` with 2^14 initial boxes in tasks of 64: 256 tasks of 1/256
+of the joint space each (the bisection tree is the scenario's, so the boxes a task stores
+are those the whole search stores there, for any attempt width at most the width of the
+initial boxes). ``--parts`` tasks drawn with ``--seed``, searched one after the other by
+``search_task`` on one core, for each criterion and attempt width given (default: the
+shipped criterion and the one before it). Prints per configuration: the seconds, the
+boxes evaluated, the boxes stored, the map's volume as a fraction of the parts and its
+proven-singular part. The parts differ: a few of them foretell the whole run only roughly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+import warnings
+
+import numpy as np
+
+from smap_core.engine import search
+from smap_core.engine.request import MapRequest
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("configs", nargs="*", default=["pcs3@0.2", "pcs3r@0.38"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--parts", type=int, default=8)
+    args = p.parse_args()
+    base = MapRequest.from_scenario("spatial6-full").prepare().problem
+    base = dataclasses.replace(base, initial_splits=14, task_size=64)
+    tasks = np.random.default_rng(args.seed).choice(base.n_tasks, args.parts, replace=False)
+    print(f"{args.parts} of {base.n_tasks} parts, seed {args.seed}: tasks {sorted(int(t) for t in tasks)}")
+    print("| criterion @ attempt width | seconds | boxes evaluated | boxes stored | map volume | proven singular |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    for config in args.configs:
+        criterion, width = config.split("@")
+        prob = dataclasses.replace(base, criterion=criterion, attempt_width=float(width))
+        with warnings.catch_warnings(), np.errstate(all="ignore"):
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ev = search.make_evaluator(prob)
+            search.warm(ev)
+            seconds, evaluated, stored, volume, total, proven = 0.0, 0, 0, 0.0, 0.0, 0.0
+            for t in tasks:
+                t0 = time.perf_counter()
+                r = search.search_task(prob, int(t), ev)
+                seconds += time.perf_counter() - t0
+                v = np.prod(np.where(prob.searched, r.upper - r.lower, 1.0), axis=1)
+                evaluated += int(r.evaluated.sum())
+                stored += len(r.lower)
+                volume += float(v.sum())
+                proven += float(v[r.status == search.PROVEN].sum())
+                total += r.volume
+        print(f"| {config} | {seconds:.1f} | {evaluated:,} | {stored:,} | {100 * volume / total:.3f} % | {100 * proven / total:.3f} % |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
