@@ -370,27 +370,27 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
         return np.zeros(B, dtype=bool)
     owner = np.arange(B)
 
-    def sample_dets(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-        pts = sample_points(lo, hi)
+    def dets(pts: np.ndarray) -> np.ndarray:  # float det J* at points (B, S, n): (B, S)
         return float_kernels.det_generalized_jacobian(model, pts.reshape(-1, pts.shape[-1])).reshape(pts.shape[:2])
+
+    def changes(d: np.ndarray) -> np.ndarray:
+        return (d.max(axis=1) > 0) & (d.min(axis=1) < 0)
 
     sensitive = axis == "sensitive"
     det = None
     if sensitive:
         # A float sign change at the corners: a zero of det J* inside (no subdivision can
         # prove the box), seen at 2^v evaluations before any test is spent on its sub-boxes.
-        pts = corner_points(lo, hi, list(axes))
-        cd = float_kernels.det_generalized_jacobian(model, pts.reshape(-1, pts.shape[-1])).reshape(pts.shape[:2])
-        alive &= ~((cd.max(axis=1) > 0) & (cd.min(axis=1) < 0))
+        alive &= ~changes(dets(corner_points(lo, hi, list(axes))))
         lo, hi, owner = lo[alive], hi[alive], owner[alive]
         if not len(lo):
             return alive
-        det = sample_dets(lo, hi)
+        det = dets(sample_points(lo, hi))
     for level in range(1, depth + 1):
         lo, hi = _bisect_widest(lo, hi, axes, _sensitivity(lo, hi, axes, det) if sensitive else None)
         owner = np.repeat(owner, 2)
-        det = sample_dets(lo, hi)
-        alive[owner[(det.max(axis=1) > 0) & (det.min(axis=1) < 0)]] = False
+        det = dets(sample_points(lo, hi))
+        alive[owner[changes(det)]] = False
         keep = alive[owner]
         lo, hi, owner, det = lo[keep], hi[keep], owner[keep], det[keep]
         if not len(lo):
@@ -483,7 +483,7 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pcs3": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final),
     "pcs3r": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final, root=rooted(model), coarse_strong=True,
-                                                              axis="sensitive"),
+                                                    axis="sensitive"),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),

@@ -283,18 +283,18 @@ def proven_singular_grid(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_
 def _grid_proof(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray], per_axis: int) -> np.ndarray:
     """``proven_singular_grid``'s proof from the samples of ``grid_points(lo, hi, per_axis)``. Shape: (B,)."""
     out = np.zeros(len(lo), dtype=bool)
-    rest = np.arange(len(lo))
-    if rest.size:
-        pts = grid_points(lo[rest], hi[rest], per_axis)
-        B, S, n = pts.shape
-        det = det_fn(pts.reshape(-1, n)).reshape(B, S)
-        rows = np.arange(B)
-        i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
-        cand = np.flatnonzero((det[rows, i_max] > 0) & (det[rows, i_min] < 0))
-        if cand.size:
-            both = np.concatenate([pts[cand, i_max[cand]], pts[cand, i_min[cand]]])
-            signs = np.concatenate([point_det_sign(model, both[s : s + _POINT_CHUNK]) for s in range(0, len(both), _POINT_CHUNK)])
-            k = cand.size
-            out[rest[cand]] = (signs[:k] > 0) & (signs[k:] < 0)
+    if not len(lo):
+        return out
+    pts = grid_points(lo, hi, per_axis)
+    B, S, n = pts.shape
+    det = det_fn(pts.reshape(-1, n)).reshape(B, S)
+    rows = np.arange(B)
+    i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
+    cand = np.flatnonzero((det[rows, i_max] > 0) & (det[rows, i_min] < 0))
+    if cand.size:
+        both = np.concatenate([pts[cand, i_max[cand]], pts[cand, i_min[cand]]])
+        signs = np.concatenate([point_det_sign(model, both[s : s + _POINT_CHUNK]) for s in range(0, len(both), _POINT_CHUNK)])
+        k = cand.size
+        out[cand] = (signs[:k] > 0) & (signs[k:] < 0)
     return out
 

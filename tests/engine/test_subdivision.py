@@ -34,6 +34,17 @@ def wide_boxes(spatial):
     return lo, lo + width
 
 
+def _assert_no_pinocchio_sign_change(lo, hi, boxes, *, seed):
+    """Pinocchio's det J* keeps its sign at the corners and 40 random points of each box."""
+    ref = PinocchioRobot("spatial6")
+    rng = np.random.default_rng(seed)
+    for b in boxes:
+        corners = np.array(np.meshgrid(*[[lo[b, i], hi[b, i]] for i in range(6)], indexing="ij")).reshape(6, -1).T
+        pts = np.concatenate([corners, lo[b] + rng.random((40, 6)) * (hi[b] - lo[b])])
+        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
+        assert np.all(dets > 0) or np.all(dets < 0), f"box {b} called free, but pinocchio's det J* changes sign in it"
+
+
 def _quiet(fn, *args, **kw):
     with warnings.catch_warnings(), np.errstate(all="ignore"):
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -65,13 +76,7 @@ def test_pcs2_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
     strong = _quiet(cert.CRITERIA["pcs2"], spatial.model, lo, hi)
     gained = np.flatnonzero(strong & ~base)[:8]
     assert gained.size, "no box proven by the subdivision alone: the check proves nothing"
-    ref = PinocchioRobot("spatial6")
-    rng = np.random.default_rng(11)
-    for b in gained:
-        corners = np.array(np.meshgrid(*[[lo[b, i], hi[b, i]] for i in range(6)], indexing="ij")).reshape(6, -1).T
-        pts = np.concatenate([corners, lo[b] + rng.random((40, 6)) * (hi[b] - lo[b])])
-        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
-        assert np.all(dets > 0) or np.all(dets < 0), f"box {b} called free, but pinocchio's det J* changes sign in it"
+    _assert_no_pinocchio_sign_change(lo, hi, gained, seed=11)
 
 
 def test_final_mask_limits_the_subdivision(spatial, wide_boxes):
@@ -158,13 +163,7 @@ def test_pcs3r_subdivision_free_boxes_show_no_pinocchio_sign_change(spatial, wid
     assert np.all(strong[base])
     gained = np.flatnonzero(strong & ~base)[:8]
     assert gained.size, "no box proven by the subdivision alone: the check proves nothing"
-    ref = PinocchioRobot("spatial6")
-    rng = np.random.default_rng(12)
-    for b in gained:
-        corners = np.array(np.meshgrid(*[[lo[b, i], hi[b, i]] for i in range(6)], indexing="ij")).reshape(6, -1).T
-        pts = np.concatenate([corners, lo[b] + rng.random((40, 6)) * (hi[b] - lo[b])])
-        dets = np.array([ref.det_generalized_jacobian(q) for q in pts])
-        assert np.all(dets > 0) or np.all(dets < 0), f"box {b} called free, but pinocchio's det J* changes sign in it"
+    _assert_no_pinocchio_sign_change(lo, hi, gained, seed=12)
 
 
 def test_pcs2_map_never_larger_than_pc2(small_spatial_map):
