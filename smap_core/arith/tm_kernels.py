@@ -95,14 +95,23 @@ NORM = 4
 # Opcodes (as smap_core.robot.interval_tape).
 CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR, RECIP = range(10)
 
-BLOCK = 16
+BLOCK = 64
 """Boxes per pass of the elimination: every operation runs over a block of boxes (the
-innermost loops, along contiguous memory: slot arrays are ``(slot, coefficient, box)``)."""
+innermost loops, along contiguous memory: slot arrays are ``(slot, coefficient, box)``).
+Each box is computed alone: the block size never changes a result. Measured on 2,048
+boxes of the whole robot (0.19 rad, spatial6's ``J*`` in the frame of body 2 at order 3,
+its ``A`` at order 2): the elimination of ``J*`` 48 us per box at 16, 42 at 32 or 64;
+``pa2`` 209 us at 16, 192 at 64."""
 TAPE_BLOCK = 64
 """Boxes per pass of ``run_tape``: a program of about 1,800 operations costs a call per
 operation and block, so wider blocks pay (spatial6's ``J*`` at order 2 in 5 variables:
 90 us per box at 16, 78 at 32, 70 at 64, 72 at 128). Each box is computed alone: the
 block size never changes a result."""
+GROUP_MIN = 32
+"""Boxes per pass from which an order-3 product sums each coefficient's pairs four at a
+time (one loop over the boxes per four pairs; with fewer boxes, as a small batch's last
+block, one loop per pair costs less)."""
+
 
 @functools.lru_cache(maxsize=None)
 def tables(space) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -142,7 +151,6 @@ def _mag(lo, hi):
 def _summary(C, S, t, m, n, order, k):
     """Upper bounds of ``D_0 .. D_3`` (``D_d = 0`` above the order) and ``norm`` of slot ``t`` into ``S[t]``."""
     P = C.shape[1]
-    fl = k[FLOOR]
     nq = n * (n + 1) // 2
     top2 = n + 1 + nq if order >= 3 else P
     for r in range(m):
@@ -159,6 +167,20 @@ def _summary(C, S, t, m, n, order, k):
     for v in range(top2, P):
         for r in range(m):
             S[t, 3, r] += abs(C[t, v, r])
+    _scale_summary(S, t, m, order, k)
+
+
+@_inline
+def _degree_of(v, n, top2):
+    """The summary row (1, 2 or 3) of coefficient ``v >= 1``: its degree."""
+    return 1 if v <= n else (2 if v < top2 else 3)
+
+
+@_op
+def _scale_summary(S, t, m, order, k):
+    """``S[t]`` from the plain sums ``sum |c_v|`` per degree in rows 1 to 3 (and ``|c_0|``
+    in row 0): their upper bounds and ``norm`` (the last step of :func:`_summary`)."""
+    fl = k[FLOOR]
     f1 = k[F_LIN]
     f2 = k[F_QUAD]
     f3 = k[F_CUBE]
@@ -175,6 +197,24 @@ def _summary(C, S, t, m, n, order, k):
             S[t, NORM, r] = _ub(_up(S[t, 0, r] + d1) + d2, fl)
 
 
+@_inline
+def _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3):
+    """Add ``cnt`` (1 to 4) pair products ``C[i, a] C[j, b]`` to coefficient ``w`` of slot
+    ``t``, in their order (one loop over the boxes per count: each vectorizes)."""
+    if cnt == 1:
+        for r in range(m):
+            C[t, w, r] = C[t, w, r] + C[i, a0, r] * C[j, b0, r]
+    elif cnt == 2:
+        for r in range(m):
+            C[t, w, r] = (C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]
+    elif cnt == 3:
+        for r in range(m):
+            C[t, w, r] = ((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]
+    else:
+        for r in range(m):
+            C[t, w, r] = (((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]
+
+
 @_op
 def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both).
@@ -183,17 +223,31 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     ``mj`` -1); ``mi``, ``mj``: bits of the variables slot ``i`` / ``j`` may depend on. At order 3 the pairs with a
     monomial outside a factor's variables are skipped: their coefficient there is an exact
     zero, so the product is a signed zero and the sum the same bits (it starts at +0 and
-    never becomes -0: ``x + (+-0) = x``, ``+0 + (-0) = +0``)."""
+    never becomes -0: ``x + (+-0) = x``, ``+0 + (-0) = +0``).
+
+    Each coefficient is the sum of its pairs' products in the pair table's order, from
+    ``+0``; at order 3 up to four pairs of one coefficient per pass over the boxes. The
+    degree sums of the summary are added up as each coefficient is made, in
+    :func:`_summary`'s order (the same bits)."""
+    P = C.shape[1]
     for r in range(m):
-        C[t, 0, r] = C[i, 0, r] * C[j, 0, r]
+        c0 = C[i, 0, r] * C[j, 0, r]
+        C[t, 0, r] = c0
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
     for v in range(1, n + 1):
         for r in range(m):
-            C[t, v, r] = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
-    if order >= 3:  # every coefficient of degree 2 and 3 from the space's pair table (sorted by target)
-        for w in range(n + 1, C.shape[1]):
+            cv = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
+            C[t, v, r] = cv
+            S[t, 1, r] += abs(cv)
+    if order >= 3 and m < GROUP_MIN:  # every coefficient of degree 2 and 3, pair by pair (few boxes)
+        top2 = n + 1 + n * (n + 1) // 2
+        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
+        for w in range(n + 1, P):
             for r in range(m):
                 C[t, w, r] = 0.0
-        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
         for q in range(pt.shape[1]):
             w = pt[2, q]
             if w > n:
@@ -203,6 +257,47 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
                     continue
                 for r in range(m):
                     C[t, w, r] += C[i, ii, r] * C[j, jj, r]
+        for w in range(n + 1, P):
+            d = 2 if w < top2 else 3
+            for r in range(m):
+                S[t, d, r] += abs(C[t, w, r])
+    elif order >= 3:  # the same, coefficient by coefficient, up to four pairs per pass over the boxes
+        top2 = n + 1 + n * (n + 1) // 2
+        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
+        Q = pt.shape[1]
+        q = 0
+        while q < Q:
+            w = pt[2, q]
+            if w <= n:
+                q += 1
+                continue
+            d = 2 if w < top2 else 3
+            for r in range(m):
+                C[t, w, r] = 0.0
+            cnt = 0
+            a0 = b0 = a1 = b1 = a2 = b2 = a3 = b3 = 0
+            while q < Q and pt[2, q] == w:
+                ii = pt[0, q]
+                jj = pt[1, q]
+                q += 1
+                if skip and ((mono[ii] & ~mi) != 0 or (mono[jj] & ~mj) != 0):
+                    continue
+                if cnt == 0:
+                    a0, b0 = ii, jj
+                elif cnt == 1:
+                    a1, b1 = ii, jj
+                elif cnt == 2:
+                    a2, b2 = ii, jj
+                else:
+                    a3, b3 = ii, jj
+                cnt += 1
+                if cnt == 4:
+                    _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
+                    cnt = 0
+            if cnt > 0:
+                _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
+            for r in range(m):
+                S[t, d, r] += abs(C[t, w, r])
     elif order == 2:
         for q in range(qi.shape[0]):
             w = n + 1 + q
@@ -210,10 +305,15 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
             jj = 1 + qj[q]
             if ii != jj:
                 for r in range(m):
-                    C[t, w, r] = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, jj, r] + C[i, jj, r] * C[j, ii, r]
+                    cw = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, jj, r] + C[i, jj, r] * C[j, ii, r]
+                    C[t, w, r] = cw
+                    S[t, 2, r] += abs(cw)
             else:
                 for r in range(m):
-                    C[t, w, r] = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, ii, r]
+                    cw = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, ii, r]
+                    C[t, w, r] = cw
+                    S[t, 2, r] += abs(cw)
+    _scale_summary(S, t, m, order, k)
     fl = k[FLOOR]
     g = k[G_MUL]
     pe = k[PAIRS_ETA]
@@ -234,22 +334,36 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
         e = _ub(_up(trunc + cross) + rnde, fl)
         RL[t, r] = -e
         RH[t, r] = e
-    _summary(C, S, t, m, n, order, k)
 
 
 @_op
 def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
-    """Slot ``t`` = slot ``i`` + ``sign`` slot ``j``, ``sign`` = +-1 (``t`` may be ``i``)."""
+    """Slot ``t`` = slot ``i`` + ``sign`` slot ``j``, ``sign`` = +-1 (``t`` may be ``i``).
+
+    The coefficients and their degree sums in one pass (the sums in :func:`_summary`'s
+    order: the same bits)."""
     P = C.shape[1]
-    if sign > 0:
-        for v in range(P):
+    top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
+    for r in range(m):
+        c0 = C[i, 0, r] + C[j, 0, r] if sign > 0 else C[i, 0, r] - C[j, 0, r]
+        C[t, 0, r] = c0
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
+    for v in range(1, P):
+        d = _degree_of(v, n, top2)
+        if sign > 0:
             for r in range(m):
-                C[t, v, r] = C[i, v, r] + C[j, v, r]
-    else:
-        for v in range(P):
+                cv = C[i, v, r] + C[j, v, r]
+                C[t, v, r] = cv
+                S[t, d, r] += abs(cv)
+        else:
             for r in range(m):
-                C[t, v, r] = C[i, v, r] - C[j, v, r]
-    _summary(C, S, t, m, n, order, k)
+                cv = C[i, v, r] - C[j, v, r]
+                C[t, v, r] = cv
+                S[t, d, r] += abs(cv)
+    _scale_summary(S, t, m, order, k)
     fl = k[FLOOR]
     u = k[U]
     for r in range(m):
@@ -328,10 +442,8 @@ def _mulc_lane(C, RL, RH, S, t, i, c, r, k):
 
 @_op
 def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
-    """Slot ``t`` = slot ``i`` * the float ``c``."""
-    for v in range(C.shape[1]):
-        for r in range(m):
-            C[t, v, r] = C[i, v, r] * c
+    """Slot ``t`` = slot ``i`` * the float ``c`` (the remainder first, from slot ``i``'s
+    summary; then the coefficients and their degree sums in one pass, as :func:`_add`)."""
     fl = k[FLOOR]
     u1 = k[U_MULC]
     te = k[TERMS_ETA]
@@ -346,7 +458,22 @@ def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
             hi = _up(RL[i, r] * c)
         RL[t, r] = _down(lo - e)
         RH[t, r] = _up(hi + e)
-    _summary(C, S, t, m, n, order, k)
+    P = C.shape[1]
+    top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
+    for r in range(m):
+        c0 = C[i, 0, r] * c
+        C[t, 0, r] = c0
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
+    for v in range(1, P):
+        d = _degree_of(v, n, top2)
+        for r in range(m):
+            cv = C[i, v, r] * c
+            C[t, v, r] = cv
+            S[t, d, r] += abs(cv)
+    _scale_summary(S, t, m, order, k)
 
 
 @_op

@@ -409,7 +409,7 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
 
 def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, final: np.ndarray | None = None,
         depth: int = SUBDIVISION_DEPTH, strong: int | None = None, root: int = 0,
-        coarse_strong: bool = False, axis: Literal["widest", "sensitive"] = "widest") -> np.ndarray:
+        strong_only: bool = False, axis: Literal["widest", "sensitive"] = "widest") -> np.ndarray:
     """Ours: ``pc`` and, where it fails, ``pj`` on a local subdivision of the box (:func:`subdivided`).
 
     A cascade by width: the cheap test first, the stronger one only on the boxes it fails,
@@ -420,22 +420,23 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     ``pc``'s: never larger. This proves boxes below the map's resolution ``epsilon``
     without storing the finer boxes: the map keeps epsilon-wide boxes, only fewer.
     ``strong`` (an order, or None): ``pj`` of that order on the boxes ``pj`` fails, and as
-    the subdivision's test (``pcs3``). ``coarse_strong`` (with ``final`` and ``strong``):
-    on the boxes wider than epsilon (not ``final``) only ``pj`` of order ``strong`` (the
-    others prove almost none there; ``pcs3r``). ``axis``: how the subdivision cuts
-    (:func:`subdivided`).
+    the subdivision's test (``pcs3``). ``strong_only`` (with ``final`` and ``strong``):
+    ``pj`` of order ``strong`` alone, without the cheap ``pj`` before it (``pcs3r``: in
+    the frame of body 2 ``pj2`` proves none of the boxes ``pj3`` fails, measured on the
+    whole robot's boxes: above epsilon it proves almost none, at epsilon a third where
+    ``pj3`` proves three in four), then on the boxes at epsilon it fails the subdivision
+    and ``pa`` as below; the boxes above epsilon get ``pj`` of order ``strong`` only.
+    ``axis``: how the subdivision cuts (:func:`subdivided`).
     """
-    if coarse_strong and final is not None and strong is not None:
-        # The boxes the search bisects when they fail: the strong test alone (the cheap one
-        # and pa prove almost none of them: widths above epsilon); the others as below.
+    if strong_only and final is not None and strong is not None:
         final = np.asarray(final, dtype=bool)
-        ok = np.zeros(len(lo), dtype=bool)
-        wide = np.flatnonzero(~final)
-        if wide.size:
-            ok[wide] = pj(model, lo[wide], hi[wide], order=strong, root=root)
-        at = np.flatnonzero(final)
-        if at.size:
-            ok[at] = pcs(model, lo[at], hi[at], order=order, final=final[at], depth=depth, strong=strong, root=root, axis=axis)
+        ok = pj(model, lo, hi, order=strong, root=root)
+        idx = np.flatnonzero(~ok & final)
+        if idx.size:
+            ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=strong, root=root), depth=depth, axis=axis)
+        rest = np.flatnonzero(~ok & final)
+        if rest.size:
+            ok[rest] = pa(model, lo[rest], hi[rest], order=order)
         return ok
     # pc's two tests and the subdivision in the order that costs least, the same verdicts:
     # pj; (pj of order ``strong`` where it fails;) on the boxes to subdivide, the subdivision,
@@ -458,15 +459,19 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
 
 
 def pcs3(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, final: np.ndarray | None = None,
-         depth: int = SUBDIVISION_DEPTH, root: int = 0, coarse_strong: bool = False,
+         depth: int = SUBDIVISION_DEPTH, root: int = 0, strong_only: bool = False,
          axis: Literal["widest", "sensitive"] = "widest") -> np.ndarray:
     """Ours: ``pcs`` with an order-3 test between the two: ``pj2``; where it fails, ``pj3``
     (order-3 Taylor models of ``J*``: on the whole robot's epsilon-wide boxes that ``pc2``
     fails it proves about three in four, and it proves boxes up to about 1.4 times as wide,
     where order 2 proves none); on the boxes still open that the search would store
     (``final``), ``pj3`` on a local subdivision; ``pa2`` on what is left. A box is free when
-    one of them proves it, so the map is contained in ``pcs2``'s and ``pc2``'s."""
-    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3, root=root, coarse_strong=coarse_strong, axis=axis)
+    one of them proves it, so the map is contained in ``pcs2``'s and ``pc2``'s.
+    ``strong_only`` (``pcs3r``): ``pj3`` without ``pj2`` before it (``pcs``); the map is
+    then no longer contained in ``pc2``'s by construction, only where ``pj2`` proves no box
+    that ``pj3`` fails (none of 44,194 epsilon-wide boxes of 8 random parts of the whole
+    robot in the frame of body 2)."""
+    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3, root=root, strong_only=strong_only, axis=axis)
 
 
 CRITERIA: dict[str, Callable[..., np.ndarray]] = {
@@ -482,7 +487,7 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
     "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pcs3": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final),
-    "pcs3r": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final, root=rooted(model), coarse_strong=True,
+    "pcs3r": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final, root=rooted(model), strong_only=True,
                                                     axis="sensitive"),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),

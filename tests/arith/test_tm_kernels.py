@@ -484,22 +484,32 @@ def test_distinct_rows_against_numpy_unique() -> None:
     assert len(first) == len(bits)
 
 
-def test_tape_results_do_not_depend_on_the_block() -> None:
-    """``run_tape`` computes each box alone: a batch that fills several blocks and a last
-    partial one gives, box for box and bit for bit, what each box gives on its own."""
+@pytest.mark.parametrize("order,root", [(2, 0), (3, 0), (3, 2)])
+def test_tape_results_do_not_depend_on_the_block(order: int, root: int) -> None:
+    """``run_tape`` and the elimination compute each box alone: a batch that fills several
+    blocks and a last partial one gives, box for box and bit for bit, what each box gives on
+    its own. At order 3 a full block sums each coefficient's product pairs four at a time and
+    a single box pair by pair (``tm_kernels.GROUP_MIN``): the same bits."""
+    from smap_core.engine import certificates as cert
+
     model = load_robot("spatial6").model
     rng = np.random.default_rng(8)
     B = 2 * tk.TAPE_BLOCK + 7
     c = rng.uniform(-1.5, 1.5, (B, 6))
     w = np.r_[rng.uniform(0.01, 0.2, 5), 0.0]
     lo, hi = c - w, c + w
-    space, axes = TMSpace(5, 2), [0, 1, 2, 3, 4]
+    space, axes = TMSpace(5, order), [0, 1, 2, 3, 4]
     with np.errstate(all="ignore"):
-        batch = tm_tape.generalized_jacobian(model, space, lo, hi, axes)
+        batch = tm_tape.generalized_jacobian(model, space, lo, hi, axes, root=root)
+        pivots = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix="J", root=root)
+        assert np.any(np.isfinite(pivots[0][:, -1]))  # some boxes reach the last pivot
         for b in (0, tk.TAPE_BLOCK - 1, tk.TAPE_BLOCK, B - 1):
-            alone = tm_tape.generalized_jacobian(model, space, lo[b : b + 1], hi[b : b + 1], axes)
+            alone = tm_tape.generalized_jacobian(model, space, lo[b : b + 1], hi[b : b + 1], axes, root=root)
             for x, y in zip(batch, alone):
                 np.testing.assert_array_equal(x[b : b + 1].view(np.int64), y.view(np.int64))
+            one = cert.pivot_bounds_compiled(model, lo[b : b + 1], hi[b : b + 1], order=order, matrix="J", root=root)
+            for x, y in zip(pivots, one):
+                np.testing.assert_array_equal(x[b : b + 1].view(np.uint8), y.view(np.uint8))
 
 
 _EVERY_PAIR = (np.zeros(0, np.int64), np.zeros(0, np.int64))

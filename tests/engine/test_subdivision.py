@@ -141,7 +141,8 @@ def test_sensitivity_is_the_variation_along_each_side(v):
 def test_pcs3r_is_the_strong_test_alone_above_epsilon(spatial, wide_boxes):
     """``pcs3r`` on the boxes the search bisects (``final`` False) gives exactly ``pj3``'s
     verdicts in the frame of body 2; on the others, ``pcs3``'s cascade (in that frame, cut by
-    sensitivity)."""
+    sensitivity), which runs ``pj2`` before ``pj3``: the same verdicts, as ``pj2`` proves no
+    box there that ``pj3`` fails."""
     lo, hi = wide_boxes
     lo2, hi2 = lo.copy(), lo + 2 * (hi - lo)  # wider boxes, as the search tries above epsilon
     root = cert.rooted(spatial.model)
@@ -151,6 +152,9 @@ def test_pcs3r_is_the_strong_test_alone_above_epsilon(spatial, wide_boxes):
     np.testing.assert_array_equal(got[~final], _quiet(cert.pj, spatial.model, L[~final], H[~final], order=3, root=root))
     np.testing.assert_array_equal(got[final], _quiet(cert.pcs3, spatial.model, L[final], H[final], root=root, axis="sensitive"))
     assert got[final].any() and got[~final].any() and not got.all()
+    cheap = _quiet(cert.pj, spatial.model, L[final], H[final], order=2, root=root)
+    strong = _quiet(cert.pj, spatial.model, L[final], H[final], order=3, root=root)
+    assert not np.any(cheap & ~strong) and cheap.any() and not strong.all()
 
 
 def test_pcs3r_subdivision_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
