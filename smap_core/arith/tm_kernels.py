@@ -847,7 +847,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
     unit ball ``|x|_2 <= 1`` too (:func:`_range`): the bounds then hold on that ball.
     """
     B, d, e, P = A_coef.shape
-    K = BLOCK
+    K = min(BLOCK, max(B, 1))  # as run_tape: a small batch needs no wider block
     base_a = 0  # A (d x e), then X = Y Qm (d x d) in the first of the same slots
     base_y = d * e
     tmp = 2 * d * e
