@@ -194,7 +194,27 @@ def _simplify(prog: interval_tape.Program, n_in: int) -> tuple[list[tuple[int, i
             const[t] = c
         rows.append((o, a, b, c, t))
     outs = np.array([alias.get(int(s), int(s)) for s in prog.out], dtype=np.int64)
-    return rows, outs
+    return _common_subexpressions(rows, outs)
+
+
+def _common_subexpressions(rows: list[tuple[int, int, int, float, int]], outs: Array) -> tuple[list[tuple[int, int, int, float, int]], Array]:
+    """Rows that repeat an earlier row (the same operation on the same operand slots, in
+    the same order, with the same constant) read the earlier result instead: each kernel
+    operation is a function of its operands alone, so the result is the same bits (the
+    generic code recomputes a few dozen values, ``kin.p_ee - p`` and the like)."""
+    alias: dict[int, int] = {}
+    seen: dict[tuple[int, int, int, str], int] = {}
+    kept = []
+    for o, a, b, c, t in rows:
+        a = alias.get(a, a)
+        b = alias.get(b, b)
+        key = (o, a, b, float(c).hex())  # the constant's bits: -0.0 is not 0.0
+        if key in seen:
+            alias[t] = seen[key]
+            continue
+        seen[key] = t
+        kept.append((o, a, b, c, t))
+    return kept, np.array([alias.get(int(s), int(s)) for s in outs], dtype=np.int64)
 
 
 def kernel_constants(space: TMSpace, d: int) -> Array:

@@ -662,3 +662,33 @@ def test_sincos_of_variables_is_sincos_bit_for_bit(order: int) -> None:
     for g, w in zip(got, want):
         assert g.shape == w.shape
         assert np.array_equal(np.ascontiguousarray(g).view(np.int64), np.ascontiguousarray(w).view(np.int64))
+
+
+@pytest.mark.parametrize("robot_name", ["planar3", "spatial6", "spatial7"])
+def test_common_subexpressions_give_the_same_bits(robot_name: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The recorded programs read a repeated operation's earlier result
+    (``tm_tape._common_subexpressions``): fewer operations, and on random boxes at order 3
+    the same bits as the program that computes every one of them."""
+    model = load_robot(robot_name).model
+    roots = [0, min(2, model.n)] if model.motion == "spatial" else [0]
+    builders = [lambda m: tm_tape.a_matrix_program(m)] + [lambda m, r=r: tm_tape.generalized_jacobian_program(m, r) for r in roots]
+    rng = np.random.default_rng(5)
+    B = 40
+    c = rng.uniform(-1.5, 1.5, (B, model.n))
+    w = np.where(np.arange(model.n) < model.n - 1, rng.uniform(0.01, 0.3, (B, model.n)), 0.0)
+    axes = list(range(model.n - 1))
+    space = TMSpace(len(axes), 3)
+    inputs = tm_tape.input_models(space, c - w, c + w, axes)
+    for build in builders:
+        monkeypatch.setattr(tm_tape, "_PROGRAMS", {})
+        short = build(model)
+        monkeypatch.setattr(tm_tape, "_PROGRAMS", {})
+        monkeypatch.setattr(tm_tape, "_common_subexpressions", lambda rows, outs: (rows, outs))
+        full = build(model)
+        monkeypatch.undo()
+        assert len(short) < len(full)
+        with np.errstate(all="ignore"):
+            a, b = short.evaluate(space, inputs), full.evaluate(space, inputs)
+        for name in a:
+            for x, y in zip(a[name], b[name]):
+                np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
