@@ -33,10 +33,11 @@ the box; ``False`` only means the test failed.
 
 * ``pcs3r`` — ours, the whole robot's (scenario ``spatial6-full``): ``pcs3`` with ``J*`` in
   the frame of body 2 in its ``pj`` tests (``pa2``, on ``A``, keeps the spacecraft's
-  frame), ``pj3`` alone on the boxes wider than epsilon (in that frame it proves boxes up
+  frame), without ``pj2`` (in that frame it proves none of the boxes ``pj3`` fails),
+  ``pj3`` alone on the boxes wider than epsilon (in that frame it proves boxes up
   to 0.375 rad wide far from the sheets, so the scenario tries it up to 0.38 rad), and its
   subdivision cut by sensitivity (:func:`subdivided`, ``axis="sensitive"``): the whole
-  robot's map in 14 min 40 s on 2 cores instead of 66 min for ``pcs3``, 18.94 % of the
+  robot's map in 12 min 52 s on 2 cores instead of 66 min for ``pcs3``, 18.94 % of the
   joint space instead of 19.09 % (benchmarks/RESULTS.md).
 * ``pr2r``, ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
   (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
