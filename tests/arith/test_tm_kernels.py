@@ -374,14 +374,19 @@ def test_rank_verdicts_match_numpy_path(monkeypatch: pytest.MonkeyPatch) -> None
 
 # ----------------------------------------------------------------- rounding discipline
 def test_kernels_round_only_through_rounding() -> None:
-    """The kernels compose rounding's scalar forms; they hold no rounding formula or constant."""
-    tree = ast.parse(open(tk.__file__).read())
-    names = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
-    names |= {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
-    assert not names & {"nextafter", "EPS", "ETA", "LIB_REL", "down_raw", "up_raw", "gamma", "spacing"}, names
-    assert {"down1", "up1"} <= names
-    consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, float)}
-    assert not consts & {rnd.EPS, rnd.ETA, rnd.U, rnd.LIB_REL, rnd.LIB_ABS_TRIG}, consts
+    """The kernels (and their scalar operations, ``tm_ops``) compose rounding's scalar forms;
+    they hold no rounding formula or constant."""
+    from smap_core.arith import tm_ops
+
+    for path in (tk.__file__, tm_ops.__file__):
+        tree = ast.parse(open(path).read())
+        names = {n.attr for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+        names |= {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+        assert not names & {"nextafter", "EPS", "ETA", "LIB_REL", "down_raw", "up_raw", "gamma", "spacing"}, (path, names)
+        assert {"_down", "_up"} <= names, path
+        consts = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, float)}
+        assert not consts & {rnd.EPS, rnd.ETA, rnd.U, rnd.LIB_REL, rnd.LIB_ABS_TRIG}, (path, consts)
+    assert {"down1", "up1"} <= {n.attr for n in ast.walk(ast.parse(open(tm_ops.__file__).read())) if isinstance(n, ast.Attribute)}
 
 
 @pytest.mark.skipif(__import__("platform").machine() not in ("x86_64", "AMD64"), reason="x86-64 mnemonics")

@@ -1,0 +1,395 @@
+"""The scalar Taylor-model operations of the compiled kernels (``smap_core.arith.tm_kernels``).
+
+Products, sums, negations, sums and products with a float constant, constants and the
+summary of a slot (upper bounds of its degree sums ``D_0 .. D_3`` and ``norm``), on one
+block of ``m`` boxes: ``C (slots, P, K)`` coefficients, ``RL``, ``RH (slots, K)`` remainder
+bounds, ``S (slots, 5, K)`` the summaries. ``tm_kernels`` documents the representation,
+the guarantee and the rounding rules; its tape and its elimination call these. Every
+bound is moved with ``rounding``'s scalar forms (``up1``, ``down1``), compiled here.
+"""
+
+from __future__ import annotations
+
+import numba
+from smap_core import _kernel_cache  # noqa: F401  (before any kernel: the kernel cache's place, the CPU)
+
+from smap_core.arith import rounding as rnd
+
+_jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+_inline = numba.njit(fastmath=False, error_model="numpy", inline="always")
+_op = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+# Scalar helpers are inlined at numba-IR level; the Taylor-model operations are compiled
+# once each and called (inlining them at every call site multiplies the compile time).
+
+_down = _inline(rnd.down1)
+_up = _inline(rnd.up1)
+
+CONST_NAMES = ("u", "u_mulc", "gamma_mul", "pairs_eta", "terms_eta", "sum_lin", "sum_quad", "floor", "gamma_dot", "dot_eta", "sum_cube")
+"""Entries of ``consts``: unit roundoff; ``>= u`` for products with a float; ``gamma_M``
+of a product; ``K eta``; ``P eta``; ``sum_factor(n)``; ``sum_factor(n (n + 1) / 2)``;
+the floor of upper bounds; ``gamma_d`` and ``P d eta`` of a float matrix product;
+``sum_factor`` of the number of cubic monomials."""
+U, U_MULC, G_MUL, PAIRS_ETA, TERMS_ETA, F_LIN, F_QUAD, FLOOR, G_DOT, DOT_ETA, F_CUBE = range(11)
+NORM = 4
+"""Index of ``norm`` in a slot's summary ``S[t]``: rows 0 to 3 hold the degree sums D_0 to D_3."""
+
+
+GROUP_MIN = 32
+"""Boxes per pass from which an order-3 product sums each coefficient's pairs four at a
+time (one loop over the boxes per four pairs; with fewer boxes, as a small batch's last
+block, one loop per pair costs less)."""
+
+
+@_inline
+def _ub(x, floor):
+    """``up1(x)`` raised to the floor."""
+    r = _up(x)
+    return r if r > floor else floor
+
+
+@_inline
+def _mag(lo, hi):
+    a = abs(lo)
+    b = abs(hi)
+    return a if a >= b else b
+
+
+@_op
+def _summary(C, S, t, m, n, order, k):
+    """Upper bounds of ``D_0 .. D_3`` (``D_d = 0`` above the order) and ``norm`` of slot ``t`` into ``S[t]``."""
+    P = C.shape[1]
+    nq = n * (n + 1) // 2
+    top2 = n + 1 + nq if order >= 3 else P
+    for r in range(m):
+        S[t, 0, r] = abs(C[t, 0, r])
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
+    for v in range(1, n + 1):
+        for r in range(m):
+            S[t, 1, r] += abs(C[t, v, r])
+    for v in range(n + 1, top2):
+        for r in range(m):
+            S[t, 2, r] += abs(C[t, v, r])
+    for v in range(top2, P):
+        for r in range(m):
+            S[t, 3, r] += abs(C[t, v, r])
+    _scale_summary(S, t, m, order, k)
+
+
+@_inline
+def _degree_of(v, n, top2):
+    """The summary row (1, 2 or 3) of coefficient ``v >= 1``: its degree."""
+    return 1 if v <= n else (2 if v < top2 else 3)
+
+
+@_op
+def _scale_summary(S, t, m, order, k):
+    """``S[t]`` from the plain sums ``sum |c_v|`` per degree in rows 1 to 3 (and ``|c_0|``
+    in row 0): their upper bounds and ``norm`` (the last step of :func:`_summary`)."""
+    fl = k[FLOOR]
+    f1 = k[F_LIN]
+    f2 = k[F_QUAD]
+    f3 = k[F_CUBE]
+    for r in range(m):
+        d1 = _ub(S[t, 1, r] * f1, fl)
+        d2 = _ub(S[t, 2, r] * f2, fl) if order >= 2 else 0.0
+        d3 = _ub(S[t, 3, r] * f3, fl) if order >= 3 else 0.0
+        S[t, 1, r] = d1
+        S[t, 2, r] = d2
+        S[t, 3, r] = d3
+        if order >= 3:
+            S[t, NORM, r] = _ub(_up(_up(S[t, 0, r] + d1) + d2) + d3, fl)
+        else:  # as before order 3 existed, bit for bit
+            S[t, NORM, r] = _ub(_up(S[t, 0, r] + d1) + d2, fl)
+
+
+@_inline
+def _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3):
+    """Add ``cnt`` (1 to 4) pair products ``C[i, a] C[j, b]`` to coefficient ``w`` of slot
+    ``t``, in their order (one loop over the boxes per count: each vectorizes)."""
+    if cnt == 1:
+        for r in range(m):
+            C[t, w, r] = C[t, w, r] + C[i, a0, r] * C[j, b0, r]
+    elif cnt == 2:
+        for r in range(m):
+            C[t, w, r] = (C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]
+    elif cnt == 3:
+        for r in range(m):
+            C[t, w, r] = ((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]
+    else:
+        for r in range(m):
+            C[t, w, r] = (((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]
+
+
+@_op
+def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
+    """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both).
+
+    ``mono`` (P,): the variables of each monomial as bits (empty: every pair, as ``mi`` or
+    ``mj`` -1); ``mi``, ``mj``: bits of the variables slot ``i`` / ``j`` may depend on. At order 3 the pairs with a
+    monomial outside a factor's variables are skipped: their coefficient there is an exact
+    zero, so the product is a signed zero and the sum the same bits (it starts at +0 and
+    never becomes -0: ``x + (+-0) = x``, ``+0 + (-0) = +0``).
+
+    Each coefficient is the sum of its pairs' products in the pair table's order, from
+    ``+0``; at order 3 up to four pairs of one coefficient per pass over the boxes. The
+    degree sums of the summary are added up as each coefficient is made, in
+    :func:`_summary`'s order (the same bits)."""
+    P = C.shape[1]
+    for r in range(m):
+        c0 = C[i, 0, r] * C[j, 0, r]
+        C[t, 0, r] = c0
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
+    for v in range(1, n + 1):
+        for r in range(m):
+            cv = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
+            C[t, v, r] = cv
+            S[t, 1, r] += abs(cv)
+    if order >= 3 and m < GROUP_MIN:  # every coefficient of degree 2 and 3, pair by pair (few boxes)
+        top2 = n + 1 + n * (n + 1) // 2
+        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
+        for w in range(n + 1, P):
+            for r in range(m):
+                C[t, w, r] = 0.0
+        for q in range(pt.shape[1]):
+            w = pt[2, q]
+            if w > n:
+                ii = pt[0, q]
+                jj = pt[1, q]
+                if skip and ((mono[ii] & ~mi) != 0 or (mono[jj] & ~mj) != 0):
+                    continue
+                for r in range(m):
+                    C[t, w, r] += C[i, ii, r] * C[j, jj, r]
+        for w in range(n + 1, P):
+            d = 2 if w < top2 else 3
+            for r in range(m):
+                S[t, d, r] += abs(C[t, w, r])
+    elif order >= 3:  # the same, coefficient by coefficient, up to four pairs per pass over the boxes
+        top2 = n + 1 + n * (n + 1) // 2
+        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
+        Q = pt.shape[1]
+        q = 0
+        while q < Q:
+            w = pt[2, q]
+            if w <= n:
+                q += 1
+                continue
+            d = 2 if w < top2 else 3
+            for r in range(m):
+                C[t, w, r] = 0.0
+            cnt = 0
+            a0 = b0 = a1 = b1 = a2 = b2 = a3 = b3 = 0
+            while q < Q and pt[2, q] == w:
+                ii = pt[0, q]
+                jj = pt[1, q]
+                q += 1
+                if skip and ((mono[ii] & ~mi) != 0 or (mono[jj] & ~mj) != 0):
+                    continue
+                if cnt == 0:
+                    a0, b0 = ii, jj
+                elif cnt == 1:
+                    a1, b1 = ii, jj
+                elif cnt == 2:
+                    a2, b2 = ii, jj
+                else:
+                    a3, b3 = ii, jj
+                cnt += 1
+                if cnt == 4:
+                    _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
+                    cnt = 0
+            if cnt > 0:
+                _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
+            for r in range(m):
+                S[t, d, r] += abs(C[t, w, r])
+    elif order == 2:
+        for q in range(qi.shape[0]):
+            w = n + 1 + q
+            ii = 1 + qi[q]
+            jj = 1 + qj[q]
+            if ii != jj:
+                for r in range(m):
+                    cw = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, jj, r] + C[i, jj, r] * C[j, ii, r]
+                    C[t, w, r] = cw
+                    S[t, 2, r] += abs(cw)
+            else:
+                for r in range(m):
+                    cw = C[i, 0, r] * C[j, w, r] + C[i, w, r] * C[j, 0, r] + C[i, ii, r] * C[j, ii, r]
+                    C[t, w, r] = cw
+                    S[t, 2, r] += abs(cw)
+    _scale_summary(S, t, m, order, k)
+    fl = k[FLOOR]
+    g = k[G_MUL]
+    pe = k[PAIRS_ETA]
+    for r in range(m):
+        ma = _mag(RL[i, r], RH[i, r])
+        mb = _mag(RL[j, r], RH[j, r])
+        na = S[i, NORM, r]
+        nb = S[j, NORM, r]
+        if order >= 3:  # sum over d + e > 3 of D^a_d D^b_e
+            trunc = _up(_up(_up(S[i, 1, r] * S[j, 3, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 3, r])))
+                        + _up(S[i, 3, r] * _up(_up(S[j, 1, r] + S[j, 2, r]) + S[j, 3, r])))
+        elif order == 2:
+            trunc = _up(_up(S[i, 1, r] * S[j, 2, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 1, r])))
+        else:
+            trunc = _up(S[i, 1, r] * S[j, 1, r])
+        cross = _up(_up(na * mb) + _up(ma * _up(nb + mb)))
+        rnde = _up(_up(g * _up(na * nb)) + pe)
+        e = _ub(_up(trunc + cross) + rnde, fl)
+        RL[t, r] = -e
+        RH[t, r] = e
+
+
+@_op
+def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
+    """Slot ``t`` = slot ``i`` + ``sign`` slot ``j``, ``sign`` = +-1 (``t`` may be ``i``).
+
+    The coefficients and their degree sums in one pass (the sums in :func:`_summary`'s
+    order: the same bits)."""
+    P = C.shape[1]
+    top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
+    for r in range(m):
+        c0 = C[i, 0, r] + C[j, 0, r] if sign > 0 else C[i, 0, r] - C[j, 0, r]
+        C[t, 0, r] = c0
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
+    for v in range(1, P):
+        d = _degree_of(v, n, top2)
+        if sign > 0:
+            for r in range(m):
+                cv = C[i, v, r] + C[j, v, r]
+                C[t, v, r] = cv
+                S[t, d, r] += abs(cv)
+        else:
+            for r in range(m):
+                cv = C[i, v, r] - C[j, v, r]
+                C[t, v, r] = cv
+                S[t, d, r] += abs(cv)
+    _scale_summary(S, t, m, order, k)
+    fl = k[FLOOR]
+    u = k[U]
+    for r in range(m):
+        e = _ub(u * S[t, NORM, r], fl)
+        if sign > 0:
+            lo = _down(_down(RL[i, r] + RL[j, r]) - e)
+            hi = _up(_up(RH[i, r] + RH[j, r]) + e)
+        else:
+            lo = _down(_down(RL[i, r] - RH[j, r]) - e)
+            hi = _up(_up(RH[i, r] - RL[j, r]) + e)
+        RL[t, r] = lo
+        RH[t, r] = hi
+
+
+@_op
+def _neg(C, RL, RH, S, t, i, m):
+    for v in range(C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = -C[i, v, r]
+    for r in range(m):
+        lo = -RH[i, r]
+        hi = -RL[i, r]
+        RL[t, r] = lo
+        RH[t, r] = hi
+        for d in range(NORM + 1):
+            S[t, d, r] = S[i, d, r]
+
+
+@_op
+def _addc(C, RL, RH, S, t, i, c, m, k, sign):
+    """Slot ``t`` = slot ``i`` + ``c`` (``sign`` = 1) or ``c`` - slot ``i`` (``sign`` = -1);
+    only the constant coefficient is rounded."""
+    fl = k[FLOOR]
+    u = k[U]
+    for v in range(1, C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = sign * C[i, v, r]  # exact
+    for r in range(m):
+        c0 = C[i, 0, r] + c if sign > 0 else c - C[i, 0, r]
+        C[t, 0, r] = c0
+        e = _ub(u * abs(c0), fl)
+        if sign > 0:
+            lo = _down(RL[i, r] - e)
+            hi = _up(RH[i, r] + e)
+        else:
+            lo = _down(-RH[i, r] - e)
+            hi = _up(-RL[i, r] + e)
+        RL[t, r] = lo
+        RH[t, r] = hi
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = S[i, 1, r]
+        S[t, 2, r] = S[i, 2, r]
+        S[t, 3, r] = S[i, 3, r]
+        if S[i, 3, r] != 0.0:  # a cubic part (order 3); else the sum as at order 2, bit for bit
+            S[t, NORM, r] = _ub(_up(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r]) + S[i, 3, r], fl)
+        else:
+            S[t, NORM, r] = _ub(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r], fl)
+
+
+@_op
+def _mulc_lane(C, RL, RH, S, t, i, c, r, k):
+    """One box ``r`` of slot ``t`` = slot ``i`` * ``c``: coefficients and remainder
+    (``sum_t |fl(a_t c) - a_t c| <= u norm |c| + P eta``); the caller updates the summary."""
+    for v in range(C.shape[1]):
+        C[t, v, r] = C[i, v, r] * c
+    e = _ub(_up(_up(_up(S[i, NORM, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
+    if c >= 0.0:
+        lo = _down(RL[i, r] * c)
+        hi = _up(RH[i, r] * c)
+    else:
+        lo = _down(RH[i, r] * c)
+        hi = _up(RL[i, r] * c)
+    RL[t, r] = _down(lo - e)
+    RH[t, r] = _up(hi + e)
+
+
+@_op
+def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
+    """Slot ``t`` = slot ``i`` * the float ``c`` (the remainder first, from slot ``i``'s
+    summary; then the coefficients and their degree sums in one pass, as :func:`_add`)."""
+    fl = k[FLOOR]
+    u1 = k[U_MULC]
+    te = k[TERMS_ETA]
+    ac = abs(c)
+    for r in range(m):
+        e = _ub(_up(_up(_up(S[i, NORM, r] * ac) * u1) + te), fl)
+        if c >= 0.0:
+            lo = _down(RL[i, r] * c)
+            hi = _up(RH[i, r] * c)
+        else:
+            lo = _down(RH[i, r] * c)
+            hi = _up(RL[i, r] * c)
+        RL[t, r] = _down(lo - e)
+        RH[t, r] = _up(hi + e)
+    P = C.shape[1]
+    top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
+    for r in range(m):
+        c0 = C[i, 0, r] * c
+        C[t, 0, r] = c0
+        S[t, 0, r] = abs(c0)
+        S[t, 1, r] = 0.0
+        S[t, 2, r] = 0.0
+        S[t, 3, r] = 0.0
+    for v in range(1, P):
+        d = _degree_of(v, n, top2)
+        for r in range(m):
+            cv = C[i, v, r] * c
+            C[t, v, r] = cv
+            S[t, d, r] += abs(cv)
+    _scale_summary(S, t, m, order, k)
+
+
+@_op
+def _const(C, RL, RH, S, t, c, m, n, order, k):
+    for r in range(m):
+        C[t, 0, r] = c
+        RL[t, r] = 0.0
+        RH[t, r] = 0.0
+    for v in range(1, C.shape[1]):
+        for r in range(m):
+            C[t, v, r] = 0.0
+    _summary(C, S, t, m, n, order, k)
