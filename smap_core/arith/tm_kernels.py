@@ -306,7 +306,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
                 if o == CONST:
                     V[t] = 0
                 elif o == ADD or o == SUB or o == MUL:
-                    V[t] = V[i] | V[j] if (V[i] != -1 and V[j] != -1) else -1
+                    V[t] = V[i] | V[j]  # every slot is written before it is read: never -1 here
                 else:  # MULC, ADDC, CSUB, NEG, SQR, RECIP: the operand's variables
                     V[t] = V[i]
             if o == MUL:

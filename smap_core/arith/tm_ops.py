@@ -105,6 +105,31 @@ def _scale_summary(S, t, m, order, k):
 
 
 @_inline
+def _open_summary(S, t, r, c0):
+    """Start box ``r``'s summary of slot ``t`` from its constant coefficient ``c0``: the
+    degree sums that the caller adds up as it makes the other coefficients start at 0."""
+    S[t, 0, r] = abs(c0)
+    S[t, 1, r] = 0.0
+    S[t, 2, r] = 0.0
+    S[t, 3, r] = 0.0
+
+
+@_inline
+def _mulc_remainder(RL, RH, S, t, i, c, r, k):
+    """Box ``r``'s remainder of slot ``t`` = slot ``i`` * ``c``, from slot ``i``'s remainder
+    and summary (``sum_t |fl(a_t c) - a_t c| <= u norm |c| + P eta``); ``t`` may be ``i``."""
+    e = _ub(_up(_up(_up(S[i, NORM, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
+    if c >= 0.0:
+        lo = _down(RL[i, r] * c)
+        hi = _up(RH[i, r] * c)
+    else:
+        lo = _down(RH[i, r] * c)
+        hi = _up(RL[i, r] * c)
+    RL[t, r] = _down(lo - e)
+    RH[t, r] = _up(hi + e)
+
+
+@_inline
 def _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3):
     """Add ``cnt`` (1 to 4) pair products ``C[i, a] C[j, b]`` to coefficient ``w`` of slot
     ``t``, in their order (one loop over the boxes per count: each vectorizes)."""
@@ -140,18 +165,15 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     for r in range(m):
         c0 = C[i, 0, r] * C[j, 0, r]
         C[t, 0, r] = c0
-        S[t, 0, r] = abs(c0)
-        S[t, 1, r] = 0.0
-        S[t, 2, r] = 0.0
-        S[t, 3, r] = 0.0
+        _open_summary(S, t, r, c0)
     for v in range(1, n + 1):
         for r in range(m):
             cv = C[i, 0, r] * C[j, v, r] + C[i, v, r] * C[j, 0, r]
             C[t, v, r] = cv
             S[t, 1, r] += abs(cv)
+    top2 = n + 1 + n * (n + 1) // 2
+    skip = order >= 3 and mono.shape[0] > 0 and (mi != -1 or mj != -1)
     if order >= 3 and m < GROUP_MIN:  # every coefficient of degree 2 and 3, pair by pair (few boxes)
-        top2 = n + 1 + n * (n + 1) // 2
-        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
         for w in range(n + 1, P):
             for r in range(m):
                 C[t, w, r] = 0.0
@@ -169,8 +191,6 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
             for r in range(m):
                 S[t, d, r] += abs(C[t, w, r])
     elif order >= 3:  # the same, coefficient by coefficient, up to four pairs per pass over the boxes
-        top2 = n + 1 + n * (n + 1) // 2
-        skip = mono.shape[0] > 0 and (mi != -1 or mj != -1)
         Q = pt.shape[1]
         q = 0
         while q < Q:
@@ -254,10 +274,7 @@ def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
     for r in range(m):
         c0 = C[i, 0, r] + C[j, 0, r] if sign > 0 else C[i, 0, r] - C[j, 0, r]
         C[t, 0, r] = c0
-        S[t, 0, r] = abs(c0)
-        S[t, 1, r] = 0.0
-        S[t, 2, r] = 0.0
-        S[t, 3, r] = 0.0
+        _open_summary(S, t, r, c0)
     for v in range(1, P):
         d = _degree_of(v, n, top2)
         if sign > 0:
@@ -336,44 +353,21 @@ def _mulc_lane(C, RL, RH, S, t, i, c, r, k):
     (``sum_t |fl(a_t c) - a_t c| <= u norm |c| + P eta``); the caller updates the summary."""
     for v in range(C.shape[1]):
         C[t, v, r] = C[i, v, r] * c
-    e = _ub(_up(_up(_up(S[i, NORM, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
-    if c >= 0.0:
-        lo = _down(RL[i, r] * c)
-        hi = _up(RH[i, r] * c)
-    else:
-        lo = _down(RH[i, r] * c)
-        hi = _up(RL[i, r] * c)
-    RL[t, r] = _down(lo - e)
-    RH[t, r] = _up(hi + e)
+    _mulc_remainder(RL, RH, S, t, i, c, r, k)
 
 
 @_op
 def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
     """Slot ``t`` = slot ``i`` * the float ``c`` (the remainder first, from slot ``i``'s
     summary; then the coefficients and their degree sums in one pass, as :func:`_add`)."""
-    fl = k[FLOOR]
-    u1 = k[U_MULC]
-    te = k[TERMS_ETA]
-    ac = abs(c)
     for r in range(m):
-        e = _ub(_up(_up(_up(S[i, NORM, r] * ac) * u1) + te), fl)
-        if c >= 0.0:
-            lo = _down(RL[i, r] * c)
-            hi = _up(RH[i, r] * c)
-        else:
-            lo = _down(RH[i, r] * c)
-            hi = _up(RL[i, r] * c)
-        RL[t, r] = _down(lo - e)
-        RH[t, r] = _up(hi + e)
+        _mulc_remainder(RL, RH, S, t, i, c, r, k)
     P = C.shape[1]
     top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
     for r in range(m):
         c0 = C[i, 0, r] * c
         C[t, 0, r] = c0
-        S[t, 0, r] = abs(c0)
-        S[t, 1, r] = 0.0
-        S[t, 2, r] = 0.0
-        S[t, 3, r] = 0.0
+        _open_summary(S, t, r, c0)
     for v in range(1, P):
         d = _degree_of(v, n, top2)
         for r in range(m):

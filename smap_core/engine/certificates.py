@@ -429,22 +429,14 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     and ``pa`` as below; the boxes above epsilon get ``pj`` of order ``strong`` only.
     ``axis``: how the subdivision cuts (:func:`subdivided`).
     """
-    if strong_only and final is not None and strong is not None:
-        final = np.asarray(final, dtype=bool)
-        ok = pj(model, lo, hi, order=strong, root=root)
-        idx = np.flatnonzero(~ok & final)
-        if idx.size:
-            ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=strong, root=root), depth=depth, axis=axis)
-        rest = np.flatnonzero(~ok & final)
-        if rest.size:
-            ok[rest] = pa(model, lo[rest], hi[rest], order=order)
-        return ok
     # pc's two tests and the subdivision in the order that costs least, the same verdicts:
     # pj; (pj of order ``strong`` where it fails;) on the boxes to subdivide, the subdivision,
     # then pa on what it leaves (pa proves almost none of the boxes the subdivision fails,
-    # and few of those pj fails); pa on the others.
-    ok = pj(model, lo, hi, order=order, root=root)
-    if strong is not None:
+    # and few of those pj fails); pa on the others. With ``strong_only``: pj of order
+    # ``strong`` first, and pa on the boxes at epsilon only.
+    alone = strong_only and final is not None and strong is not None
+    ok = pj(model, lo, hi, order=strong if alone else order, root=root)
+    if strong is not None and not alone:
         rest = np.flatnonzero(~ok)
         if rest.size:
             ok[rest] = pj(model, lo[rest], hi[rest], order=strong, root=root)
@@ -453,7 +445,7 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     idx = np.flatnonzero(deep)
     if idx.size:
         ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub, root=root), depth=depth, axis=axis)
-    rest = np.flatnonzero(~ok)
+    rest = np.flatnonzero(~ok & np.asarray(final, dtype=bool) if alone else ~ok)
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
     return ok
