@@ -58,6 +58,33 @@ def test_kernel_shapes_and_degenerate_inputs():
     np.testing.assert_array_equal(float_kernels.det_generalized_jacobian(robot.model, qf[::2]), det.reshape(-1)[::2])
 
 
+@pytest.mark.parametrize("name", PRESETS)
+def test_a_configuration_gives_the_same_bits_in_any_lane_and_batch(name):
+    # The kernel works LANES configurations at a time and reuses the cosine and sine of a
+    # coordinate equal to the one before it: neither may change a configuration's bits.
+    robot = smap_core.load_robot(name)
+    rng = np.random.default_rng(14)
+    q = _configs(robot, 150, 15)
+    q[10:40] = q[10]  # runs of repeated configurations and coordinates
+    q[40:70, 0] = q[39, 0]
+    q[70:80, :] = 0.0
+    q[75:80, 0] = -0.0  # sin(-0) = -0: equal to +0 as floats, not the same bits
+    one = np.array([float_kernels.det_generalized_jacobian(robot.model, x[None])[0] for x in q])
+    J_one = np.array([float_kernels.generalized_jacobian(robot.model, x[None])[0] for x in q])
+    for size in (1, 7, float_kernels.LANES - 1, float_kernels.LANES, float_kernels.LANES + 1, len(q)):
+        det = np.concatenate([float_kernels.det_generalized_jacobian(robot.model, q[i : i + size]) for i in range(0, len(q), size)])
+        np.testing.assert_array_equal(det.view(np.int64), one.view(np.int64))
+        J = np.concatenate([float_kernels.generalized_jacobian(robot.model, q[i : i + size]) for i in range(0, len(q), size)])
+        np.testing.assert_array_equal(J.view(np.int64), J_one.view(np.int64))
+    order = rng.permutation(len(q))
+    np.testing.assert_array_equal(float_kernels.det_generalized_jacobian(robot.model, q[order]).view(np.int64), one[order].view(np.int64))
+    # -0 and +0 have their own sines: a -0 after a +0 is computed, not taken from it.
+    J_pos = float_kernels.generalized_jacobian(robot.model, np.zeros((1, robot.n)))
+    J_neg = float_kernels.generalized_jacobian(robot.model, -np.zeros((1, robot.n)))
+    J_both = float_kernels.generalized_jacobian(robot.model, np.concatenate([np.zeros((1, robot.n)), -np.zeros((1, robot.n))]))
+    np.testing.assert_array_equal(J_both.view(np.int64), np.concatenate([J_pos, J_neg]).view(np.int64))
+
+
 def test_non_square_jacobian_has_no_determinant(tmp_path):
     urdf = tmp_path / "arm.urdf"
     urdf.write_text(
