@@ -6,8 +6,7 @@ one compiled loop instead of one numpy pass per operation and batch:
 
 * :func:`run_tape`: a straight-line program over scalar Taylor models (the opcodes of
   ``smap_core.robot.interval_tape``: constants, ``+``, ``-``, ``*``, negation, sums and
-  products with float constants, squares, reciprocals; and the fused ``x + c y``, ``x - c
-  y``, ``c y - x`` of ``smap_core.robot.tm_tape``), fed with the models of ``cos q_k``,
+  products with float constants, squares, reciprocals), fed with the models of ``cos q_k``,
   ``sin q_k``;
 * :func:`precondition_eliminate`: ``X = P A Q`` with float matrices ``P``, ``Q`` and the
   Gaussian elimination without pivoting of ``X`` in Taylor-model arithmetic; per box the
@@ -74,15 +73,13 @@ import numpy as np
 
 from smap_core.arith.tm_ops import (  # noqa: F401  (the scalar operations and their constants, re-exported)
     CONST_NAMES, DOT_ETA, F_CUBE, F_LIN, F_QUAD, FLOOR, G_DOT, G_MUL, GROUP_MIN, NORM, PAIRS_ETA, TERMS_ETA, U, U_MULC,
-    _add, _add_mulc, _addc, _const, _down, _inline, _jit, _mag, _mul, _mulc, _mulc_lane, _neg, _op, _summary, _ub, _up,
+    _add, _addc, _const, _down, _inline, _jit, _mag, _mul, _mulc, _mulc_lane, _neg, _op, _summary, _ub, _up,
 )
 
 __all__ = ["CONST_NAMES", "affine_sincos", "run_tape", "precondition_eliminate", "tables"]
 
-# Opcodes (as smap_core.robot.interval_tape), then the fused ones of ``tm_tape``:
-# ``x + c y``, ``x - c y``, ``c y - x`` (operands ``a = x``, ``b = y``, the float ``c``).
+# Opcodes (as smap_core.robot.interval_tape).
 CONST, ADD, SUB, MUL, NEG, ADDC, MULC, CSUB, SQR, RECIP = range(10)
-ADD_MULC, SUB_MULC, MULC_SUB = range(10, 13)
 
 BLOCK = 64
 """Boxes per pass of the elimination: every operation runs over a block of boxes (the
@@ -308,7 +305,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             if track:  # slots are reused: follow them row by row, in every block
                 if o == CONST:
                     V[t] = 0
-                elif o == ADD or o == SUB or o == MUL or o >= ADD_MULC:
+                elif o == ADD or o == SUB or o == MUL:
                     V[t] = V[i] | V[j]  # every slot is written before it is read: never -1 here
                 else:  # MULC, ADDC, CSUB, NEG, SQR, RECIP: the operand's variables
                     V[t] = V[i]
@@ -318,8 +315,6 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
                 _mulc(C, RL, RH, S, t, i, c[row], m, n, order, k)
             elif o == ADD:
                 _add(C, RL, RH, S, t, i, j, m, n, order, k, 1.0)
-            elif o >= ADD_MULC:
-                _add_mulc(C, RL, RH, S, t, i, j, c[row], m, n, order, k, o - ADD_MULC)
             elif o == SUB:
                 _add(C, RL, RH, S, t, i, j, m, n, order, k, -1.0)
             elif o == ADDC:

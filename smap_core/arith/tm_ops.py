@@ -303,60 +303,6 @@ def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
 
 
 @_op
-def _add_mulc(C, RL, RH, S, t, x, y, c, m, n, order, k, mode):
-    """Slot ``t`` = slot ``x`` + ``c`` slot ``y`` (``mode`` 0), ``x - c y`` (1) or
-    ``c y - x`` (2), ``t`` differing from both: :func:`_mulc` then :func:`_add`, the
-    product's coefficients never stored (each is made and added in one pass over the boxes),
-    the same bits. The product's remainder is held in slot ``t`` until the sum's replaces it;
-    its summary is not needed (the sum's remainder reads its operands' remainders and its
-    own summary)."""
-    for r in range(m):
-        _mulc_remainder(RL, RH, S, t, y, c, r, k)
-    P = C.shape[1]
-    top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
-    for r in range(m):
-        p0 = C[y, 0, r] * c
-        c0 = C[x, 0, r] + p0 if mode == 0 else (C[x, 0, r] - p0 if mode == 1 else p0 - C[x, 0, r])
-        C[t, 0, r] = c0
-        _open_summary(S, t, r, c0)
-    for v in range(1, P):
-        d = _degree_of(v, n, top2)
-        if mode == 0:
-            for r in range(m):
-                cv = C[x, v, r] + C[y, v, r] * c
-                C[t, v, r] = cv
-                S[t, d, r] += abs(cv)
-        elif mode == 1:
-            for r in range(m):
-                cv = C[x, v, r] - C[y, v, r] * c
-                C[t, v, r] = cv
-                S[t, d, r] += abs(cv)
-        else:
-            for r in range(m):
-                cv = C[y, v, r] * c - C[x, v, r]
-                C[t, v, r] = cv
-                S[t, d, r] += abs(cv)
-    _scale_summary(S, t, m, order, k)
-    fl = k[FLOOR]
-    u = k[U]
-    for r in range(m):
-        e = _ub(u * S[t, NORM, r], fl)
-        pl = RL[t, r]
-        ph = RH[t, r]
-        if mode == 0:
-            lo = _down(_down(RL[x, r] + pl) - e)
-            hi = _up(_up(RH[x, r] + ph) + e)
-        elif mode == 1:
-            lo = _down(_down(RL[x, r] - ph) - e)
-            hi = _up(_up(RH[x, r] - pl) + e)
-        else:
-            lo = _down(_down(pl - RH[x, r]) - e)
-            hi = _up(_up(ph - RL[x, r]) + e)
-        RL[t, r] = lo
-        RH[t, r] = hi
-
-
-@_op
 def _neg(C, RL, RH, S, t, i, m):
     for v in range(C.shape[1]):
         for r in range(m):

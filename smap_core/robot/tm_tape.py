@@ -13,11 +13,8 @@ Before the replay the program is simplified by exact real identities only (``x *
 ``x * 1 = x``, ``x + 0 = x``, ``0 - x = -x``, products with a constant slot become
 products with a float): each rewritten operation encloses the same real function, so the
 enclosure property is untouched (a Taylor model encloses a finite real function even
-where its remainder is infinite). Repeated operations read the first one's result
-(:func:`_common_subexpressions`), and a sum whose operand is a product with a float read
-nowhere else runs as one fused operation (:func:`_fuse_sums_of_scaled`): both give the
-same bits. Then the slots are reused once their last reader has run (the program holds a
-few hundred live values, not thousands).
+where its remainder is infinite). Then the slots are reused once their last reader has
+run (the program holds a few hundred live values, not thousands).
 
 ``1 / x`` (``algebra.reciprocal``, recorded as ``interval_tape.RECIP``) replays as the
 Taylor-model reciprocal of ``tm_kernels`` (the whole line where 0 may be in the divisor).
@@ -53,8 +50,9 @@ class TMProgram:
 
     def __init__(self, prog: interval_tape.Program):
         n_in = 2 * prog.n
-        ops, outs_arr = _fuse_sums_of_scaled(*_simplify(prog, n_in))
-        outs = [int(s) for s in outs_arr]
+        rows = _simplify(prog, n_in)
+        outs = [int(s) for s in rows[1]]
+        ops = rows[0]
         # Dead-code elimination from the outputs.
         need = set(outs)
         kept = []
@@ -217,37 +215,6 @@ def _common_subexpressions(rows: list[tuple[int, int, int, float, int]], outs: A
         seen[key] = t
         kept.append((o, a, b, c, t))
     return kept, np.array([alias.get(int(s), int(s)) for s in outs], dtype=np.int64)
-
-
-def _fuse_sums_of_scaled(rows: list[tuple[int, int, int, float, int]], outs: Array) -> tuple[list[tuple[int, int, int, float, int]], Array]:
-    """A sum or difference whose operand is a product with a float read nowhere else
-    (``x + c y``, ``x - c y``, ``c y - x``: a quarter of the operations of ``J*``) becomes
-    one fused operation (``tm_kernels.ADD_MULC``, ``SUB_MULC``, ``MULC_SUB``, reading ``x``
-    and ``y``): the product is then dead and dropped. The fused kernel makes the same bits
-    (``tm_ops._add_mulc``); it saves a pass over the coefficients."""
-    readers: dict[int, int] = {}
-    for _, a, b, _, _ in rows:
-        for x in (a, b):  # a row reading a slot twice counts twice
-            if x >= 0:
-                readers[x] = readers.get(x, 0) + 1
-    scaled = {t: (a, c) for o, a, b, c, t in rows if o == MULC}
-    out_set = {int(s) for s in outs}
-
-    def single(s: int) -> bool:
-        return s in scaled and readers.get(s) == 1 and s not in out_set
-
-    fused = []
-    for o, a, b, c, t in rows:
-        if o == ADD and single(b):
-            o, a, (b, c) = tk.ADD_MULC, a, scaled[b]
-        elif o == ADD and single(a):
-            o, a, (b, c) = tk.ADD_MULC, b, scaled[a]  # p + x is x + p, bit for bit
-        elif o == SUB and single(b):
-            o, a, (b, c) = tk.SUB_MULC, a, scaled[b]
-        elif o == SUB and single(a):
-            o, a, (b, c) = tk.MULC_SUB, b, scaled[a]
-        fused.append((o, a, b, c, t))
-    return fused, outs
 
 
 def kernel_constants(space: TMSpace, d: int) -> Array:

@@ -697,37 +697,3 @@ def test_common_subexpressions_give_the_same_bits(robot_name: str, monkeypatch: 
         for name in a:
             for x, y in zip(a[name], b[name]):
                 np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
-
-
-@pytest.mark.parametrize("robot_name", ["planar3", "spatial6"])
-@pytest.mark.parametrize("order", [1, 2, 3])
-def test_fused_sums_of_scaled_give_the_same_bits(robot_name: str, order: int, monkeypatch: pytest.MonkeyPatch) -> None:
-    """``x + c y``, ``x - c y`` and ``c y - x`` as one fused operation
-    (``tm_tape._fuse_sums_of_scaled``, ``tm_ops._add_mulc``): fewer operations, each of the
-    three kinds present (planar3: two), and on random boxes the same bits as the product then the sum."""
-    model = load_robot(robot_name).model
-    roots = [0, min(2, model.n)] if model.motion == "spatial" else [0]
-    builders = [lambda m: tm_tape.a_matrix_program(m)] + [lambda m, r=r: tm_tape.generalized_jacobian_program(m, r) for r in roots]
-    rng = np.random.default_rng(6)
-    B = 70  # a block and a few boxes more
-    c = rng.uniform(-1.5, 1.5, (B, model.n))
-    w = np.where(np.arange(model.n) < model.n - 1, rng.uniform(0.01, 0.3, (B, model.n)), 0.0)
-    axes = list(range(model.n - 1))
-    space = TMSpace(len(axes), order)
-    inputs = tm_tape.input_models(space, c - w, c + w, axes)
-    kinds = set()
-    for build in builders:
-        monkeypatch.setattr(tm_tape, "_PROGRAMS", {})
-        fused = build(model)
-        monkeypatch.setattr(tm_tape, "_PROGRAMS", {})
-        monkeypatch.setattr(tm_tape, "_fuse_sums_of_scaled", lambda rows, outs: (rows, outs))
-        plain = build(model)
-        monkeypatch.undo()
-        assert len(fused) < len(plain)
-        kinds |= set(int(o) for o in fused.op) & {tk.ADD_MULC, tk.SUB_MULC, tk.MULC_SUB}
-        with np.errstate(all="ignore"):
-            a, b = fused.evaluate(space, inputs), plain.evaluate(space, inputs)
-        for name in a:
-            for x, y in zip(a[name], b[name]):
-                np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
-    assert kinds == {tk.ADD_MULC, tk.SUB_MULC} | ({tk.MULC_SUB} if robot_name == "spatial6" else set())  # planar3 has no c y - x
