@@ -93,6 +93,8 @@ TAPE_BLOCK = 64
 operation and block, so wider blocks pay (spatial6's ``J*`` at order 2 in 5 variables:
 90 us per box at 16, 78 at 32, 70 at 64, 72 at 128). Each box is computed alone: the
 block size never changes a result."""
+
+
 @functools.lru_cache(maxsize=None)
 def tables(space) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The monomial tables of ``space`` (a ``taylor_space.TMSpace``) the kernels take:

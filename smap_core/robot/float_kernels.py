@@ -48,12 +48,12 @@ interleave and vectorize)."""
 
 
 @_jit
-def _jstar_lanes(Q, start, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_ee, planar, out, R, p, z, rc, Ic, Pm, Lm, cs, Mk, v3, m33, s1, last, last_cs):
+def _jstar_lanes(Q, start, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_ee, planar, out, R, p, z, rc, Ic, Pm, Lm, cs, Mk, v3, IO, s1, last, last_cs):
     """J* of configurations ``Q[start : start + LANES]`` into ``out (m, n, LANES)`` (lanes
     past the end of ``Q`` repeat its last row). Work arrays, lane axis last: R, Ic
     (n+1, 3, 3, L), p, z, rc (n+1, 3, L) with rows 0 of R, p, rc, Ic set by the caller
     (identity, zero, the base's CoM and inertia), Pm, Lm (n, 3, L), cs (2, n, L), Mk
-    (2, 3, 3, L), v3 (3, 3, L), m33 (2, 3, 3, L), s1 (11, L); ``last (n,)``, ``last_cs (2, n)``:
+    (2, 3, 3, L), v3 (3, 3, L), IO (3, 3, L), s1 (11, L); ``last (n,)``, ``last_cs (2, n)``:
     the latest coordinate of each joint whose cosine and sine were computed, and those (NaN
     before the first).
 
@@ -111,10 +111,8 @@ def _jstar_lanes(Q, start, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_e
                 for l in range(L):
                     Ic[k + 1, i, j, l] = 0.0 + R[k + 1, i, 0, l] * T[0, j, l] + R[k + 1, i, 1, l] * T[1, j, l] + R[k + 1, i, 2, l] * T[2, j, l]
     pe, H = v3[0], v3[1]
-    IO, Icc = m33[0], m33[1]
     M = s1[0]
-    e0, e1 = t_ee[0], t_ee[1]
-    e2 = t_ee[2]
+    e0, e1, e2 = t_ee[0], t_ee[1], t_ee[2]
     for i in range(3):
         for l in range(L):
             pe[i, l] = p[n, i, l] + R[n, i, 0, l] * e0 + R[n, i, 1, l] * e1 + R[n, i, 2, l] * e2
@@ -290,7 +288,7 @@ def _batch(Q, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_ee, planar, J,
     cs = np.empty((2, n, L))
     Mk = np.empty((2, 3, 3, L))
     v3 = np.empty((3, 3, L))
-    m33 = np.empty((2, 3, 3, L))
+    IO = np.empty((3, 3, L))
     s1 = np.empty((11, L))
     last = np.full(n, np.nan)
     last_cs = np.empty((2, n))
@@ -299,7 +297,7 @@ def _batch(Q, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_ee, planar, J,
     dead = np.empty(L, dtype=np.bool_)
     keep = J.shape[0] == B
     for start in range(0, B, L):
-        _jstar_lanes(Q, start, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_ee, planar, out, R, p, z, rc, Ic, Pm, Lm, cs, Mk, v3, m33, s1, last, last_cs)
+        _jstar_lanes(Q, start, A0, A1, A2, t_prev, axes, masses, coms, inertias, t_ee, planar, out, R, p, z, rc, Ic, Pm, Lm, cs, Mk, v3, IO, s1, last, last_cs)
         used = min(L, B - start)
         if keep:
             for l in range(used):
