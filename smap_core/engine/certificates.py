@@ -36,9 +36,11 @@ the box; ``False`` only means the test failed.
   frame), without ``pj2`` (in that frame it proves none of the boxes ``pj3`` fails),
   ``pj3`` alone on the boxes wider than epsilon (in that frame it proves boxes up
   to 0.375 rad wide far from the sheets, so the scenario tries it up to 0.38 rad), and its
-  subdivision cut by sensitivity (:func:`subdivided`, ``axis="sensitive"``): the whole
-  robot's map in 12 min 52 s on 2 cores instead of 66 min for ``pcs3``, 18.94 % of the
-  joint space instead of 19.09 % (benchmarks/RESULTS.md).
+  subdivision cut by sensitivity (:func:`subdivided`, ``axis="sensitive"``), and a test
+  spent above epsilon only where the box's :func:`reach` (how far the float ``det J*``'s
+  linear model stays from zero) makes a proof likely (``pcs(..., by_reach=True)``): the
+  whole robot's map in about 12 minutes on 2 cores instead of 66 min for ``pcs3``, 18.94 %
+  of the joint space instead of 19.09 % (benchmarks/RESULTS.md).
 * ``pr2r``, ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
   (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
   the same determinant and rank, every body at most four joint rotations away instead of
@@ -345,8 +347,39 @@ def _sensitivity(lo: np.ndarray, hi: np.ndarray, axes: np.ndarray, det: np.ndarr
     return var * (hi - lo)[:, axes]
 
 
+REACH_FINEST = 1.03
+"""``pcs3r``: an epsilon-wide box whose :func:`reach` is below this goes to the local
+subdivision first, and gets its own test only where the subdivision fails (the same
+verdicts in the other order: on the whole robot's epsilon-wide boxes the own test fails
+about four in five of these, and the subdivision proves most of them)."""
+REACH_RADIUS = 0.14
+"""[rad] ``pcs3r`` tries a box wider than epsilon only where its :func:`reach` is at least
+``1 + REACH_SLOPE * (rho - REACH_RADIUS)``, ``rho`` its half-diagonal: an order-3 model's
+remainder grows with the box, so a wider box needs more room between ``det J*`` and its
+zero. On the whole robot's attempts the test proves about half of the boxes at that
+threshold and fewer below it (level by level: 0.202 rad half-diagonal, a reach of 1.1-1.2,
+35 %; 0.356 rad, 1.35-1.5, 23 %; benchmarks/RESULTS.md)."""
+REACH_SLOPE = 2.0
+"""[1/rad] See :data:`REACH_RADIUS`."""
+
+
+def reach(det: np.ndarray, v: int) -> np.ndarray:
+    """``|det(c)| / sum_i |det(c + r_i e_i) - det(c - r_i e_i)| / 2`` per box, from the float
+    ``det J*`` at its ``probes.sample_points`` (``det (B, 1 + 2 v)``: centre and face
+    centres, ``v`` varying coordinates): how far the box's linear model of ``det J*`` stays
+    from zero, in units of the box (below 1 it has a zero at the corner the face centres
+    point to). ``inf`` where the samples are corners (``v <= CORNER_MAX_AXES``), NaN where
+    a sample is. Shape: (B,)."""
+    if v <= CORNER_MAX_AXES:
+        return np.full(len(det), np.inf)
+    lin = 0.5 * np.abs(det[:, 2::2] - det[:, 1::2]).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.abs(det[:, 0]) / lin
+
+
 def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray],
-               *, depth: int = SUBDIVISION_DEPTH, axis: Literal["widest", "sensitive"] = "widest") -> np.ndarray:
+               *, depth: int = SUBDIVISION_DEPTH, axis: Literal["widest", "sensitive"] = "widest",
+               samples: np.ndarray | None = None) -> np.ndarray:
     """True where every sub-box of a local subdivision of the box is proven by ``test``.
 
     The boxes are bisected, level by level, down to ``depth`` bisections, along their
@@ -361,7 +394,9 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
     among the sample points of one of its sub-boxes (``probes.sample_points``: a zero of
     ``det J*`` inside, so no subdivision can succeed), or when a sub-box at the last level
     fails; with ``"sensitive"`` also, before the first cut, when it changes sign among the
-    box's corners. The float values only decide where to cut and where to stop trying,
+    box's corners. ``samples`` (B, S): the float ``det J*`` at each box's
+    ``probes.sample_points`` where the caller has them (``"sensitive"``; the same bits as
+    computed here). The float values only decide where to cut and where to stop trying,
     never what is proven. Shape: (B,).
     """
     B = len(lo)
@@ -386,7 +421,7 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
         lo, hi, owner = lo[alive], hi[alive], owner[alive]
         if not len(lo):
             return alive
-        det = dets(sample_points(lo, hi))
+        det = dets(sample_points(lo, hi)) if samples is None else samples[alive]
     for level in range(1, depth + 1):
         lo, hi = _bisect_widest(lo, hi, axes, _sensitivity(lo, hi, axes, det) if sensitive else None)
         owner = np.repeat(owner, 2)
@@ -410,7 +445,8 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
 
 def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, final: np.ndarray | None = None,
         depth: int = SUBDIVISION_DEPTH, strong: int | None = None, root: int = 0,
-        strong_only: bool = False, axis: Literal["widest", "sensitive"] = "widest") -> np.ndarray:
+        strong_only: bool = False, axis: Literal["widest", "sensitive"] = "widest", by_reach: bool = False,
+        samples: np.ndarray | None = None) -> np.ndarray:
     """Ours: ``pc`` and, where it fails, ``pj`` on a local subdivision of the box (:func:`subdivided`).
 
     A cascade by width: the cheap test first, the stronger one only on the boxes it fails,
@@ -428,6 +464,16 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     ``pj3`` proves three in four), then on the boxes at epsilon it fails the subdivision
     and ``pa`` as below; the boxes above epsilon get ``pj`` of order ``strong`` only.
     ``axis``: how the subdivision cuts (:func:`subdivided`).
+
+    ``by_reach`` (with ``strong_only``, ``final`` and face-centre samples; ``pcs3r``): a test
+    is spent only where it is likely to prove, judged by the box's :func:`reach`: a box
+    above epsilon below ``1 + REACH_SLOPE * (rho - REACH_RADIUS)`` is not tried (the search
+    bisects it), and a box at epsilon below ``REACH_FINEST`` gets its own test after the
+    subdivision, only where that fails (the same verdicts at epsilon). Nothing is proven by
+    the float values: a box is free only where a test proved it (or all of its sub-boxes).
+    ``samples`` (B, 1 + 2 v): the float ``det J*`` at each box's ``probes.sample_points``
+    where the caller has them (the search's pre-pass); computed here otherwise (the same
+    bits: the float kernel gives a configuration's value in any batch).
     """
     # pc's two tests and the subdivision in the order that costs least, the same verdicts:
     # pj; (pj of order ``strong`` where it fails;) on the boxes to subdivide, the subdivision,
@@ -435,7 +481,25 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     # and few of those pj fails); pa on the others. With ``strong_only``: pj of order
     # ``strong`` first, and pa on the boxes at epsilon only.
     alone = strong_only and final is not None and strong is not None
-    ok = pj(model, lo, hi, order=strong if alone else order, root=root)
+    v = len(_var_axes(lo, hi)) if len(lo) else 0
+    by_reach = by_reach and alone and axis == "sensitive" and v > CORNER_MAX_AXES
+    if by_reach:
+        missing = np.arange(len(lo)) if samples is None else np.flatnonzero(~np.all(np.isfinite(samples), axis=1))
+        if missing.size:
+            samples = np.empty((len(lo), 1 + 2 * v)) if samples is None else samples.copy()
+            pts = sample_points(lo[missing], hi[missing])
+            samples[missing] = float_kernels.det_generalized_jacobian(model, pts.reshape(-1, lo.shape[1])).reshape(len(missing), -1)
+        rho = 0.5 * np.sqrt(((hi - lo) ** 2).sum(axis=1))
+        at_eps = np.asarray(final, dtype=bool)
+        r = reach(samples, v)
+        tried = np.flatnonzero(~(r < np.where(at_eps, REACH_FINEST, 1.0 + REACH_SLOPE * (rho - REACH_RADIUS))))
+        ok = np.zeros(len(lo), dtype=bool)
+        if tried.size:
+            ok[tried] = pj(model, lo[tried], hi[tried], order=strong, root=root)
+        later = at_eps.copy()  # at epsilon: the box's own test after the subdivision, where that fails
+        later[tried] = False
+    else:
+        ok = pj(model, lo, hi, order=strong if alone else order, root=root)
     if strong is not None and not alone:
         rest = np.flatnonzero(~ok)
         if rest.size:
@@ -444,7 +508,12 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
     idx = np.flatnonzero(deep)
     if idx.size:
-        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub, root=root), depth=depth, axis=axis)
+        ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub, root=root), depth=depth, axis=axis,
+                             samples=samples[idx] if by_reach else None)
+    if by_reach:
+        late = np.flatnonzero(later & ~ok)
+        if late.size:
+            ok[late] = pj(model, lo[late], hi[late], order=strong, root=root)
     rest = np.flatnonzero(~ok & np.asarray(final, dtype=bool) if alone else ~ok)
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
@@ -453,7 +522,7 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
 
 def pcs3(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, final: np.ndarray | None = None,
          depth: int = SUBDIVISION_DEPTH, root: int = 0, strong_only: bool = False,
-         axis: Literal["widest", "sensitive"] = "widest") -> np.ndarray:
+         axis: Literal["widest", "sensitive"] = "widest", by_reach: bool = False, samples: np.ndarray | None = None) -> np.ndarray:
     """Ours: ``pcs`` with an order-3 test between the two: ``pj2``; where it fails, ``pj3``
     (order-3 Taylor models of ``J*``: on the whole robot's epsilon-wide boxes that ``pc2``
     fails it proves about three in four, and it proves boxes up to about 1.4 times as wide,
@@ -463,8 +532,9 @@ def pcs3(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, final: np.ndarray
     ``strong_only`` (``pcs3r``): ``pj3`` without ``pj2`` before it (``pcs``); the map is
     then no longer contained in ``pc2``'s by construction, only where ``pj2`` proves no box
     that ``pj3`` fails (none of 44,194 epsilon-wide boxes of 8 random parts of the whole
-    robot in the frame of body 2)."""
-    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3, root=root, strong_only=strong_only, axis=axis)
+    robot in the frame of body 2). ``by_reach``, ``samples``: as :func:`pcs` (``pcs3r``)."""
+    return pcs(model, lo, hi, order=2, final=final, depth=depth, strong=3, root=root, strong_only=strong_only, axis=axis,
+               by_reach=by_reach, samples=samples)
 
 
 CRITERIA: dict[str, Callable[..., np.ndarray]] = {
@@ -480,8 +550,8 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
     "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pcs3": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final),
-    "pcs3r": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final, root=rooted(model), strong_only=True,
-                                                    axis="sensitive"),
+    "pcs3r": lambda model, lo, hi, final=None, samples=None: pcs3(model, lo, hi, final=final, root=rooted(model), strong_only=True,
+                                                                  axis="sensitive", by_reach=True, samples=samples),
     "pr1": lambda model, lo, hi: pr(model, lo, hi, order=1),
     "pr2": lambda model, lo, hi: pr(model, lo, hi, order=2),
     "pr3": lambda model, lo, hi: pr(model, lo, hi, order=3),
@@ -492,6 +562,9 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
 FINAL_AWARE = frozenset({"pcs2", "pcs3", "pcs3r"})
 """Criteria that take ``final=`` (bool ``(B,)``: the boxes the search stores if they are
 not proven) and spend their stronger test only there."""
+SAMPLE_AWARE = frozenset({"pcs3r"})
+"""Criteria that take ``samples=`` (the float ``det J*`` at ``probes.sample_points`` of
+each box, ``(B, 1 + 2 v)``) from the search's pre-pass instead of computing them."""
 GRID_PROOF = frozenset({"pcs2", "pcs3", "pcs3r"})
 """Criteria whose maps prove their singular boxes from a grid of samples
 (``probes.proven_singular_grid``, a superset of ``probes.proven_singular``): after

@@ -151,7 +151,8 @@ def rank_sign_change(lo: np.ndarray, hi: np.ndarray, jac_fn: Callable[[np.ndarra
 
 
 def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray],
-                       hits: np.ndarray | None = None, *, facing_corner: bool = False) -> np.ndarray:
+                       hits: np.ndarray | None = None, *, facing_corner: bool = False,
+                       samples: np.ndarray | None = None) -> np.ndarray:
     """``sign_change_candidates(...)[0]`` (the same mask), evaluating fewer points; with
     ``facing_corner`` also a sign change at :func:`facing_corners` (a superset of that mask).
 
@@ -170,12 +171,18 @@ def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndar
     a zero of ``det J*`` inside the convex box), so a larger mask changes no decision of
     the search, only what it costs: on the boxes the spatial6-fine search gives the
     criterion, this corner shows a sign change in 90 % of those it fails on.
+
+    ``samples`` (B, S), where given and the boxes are sampled at their face centres: filled
+    with the float ``det J*`` at every :func:`sample_points` of each box that has them all
+    (those with no sign change among the first three), NaN elsewhere.
     """
     axes = var_axes(lo, hi)
     if len(axes) <= CORNER_MAX_AXES:  # corner samples (sample_points): all at once
         return sign_change_candidates(lo, hi, det_fn)[0]
     pts = sample_points(lo, hi)
     B, S, n = pts.shape
+    if samples is not None:
+        samples[:] = np.nan
     k = int(np.argmax(hits[axes])) if hits is not None else 0
     first = [0, 1 + 2 * k, 2 + 2 * k]
     d1 = det_fn(pts[:, first].reshape(-1, n)).reshape(B, 3)
@@ -188,6 +195,8 @@ def staged_sign_change(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndar
         d2 = det_fn(pts[rest][:, others].reshape(-1, n)).reshape(len(rest), S - 3)
         d = np.empty((len(rest), S))
         d[:, first], d[:, others] = d1[rest], d2
+        if samples is not None:
+            samples[rest] = d
         found[rest] = (d.max(axis=1) > 0) & (d.min(axis=1) < 0)
         if hits is not None:  # which axis's pair (with the centre) changes sign, where all are known
             for j, axis in enumerate(axes):

@@ -229,6 +229,7 @@ class _Evaluator:
                 heuristic[small] = boxes_containing_points(lo[small], hi[small], p.cloud, p.searched)
                 status[heuristic] = HEURISTIC
         singular = np.zeros(B, dtype=bool)
+        samples = None  # the pre-pass's float det J* at each box's sample points, for a criterion of cert.SAMPLE_AWARE
         if self.sign_prepass:
             # A float sign change means the criterion cannot succeed: skip it (the box is
             # bisected or stored as not proven regular, which is always sound). Whether the
@@ -240,8 +241,13 @@ class _Evaluator:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
             elif rest.size:
+                v = len(var_axes(lo[rest], hi[rest]))
+                part = np.empty((rest.size, 1 + 2 * v)) if p.criterion in cert.SAMPLE_AWARE and v > probes.CORNER_MAX_AXES else None
                 singular[rest] = probes.staged_sign_change(lo[rest], hi[rest], self.robot.det_generalized_jacobian,
-                                                           self.pair_hits, facing_corner=self.facing_corner)
+                                                           self.pair_hits, facing_corner=self.facing_corner, samples=part)
+                if part is not None:
+                    samples = np.full((B, part.shape[1]), np.nan)
+                    samples[rest] = part
         regular = np.zeros(B, dtype=bool)
         todo = np.flatnonzero(~singular & ~heuristic & (width <= p.attempt_width))
         with warnings.catch_warnings(), np.errstate(all="ignore"):
@@ -250,6 +256,8 @@ class _Evaluator:
                 idx = todo[s : s + p.batch_size]
                 # A criterion of cert.FINAL_AWARE spends its stronger test on the boxes stored if not proven.
                 kw = {"final": at_eps[idx]} if p.criterion in cert.FINAL_AWARE else {}
+                if samples is not None:
+                    kw["samples"] = samples[idx]
                 regular[idx] = self.criterion(self.robot.model, lo[idx], hi[idx], **kw)
         leaf = ~regular & (at_eps | heuristic)
         return regular, leaf, status

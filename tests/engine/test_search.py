@@ -319,6 +319,14 @@ def test_staged_prepass_gives_the_one_pass_mask_with_fewer_points(width):
     pts = np.concatenate([0.5 * (lo[extra] + hi[extra])[:, None], corner_points(lo[extra], hi[extra], axes)], axis=1)
     d = r.det_generalized_jacobian(pts.reshape(-1, 6)).reshape(len(extra), -1)
     assert np.all((d.max(axis=1) > 0) & (d.min(axis=1) < 0))
+    # the samples it hands on: every sample point's float det J* where it evaluated them all
+    samples = np.empty((len(lo), 11))
+    np.testing.assert_array_equal(probes.staged_sign_change(lo, hi, r.det_generalized_jacobian, hits, samples=samples), one_pass)
+    full_rows = np.all(np.isfinite(samples), axis=1)
+    assert np.all(full_rows[~one_pass]) and not np.all(full_rows[one_pass])
+    ref = r.det_generalized_jacobian(probes.sample_points(lo, hi).reshape(-1, 6)).reshape(len(lo), 11)
+    np.testing.assert_array_equal(samples[full_rows], ref[full_rows])
+    assert np.all(np.isnan(samples[~full_rows]))
 
 
 def test_facing_corner_changes_no_decision_of_the_search():

@@ -138,23 +138,76 @@ def test_sensitivity_is_the_variation_along_each_side(v):
     np.testing.assert_array_equal(lo2[2 * rows + 1, cut], hi2[2 * rows, cut])
 
 
-def test_pcs3r_is_the_strong_test_alone_above_epsilon(spatial, wide_boxes):
-    """``pcs3r`` on the boxes the search bisects (``final`` False) gives exactly ``pj3``'s
-    verdicts in the frame of body 2; on the others, ``pcs3``'s cascade (in that frame, cut by
-    sensitivity), which runs ``pj2`` before ``pj3``: the same verdicts, as ``pj2`` proves no
-    box there that ``pj3`` fails."""
+def _face_reach(robot, lo, hi):
+    """|det(c)| over half the sum of |det(c + r_i e_i) - det(c - r_i e_i)|, in floats."""
+    c, r = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    det = robot.det_generalized_jacobian
+    lin = np.zeros(len(lo))
+    for i in np.flatnonzero(np.any(hi > lo, axis=0)):
+        e = np.zeros(lo.shape[1])
+        e[i] = 1.0
+        lin += 0.5 * np.abs(det(c + r[:, i : i + 1] * e) - det(c - r[:, i : i + 1] * e))
+    return np.abs(det(c)) / lin
+
+
+def test_reach_is_the_linear_models_distance_to_zero():
+    c, a = 2.0, np.array([0.5, -0.5, 0.25, 0.25, 0.5])  # a linear det: its zero lies at the corner, reach 1
+    det = np.concatenate([[c], np.ravel(np.stack([c - a, c + a], axis=1))])[None]
+    np.testing.assert_allclose(cert.reach(det, 5), [1.0])
+    np.testing.assert_allclose(cert.reach(-3 * det, 5), [1.0])
+    np.testing.assert_allclose(cert.reach(det + 2.0, 5), [2.0])
+    assert np.isinf(cert.reach(det[:, :7], 3)).all()  # corner samples: no reach
+
+
+def test_pcs3r_is_the_strong_test_alone_above_epsilon_where_it_reaches(spatial, wide_boxes):
+    """``pcs3r`` on the boxes the search bisects (``final`` False) gives ``pj3``'s verdicts
+    in the frame of body 2 where their reach is at least ``1 + REACH_SLOPE (rho -
+    REACH_RADIUS)`` (``rho`` the half-diagonal) and proves nothing where it is not; at
+    epsilon, exactly the verdicts of ``pcs3``'s cascade in that frame (cut by sensitivity,
+    ``pj2`` first), whatever their order; the search's samples give the same verdicts as
+    its own."""
     lo, hi = wide_boxes
     lo2, hi2 = lo.copy(), lo + 2 * (hi - lo)  # wider boxes, as the search tries above epsilon
     root = cert.rooted(spatial.model)
     final = np.arange(len(lo)) % 2 == 0
     L, H = np.where(final[:, None], lo, lo2), np.where(final[:, None], hi, hi2)
     got = _quiet(cert.CRITERIA["pcs3r"], spatial.model, L, H, final=final)
-    np.testing.assert_array_equal(got[~final], _quiet(cert.pj, spatial.model, L[~final], H[~final], order=3, root=root))
-    np.testing.assert_array_equal(got[final], _quiet(cert.pcs3, spatial.model, L[final], H[final], root=root, axis="sensitive"))
-    assert got[final].any() and got[~final].any() and not got.all()
+    rho = 0.5 * np.linalg.norm(H - L, axis=1)
+    tried = _face_reach(spatial, L, H) >= 1 + cert.REACH_SLOPE * (rho - cert.REACH_RADIUS)
+    wide = ~final
+    assert tried[wide].any() and not tried[wide].all(), "the wide boxes should be tried in part"
+    strong = _quiet(cert.pj, spatial.model, L[wide], H[wide], order=3, root=root)
+    np.testing.assert_array_equal(got[wide], strong & tried[wide])
+    assert strong[~tried[wide]].mean() < 0.5, "the boxes not tried are mostly ones pj3 fails"
+    cascade = _quiet(cert.pcs3, spatial.model, L[final], H[final], root=root, axis="sensitive")
+    np.testing.assert_array_equal(got[final], cascade)
+    assert got[final].any() and not got[final].all()
+
+    samples = cert.float_kernels.det_generalized_jacobian(spatial.model, cert.sample_points(L, H).reshape(-1, 6)).reshape(len(L), -1)
+    np.testing.assert_array_equal(_quiet(cert.CRITERIA["pcs3r"], spatial.model, L, H, final=final, samples=samples), got)
     cheap = _quiet(cert.pj, spatial.model, L[final], H[final], order=2, root=root)
     strong = _quiet(cert.pj, spatial.model, L[final], H[final], order=3, root=root)
     assert not np.any(cheap & ~strong) and cheap.any() and not strong.all()
+
+
+def test_pcs3r_at_epsilon_gives_the_cascades_verdicts_where_the_subdivision_comes_first(spatial):
+    """Epsilon-wide boxes of low reach (their own test after the subdivision): ``pcs3r``
+    proves exactly those that its own test or the subdivision proves, in either order."""
+    rng = np.random.default_rng(8)
+    lo_s = np.array([-2.8973, -1.7628, -3.0718, -2.8973, -0.0175, 0.0])
+    hi_s = np.array([2.8973, 1.7628, -0.0698, 2.8973, 3.7525, 0.0])
+    width = np.array([0.18, 0.11, 0.18, 0.18, 0.12, 0.0])
+    lo = rng.uniform(lo_s, hi_s - width, size=(3000, 6))
+    hi = lo + width
+    r = _face_reach(spatial, lo, hi)
+    low = np.flatnonzero((r >= 0.9) & (r < cert.REACH_FINEST))[:40]
+    lo, hi = lo[low], hi[low]
+    root = cert.rooted(spatial.model)
+    got = _quiet(cert.CRITERIA["pcs3r"], spatial.model, lo, hi, final=np.ones(len(lo), bool))
+    own = _quiet(cert.pj, spatial.model, lo, hi, order=3, root=root)
+    cascade = _quiet(cert.pcs3, spatial.model, lo, hi, root=root, axis="sensitive")
+    np.testing.assert_array_equal(got, cascade)
+    assert own.any() and got.any() and not got.all(), "no box of low reach proven by its own test: the order is not checked"
 
 
 def test_pcs3r_subdivision_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
