@@ -1,7 +1,8 @@
 """The whole robot's search on a few random parts of its joint space, in one process.
 
-Run:  python benchmarks/bench_parts.py [--seed 0] [--parts 8] [CRITERION@ATTEMPT_WIDTH ...]
+Run:  python benchmarks/bench_parts.py [--seed 0] [--parts 8] [CRITERION@ATTEMPT_WIDTH[/no-reach] ...]
       python benchmarks/bench_parts.py --seed 0 --parts 8 pcs3@0.2 pcs3r@0.2 pcs3r@0.38
+      python benchmarks/bench_parts.py --seed 0 --parts 8 pcs3r@0.38/no-reach pcs3r@0.38
 
 The scenario ``spatial6-full`` with 2^14 initial boxes in tasks of 64: 256 tasks of 1/256
 of the joint space each (the bisection tree is the scenario's, so the boxes a task stores
@@ -10,7 +11,11 @@ initial boxes). ``--parts`` tasks drawn with ``--seed``, searched one after the 
 ``search_task`` on one core, for each criterion and attempt width given (default: the
 shipped criterion and the one before it). Prints per configuration: the seconds, the
 boxes evaluated, the boxes stored, the map's volume as a fraction of the parts and its
-proven-singular part. The parts differ: a few of them foretell the whole run only roughly.
+proven-singular part, and the ``pj`` tests run (counted in place: on a shared machine
+the count is the figure that does not drift). ``/no-reach``: ``pcs3r`` trying every box
+(``certificates.REACH_RADIUS`` and ``REACH_FINEST`` set so that no box is left untried or
+reordered), as before the reach rule. The parts differ: a few of them foretell the whole
+run only roughly.
 """
 
 from __future__ import annotations
@@ -22,8 +27,17 @@ import warnings
 
 import numpy as np
 
+from smap_core.engine import certificates as cert
 from smap_core.engine import search
 from smap_core.engine.request import MapRequest
+
+TESTS = [0]
+_pj = cert.pj
+
+
+def _counted_pj(model, lo, hi, **kw):
+    TESTS[0] += len(lo)
+    return _pj(model, lo, hi, **kw)
 
 
 def main() -> None:
@@ -36,15 +50,20 @@ def main() -> None:
     base = dataclasses.replace(base, initial_splits=14, task_size=64)
     tasks = np.random.default_rng(args.seed).choice(base.n_tasks, args.parts, replace=False)
     print(f"{args.parts} of {base.n_tasks} parts, seed {args.seed}: tasks {sorted(int(t) for t in tasks)}")
-    print("| criterion @ attempt width | seconds | boxes evaluated | boxes stored | map volume | proven singular |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| criterion @ attempt width | seconds | `pj` tests | boxes evaluated | boxes stored | map volume | proven singular |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    cert.pj = _counted_pj
+    reach = cert.REACH_RADIUS, cert.REACH_FINEST
     for config in args.configs:
-        criterion, width = config.split("@")
+        config_name, _, option = config.partition("/")
+        criterion, width = config_name.split("@")
+        cert.REACH_RADIUS, cert.REACH_FINEST = (np.inf, 0.0) if option == "no-reach" else reach
         prob = dataclasses.replace(base, criterion=criterion, attempt_width=float(width))
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             ev = search.make_evaluator(prob)
             search.warm(ev)
+            TESTS[0] = 0  # the warm-up's box is not the parts'
             seconds, evaluated, stored, volume, total, proven = 0.0, 0, 0, 0.0, 0.0, 0.0
             for t in tasks:
                 t0 = time.perf_counter()
@@ -56,7 +75,7 @@ def main() -> None:
                 volume += float(v.sum())
                 proven += float(v[r.status == search.PROVEN].sum())
                 total += r.volume
-        print(f"| {config} | {seconds:.1f} | {evaluated:,} | {stored:,} | {100 * volume / total:.3f} % | {100 * proven / total:.3f} % |", flush=True)
+        print(f"| {config} | {seconds:.1f} | {TESTS[0]:,} | {evaluated:,} | {stored:,} | {100 * volume / total:.3f} % | {100 * proven / total:.3f} % |", flush=True)
 
 
 if __name__ == "__main__":
