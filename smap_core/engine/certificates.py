@@ -468,8 +468,10 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     ``by_reach`` (with ``strong_only``, ``final`` and face-centre samples; ``pcs3r``): a test
     is spent only where it is likely to prove, judged by the box's :func:`reach`: a box
     above epsilon below ``1 + REACH_SLOPE * (rho - REACH_RADIUS)`` is not tried (the search
-    bisects it), and a box at epsilon below ``REACH_FINEST`` gets its own test after the
-    subdivision, only where that fails (the same verdicts at epsilon). Nothing is proven by
+    bisects it), a box at epsilon below ``REACH_FINEST`` gets its own test after the
+    subdivision, only where that fails, and ``pa`` is not run on a box whose float ``det J*``
+    changes sign among its corners (a zero inside: on the whole robot 60 % of the boxes
+    that reach ``pa``, which proves none of them; the same verdicts at epsilon). Nothing is proven by
     the float values: a box is free only where a test proved it (or all of its sub-boxes).
     ``samples`` (B, 1 + 2 v): the float ``det J*`` at each box's ``probes.sample_points``
     where the caller has them (the search's pre-pass); computed here otherwise (the same
@@ -515,6 +517,10 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
         if late.size:
             ok[late] = pj(model, lo[late], hi[late], order=strong, root=root)
     rest = np.flatnonzero(~ok & np.asarray(final, dtype=bool) if alone else ~ok)
+    if rest.size and by_reach:  # a float sign change at the corners: a zero of det J* inside, which pa cannot prove away
+        corners = float_kernels.det_generalized_jacobian(model, corner_points(lo[rest], hi[rest], _var_axes(lo, hi)).reshape(-1, lo.shape[1]))
+        corners = corners.reshape(rest.size, -1)
+        rest = rest[~((corners.max(axis=1) > 0) & (corners.min(axis=1) < 0))]
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
     return ok

@@ -203,11 +203,29 @@ def test_pcs3r_at_epsilon_gives_the_cascades_verdicts_where_the_subdivision_come
     low = np.flatnonzero((r >= 0.9) & (r < cert.REACH_FINEST))[:40]
     lo, hi = lo[low], hi[low]
     root = cert.rooted(spatial.model)
-    got = _quiet(cert.CRITERIA["pcs3r"], spatial.model, lo, hi, final=np.ones(len(lo), bool))
+    given, pa = [], cert.pa
+
+    def recorded_pa(model, a, b, **kw):
+        given.append(a.copy())
+        return pa(model, a, b, **kw)
+
+    cert.pa = recorded_pa
+    try:
+        got = _quiet(cert.CRITERIA["pcs3r"], spatial.model, lo, hi, final=np.ones(len(lo), bool))
+    finally:
+        cert.pa = pa
     own = _quiet(cert.pj, spatial.model, lo, hi, order=3, root=root)
     cascade = _quiet(cert.pcs3, spatial.model, lo, hi, root=root, axis="sensitive")
     np.testing.assert_array_equal(got, cascade)
     assert own.any() and got.any() and not got.all(), "no box of low reach proven by its own test: the order is not checked"
+    # pa gets only the boxes left open without a float sign change among their corners
+    corners = cert.corner_points(lo, hi, [0, 1, 2, 3, 4])
+    det = spatial.det_generalized_jacobian(corners.reshape(-1, 6)).reshape(len(lo), -1)
+    change = (det.max(axis=1) > 0) & (det.min(axis=1) < 0)
+    assert change[~got].any(), "no open box with a corner sign change: the filter is not checked"
+    sent = np.concatenate(given) if given else np.zeros((0, 6))
+    expected = lo[~got & ~change]
+    assert len(sent) == len(expected) and np.all(np.isin(sent[:, 0], expected[:, 0]))
 
 
 def test_pcs3r_subdivision_free_boxes_show_no_pinocchio_sign_change(spatial, wide_boxes):
