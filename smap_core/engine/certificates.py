@@ -379,7 +379,7 @@ def reach(det: np.ndarray, v: int) -> np.ndarray:
 
 def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable[[ChainModel, np.ndarray, np.ndarray], np.ndarray],
                *, depth: int = SUBDIVISION_DEPTH, axis: Literal["widest", "sensitive"] = "widest",
-               samples: np.ndarray | None = None) -> np.ndarray:
+               samples: np.ndarray | None = None, corner_change: np.ndarray | None = None) -> np.ndarray:
     """True where every sub-box of a local subdivision of the box is proven by ``test``.
 
     The boxes are bisected, level by level, down to ``depth`` bisections, along their
@@ -396,8 +396,9 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
     fails; with ``"sensitive"`` also, before the first cut, when it changes sign among the
     box's corners. ``samples`` (B, S): the float ``det J*`` at each box's
     ``probes.sample_points`` where the caller has them (``"sensitive"``; the same bits as
-    computed here). The float values only decide where to cut and where to stop trying,
-    never what is proven. Shape: (B,).
+    computed here). ``corner_change`` (B,) bool, where given (``"sensitive"``): set where the
+    box was given up at a sign change among its corners. The float values only decide where
+    to cut and where to stop trying, never what is proven. Shape: (B,).
     """
     B = len(lo)
     alive = np.ones(B, dtype=bool)
@@ -418,6 +419,8 @@ def subdivided(model: ChainModel, lo: np.ndarray, hi: np.ndarray, test: Callable
         # A float sign change at the corners: a zero of det J* inside (no subdivision can
         # prove the box), seen at 2^v evaluations before any test is spent on its sub-boxes.
         alive &= ~changes(dets(corner_points(lo, hi, list(axes))))
+        if corner_change is not None:
+            corner_change[:] = ~alive
         lo, hi, owner = lo[alive], hi[alive], owner[alive]
         if not len(lo):
             return alive
@@ -509,18 +512,19 @@ def pcs(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, fi
     sub = order if strong is None else strong
     deep = ~ok if final is None else ~ok & np.asarray(final, dtype=bool)
     idx = np.flatnonzero(deep)
+    zero_inside = np.zeros(len(lo), dtype=bool)  # by_reach: a float sign change among the box's corners
     if idx.size:
+        change = np.zeros(idx.size, dtype=bool)
         ok[idx] = subdivided(model, lo[idx], hi[idx], lambda m, a, b: pj(m, a, b, order=sub, root=root), depth=depth, axis=axis,
-                             samples=samples[idx] if by_reach else None)
+                             samples=samples[idx] if by_reach else None, corner_change=change if by_reach else None)
+        zero_inside[idx] = change
     if by_reach:
         late = np.flatnonzero(later & ~ok)
         if late.size:
             ok[late] = pj(model, lo[late], hi[late], order=strong, root=root)
-    rest = np.flatnonzero(~ok & np.asarray(final, dtype=bool) if alone else ~ok)
-    if rest.size and by_reach:  # a float sign change at the corners: a zero of det J* inside, which pa cannot prove away
-        corners = float_kernels.det_generalized_jacobian(model, corner_points(lo[rest], hi[rest], _var_axes(lo, hi)).reshape(-1, lo.shape[1]))
-        corners = corners.reshape(rest.size, -1)
-        rest = rest[~((corners.max(axis=1) > 0) & (corners.min(axis=1) < 0))]
+    # by_reach: not on a box the subdivision gave up at its corners (a zero of det J* inside,
+    # which pa cannot prove away; every such box reached the subdivision)
+    rest = np.flatnonzero((~ok & np.asarray(final, dtype=bool) & ~zero_inside) if alone else ~ok)
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
     return ok
