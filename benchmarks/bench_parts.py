@@ -40,15 +40,21 @@ def _counted_pj(model, lo, hi, **kw):
     return _pj(model, lo, hi, **kw)
 
 
+def whole_robot_parts(seed: int, count: int) -> tuple[search.SearchProblem, np.ndarray]:
+    """``spatial6-full`` in 256 tasks of 64 initial boxes (of 2^14), and ``count`` of those
+    tasks drawn with ``seed``."""
+    base = MapRequest.from_scenario("spatial6-full").prepare().problem
+    base = dataclasses.replace(base, initial_splits=14, task_size=64)
+    return base, np.random.default_rng(seed).choice(base.n_tasks, count, replace=False)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("configs", nargs="*", default=["pcs3@0.2", "pcs3r@0.38"])
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--parts", type=int, default=8)
     args = p.parse_args()
-    base = MapRequest.from_scenario("spatial6-full").prepare().problem
-    base = dataclasses.replace(base, initial_splits=14, task_size=64)
-    tasks = np.random.default_rng(args.seed).choice(base.n_tasks, args.parts, replace=False)
+    base, tasks = whole_robot_parts(args.seed, args.parts)
     print(f"{args.parts} of {base.n_tasks} parts, seed {args.seed}: tasks {sorted(int(t) for t in tasks)}")
     print("| criterion @ attempt width | seconds | `pj` tests | boxes evaluated | boxes stored | map volume | proven singular |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")

@@ -14,14 +14,13 @@ to prove" in benchmarks/RESULTS.md comes from this script.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import warnings
 
 import numpy as np
 
+from bench_parts import whole_robot_parts
 from smap_core.engine import certificates as cert
 from smap_core.engine import probes, search
-from smap_core.engine.request import MapRequest
 
 BINS = [0.0, 1.0, 1.1, 1.2, 1.35, 1.5, 2.0, 3.0, np.inf]
 
@@ -31,9 +30,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--parts", type=int, default=4)
     args = ap.parse_args()
-    base = MapRequest.from_scenario("spatial6-full").prepare().problem
-    base = dataclasses.replace(base, initial_splits=14, task_size=64)
-    tasks = np.random.default_rng(args.seed).choice(base.n_tasks, args.parts, replace=False)
+    base, tasks = whole_robot_parts(args.seed, args.parts)
     records: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
     inside = [False]
     pj, subdivided = cert.pj, cert.subdivided
