@@ -241,9 +241,10 @@ class _Evaluator:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
             elif rest.size:
-                v = len(var_axes(lo[rest], hi[rest]))
+                lr, hr = lo[rest], hi[rest]
+                v = len(var_axes(lr, hr))
                 part = np.empty((rest.size, 1 + 2 * v)) if p.criterion in cert.SAMPLE_AWARE and v > probes.CORNER_MAX_AXES else None
-                singular[rest] = probes.staged_sign_change(lo[rest], hi[rest], self.robot.det_generalized_jacobian,
+                singular[rest] = probes.staged_sign_change(lr, hr, self.robot.det_generalized_jacobian,
                                                            self.pair_hits, facing_corner=self.facing_corner, samples=part)
                 if part is not None:
                     samples = np.full((B, part.shape[1]), np.nan)
