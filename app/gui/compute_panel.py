@@ -18,9 +18,9 @@ from smap_core.cli.common import parse_vector
 from smap_core.engine.request import MapRequest
 from smap_core.errors import SmapError
 
-CRITERIA = ("pc2", "pa2", "pj2", "cf", "tm", "ia", "pa1", "pa3")
+CRITERIA = ("pc2r", "pj2r", "pc2", "pa2", "pj2", "cf", "tm", "ia", "pa1", "pa3")
 """The Compute panel's choices for a square J* (the engine's default first)."""
-RANK_CRITERIA = ("pr2", "pr1", "fr")
+RANK_CRITERIA = ("pr2r", "pr2", "pr1", "fr")
 """Its choices for a redundant arm (maps of rank J* < 6)."""
 
 

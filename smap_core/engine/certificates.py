@@ -18,7 +18,7 @@ the box; ``False`` only means the test failed.
   Sec. 4.1; Rex & Rohn 1998, Thm. 3.1). The linear part of ``C A`` keeps the dependency
   between entries and needs no matrix inverse inside the box, so its over-estimation
   shrinks linearly with the box.
-* ``pa1``, ``pa2``, ``pa3`` — ours, the default: a Taylor model of order 1, 2 or 3 of
+* ``pa1``, ``pa2``, ``pa3`` — ours: a Taylor model of order 1, 2 or 3 of
   ``A``, preconditioned on both sides by the SVD of its value at the box centre,
   ``X = S^-1 U^T A V`` (so ``X(c) ~ I`` and the near-singular direction sits in one row),
   then Gaussian elimination on ``X`` in Taylor-model arithmetic: if every pivot's bound
@@ -41,7 +41,12 @@ the box; ``False`` only means the test failed.
   linear model stays from zero) makes a proof likely (``pcs(..., by_reach=True)``): the
   whole robot's map in about 12 minutes on 2 cores instead of 66 min for ``pcs3``, 18.94 %
   of the joint space instead of 19.09 % (benchmarks/RESULTS.md).
-* ``pr2r``, ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
+* ``pj2r``, ``pc2r`` (the default) — ours: ``pj2`` with ``J*`` in the frame of body 2, and
+  ``pc2r`` then ``pa2`` where it fails (a planar chain keeps the spacecraft's frame, so
+  there ``pc2r`` is ``pc2``). The spatial6 scenarios take ``pj2r``: on the 72,451 boxes the
+  ``pc2`` search of spatial6 tries it proves 95.0 % (every box ``pc2`` proves, 91.0 %, and
+  more) at about 0.65 of ``pc2``'s CPU, and ``pa2`` proves none of the boxes it fails.
+* ``pr2r`` (the default for a redundant arm), ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*`` in the frame of body 2
   (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
   the same determinant and rank, every body at most four joint rotations away instead of
   six), whose Taylor models carry less remainder: on the whole 7-DOF Panda's finest cells
@@ -90,8 +95,8 @@ from smap_core.arith.regularity import approximate_inverse, full_rank, rex_rohn_
 from smap_core.arith.taylor import TMSpace, variables
 from smap_core.arith.taylor_space import ball_weights
 
-CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pc2", "pcs2", "pcs3", "pcs3r", "pr1", "pr2", "pr3",
-                        "pr2r", "pr3r", "fr"]
+CriterionName = Literal["ia", "tm", "cf", "pa1", "pa2", "pa3", "pj1", "pj2", "pj3", "pj2r", "pc2", "pc2r", "pcs2", "pcs3", "pcs3r",
+                        "pr1", "pr2", "pr3", "pr2r", "pr3r", "fr"]
 
 
 def _interval_jstar(model: ChainModel, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, Interval]:
@@ -295,16 +300,18 @@ def pj(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, roo
     return pr(model, lo, hi, order=order, root=root)
 
 
-def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2) -> np.ndarray:
-    """Ours, the default: the cascade ``pj`` then ``pa``, the second only where the first fails.
+def pc(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2, root: int = 0) -> np.ndarray:
+    """Ours (``pc2``; with ``root``, ``pc2r``, the default): the cascade ``pj`` then ``pa``,
+    the second only where the first fails.
 
     A box is free when either proves it (each is sound alone), so the map is contained in
-    ``pa``'s: never larger. ``pj`` eliminates the 6x6 J* instead of ``pa``'s 12x12 A and
-    costs about half as much; on the boxes the spatial6 and planar3 searches give the
-    criterion it proves nearly all that ``pa`` proves (spatial6: 68 % against 73 %,
-    planar3: 98.0 % against 98.1 %; none that ``pa`` fails), so ``pa`` runs on few boxes.
+    ``pa``'s: never larger. ``root``: ``pj`` on ``J*`` in the frame of that body. ``pj``
+    eliminates the 6x6 J* instead of ``pa``'s 12x12 A and costs about half as much; on the
+    boxes the spatial6 and planar3 searches give the criterion it proves nearly all that
+    ``pa`` proves (spatial6: 68 % against 73 %, planar3: 98.0 % against 98.1 %; none that
+    ``pa`` fails), so ``pa`` runs on few boxes.
     """
-    ok = pj(model, lo, hi, order=order)
+    ok = pj(model, lo, hi, order=order, root=root)
     rest = np.flatnonzero(~ok)
     if rest.size:
         ok[rest] = pa(model, lo[rest], hi[rest], order=order)
@@ -557,7 +564,9 @@ CRITERIA: dict[str, Callable[..., np.ndarray]] = {
     "pj1": lambda model, lo, hi: pj(model, lo, hi, order=1),
     "pj2": lambda model, lo, hi: pj(model, lo, hi, order=2),
     "pj3": lambda model, lo, hi: pj(model, lo, hi, order=3),
+    "pj2r": lambda model, lo, hi: pj(model, lo, hi, order=2, root=rooted(model)),
     "pc2": lambda model, lo, hi: pc(model, lo, hi, order=2),
+    "pc2r": lambda model, lo, hi: pc(model, lo, hi, order=2, root=rooted(model)),
     "pcs2": lambda model, lo, hi, final=None: pcs(model, lo, hi, order=2, final=final),
     "pcs3": lambda model, lo, hi, final=None: pcs3(model, lo, hi, final=final),
     "pcs3r": lambda model, lo, hi, final=None, samples=None: pcs3(model, lo, hi, final=final, root=rooted(model), strong_only=True,

@@ -20,6 +20,7 @@ import pytest
 
 import smap_core
 from app.logic.maps import DATA_DIR
+from smap_core.maps.smap import load_map
 from helpers.browser import chromium_path, wait_for
 
 pytestmark = [pytest.mark.browser, pytest.mark.timeout(300)]
@@ -65,7 +66,7 @@ def static_server(review_folder):
 
 def test_review_folder_contents(review_folder):
     meta = json.loads((review_folder / "review.json").read_text())
-    assert meta["plan"] and meta["frames"] > 1 and meta["boxes"] == 57969
+    assert meta["plan"] and meta["frames"] > 1 and meta["boxes"] == len(load_map(DATA_DIR / "spatial6.h5").status)
     for name in ("index.html", "viewer.html", "scene.viser", "fig2.png", "fig3.png", "fig4.png", "provenance.html"):
         assert (review_folder / name).stat().st_size > 0, name
     index = (review_folder / "index.html").read_text()

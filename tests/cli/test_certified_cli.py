@@ -157,7 +157,7 @@ def test_the_embedded_urdf_stands_in_for_a_deleted_one(tmp_path, capsys) -> None
 
 
 def test_older_maps_without_a_spec_still_load(tmp_path, capsys) -> None:
-    old = load_map(SPATIAL6)  # written before maps embedded their spec
+    old = load_map(ROOT / "data" / "planar3.h5")  # written before maps embedded their spec
     assert old.robot_spec is None
     smap = synthetic_map(3, epsilon=0.1)
     smap.save(tmp_path / "s.h5")

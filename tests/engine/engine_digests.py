@@ -22,22 +22,24 @@ import sys
 import warnings
 
 CASES: dict[str, dict] = {
-    "planar3-coarse": dict(scenario="planar3", epsilon=0.04, initial_splits=6),
-    "planar3-0.1": dict(scenario="planar3", epsilon=0.1),
+    "planar3-coarse": dict(scenario="planar3", epsilon=0.04, initial_splits=6, criterion="pc2"),
+    "planar3-0.1": dict(scenario="planar3", epsilon=0.1, criterion="pc2"),
     "planar3-ia": dict(robot="planar3", lower=[-1.0, -1.0, -0.6], upper=[1.0, 1.0, 0.6], epsilon=0.06, initial_splits=3,
                        search_last=True, criterion="ia"),
-    "spatial6-small": dict(scenario="spatial6-small"),
-    "spatial6-small-0.05": dict(scenario="spatial6-small", epsilon=0.05),
+    "spatial6-small": dict(scenario="spatial6-small", criterion="pc2"),
+    "spatial6-small-0.05": dict(scenario="spatial6-small", epsilon=0.05, criterion="pc2"),
     "spatial6-small-pa2": dict(scenario="spatial6-small", criterion="pa2"),
-    "spatial6-small-no-prepass": dict(scenario="spatial6-small", epsilon=0.05, prepass=False),
-    "spatial6-small-pruned": dict(scenario="spatial6-small", epsilon=0.05, prune=dict(starts=20_000, levels=1)),
-    "spatial6-small-tasks-8": dict(scenario="spatial6-small", epsilon=0.05, task_size=8, unit_budget=64),
-    "spatial7-small": dict(scenario="spatial7-small"),
-    "ur5-spacecraft-small": dict(scenario="docs/examples/ur5-spacecraft-small.toml"),
-    "planar3": dict(scenario="planar3"),
-    "spatial6": dict(scenario="spatial6"),
+    "spatial6-small-no-prepass": dict(scenario="spatial6-small", epsilon=0.05, prepass=False, criterion="pc2"),
+    "spatial6-small-pruned": dict(scenario="spatial6-small", epsilon=0.05, prune=dict(starts=20_000, levels=1), criterion="pc2"),
+    "spatial6-small-tasks-8": dict(scenario="spatial6-small", epsilon=0.05, task_size=8, unit_budget=64, criterion="pc2"),
+    "spatial7-small": dict(scenario="spatial7-small", criterion="pr2"),
+    "ur5-spacecraft-small": dict(scenario="docs/examples/ur5-spacecraft-small.toml", criterion="pc2"),
+    "planar3": dict(scenario="planar3", criterion="pc2"),
+    "spatial6": dict(scenario="spatial6", criterion="pc2"),
 }
-"""Name -> ``compute_map`` keywords (``prune``: ``PruneOptions`` fields)."""
+"""Name -> ``compute_map`` keywords (``prune``: ``PruneOptions`` fields). Each names the
+criterion that was the scenario's default at 14e7a74 (``pc2``; ``pr2`` for a redundant arm),
+which the digests were computed with."""
 
 
 def digest(smap) -> dict:

@@ -64,7 +64,7 @@ def _rank_deficient(ref: PinocchioRobot, lo: np.ndarray, hi: np.ndarray, starts:
 
 def test_map_records_the_rank_notion(rank_map):
     assert rank_map.singularity == "rank" and SINGULARITY[rank_map.singularity] == "rank J* < 6"
-    assert rank_map.criterion == "pr2"
+    assert rank_map.criterion == "pr2r"  # the default for a redundant arm
     assert not np.any(rank_map.status == 2)  # no proof of rank loss: no "proven singular"
     assert 0 < len(rank_map) and 0.2 < rank_map.stats["certified_fraction"] < 0.9  # both verdicts occur
     assert rank_map.searched.tolist() == [True] * 6 + [False]
@@ -167,7 +167,7 @@ def test_checkpoint_resume_and_refine_keep_the_rank_notion(rank_map, tmp_path):
     assert loaded.singularity == "rank" and loaded.subset(np.arange(3)).singularity == "rank"
     around = rank_map.centre[len(rank_map) // 2].copy()
     fine = refine_map(loaded, refine_request(loaded, around, 0.02, 0.015, backend="process"))
-    assert fine.singularity == "rank" and fine.criterion == "pr2" and not np.any(fine.status == 2)
+    assert fine.singularity == "rank" and fine.criterion == "pr2r" and not np.any(fine.status == 2)
 
 
 @pytest.mark.slow

@@ -31,7 +31,8 @@ def test_from_scenario_takes_the_scenario_and_the_overrides():
     assert (r.robot, r.epsilon, r.initial_splits, r.search_last, r.attempt_width, r.scenario) == \
         (sc.robot, sc.epsilon, sc.initial_splits, sc.search_last, sc.attempt_width, "spatial6-full")
     assert r.lower == tuple(sc.lower) and r.upper == tuple(sc.upper)
-    assert r.criterion == sc.criterion == "pcs3r" and MapRequest.from_scenario("spatial6").criterion is None
+    assert r.criterion == sc.criterion == "pcs3r" and MapRequest.from_scenario("spatial6").criterion == "pj2r"
+    assert MapRequest.from_scenario("planar3").criterion is None  # the default, resolved by prepare()
     o = MapRequest.from_scenario("spatial6-full", epsilon=0.15, criterion="pa2", initial_splits=None)
     assert (o.epsilon, o.criterion, o.initial_splits) == (0.15, "pa2", sc.initial_splits)  # None keeps the scenario's
     assert o == r.replace(epsilon=0.15, criterion="pa2") and hash(o) == hash(r.replace(epsilon=0.15, criterion="pa2"))
@@ -74,11 +75,11 @@ def test_bad_fields_are_refused_in_one_line(change, match):
 def test_prepare_resolves_every_default_from_the_robot():
     p = MapRequest.from_scenario("spatial6-small").prepare()
     r = p.request
-    assert r.criterion == "pc2" and r.task_size == default_task_size(r.initial_splits) == 1
-    assert MapRequest.from_scenario("spatial7-small").prepare().request.criterion == "pr2"
+    assert r.criterion == "pj2r" and r.task_size == default_task_size(r.initial_splits) == 1
+    assert MapRequest.from_scenario("spatial7-small").prepare().request.criterion == "pr2r"
     assert all(getattr(r, f.name) is not None for f in dataclasses.fields(r) if f.name != "prune")
     prob = p.problem
-    assert (prob.epsilon, prob.criterion, prob.batch_size, prob.unit_budget, prob.task_size) == (r.epsilon, "pc2", BATCH_SIZE, UNIT_BUDGET, 1)
+    assert (prob.epsilon, prob.criterion, prob.batch_size, prob.unit_budget, prob.task_size) == (r.epsilon, "pj2r", BATCH_SIZE, UNIT_BUDGET, 1)
     # the last joint is held in the problem, and spans its joint range in the map's frame
     assert prob.lower[-1] == prob.upper[-1] and not prob.searched[-1] and not p.frame.search_last
     np.testing.assert_array_equal(p.frame.search_lower[-1], p.frame.robot.lower[-1])
@@ -94,7 +95,7 @@ def test_the_checkpoint_identity_is_the_requests():
     a = MapRequest.from_scenario("spatial6-small")
     ident = a.prepare().identity()
     assert json.loads(json.dumps(ident)) == ident and ident == a.prepare().identity()
-    assert ident["scenario"] == "spatial6-small" and ident["criterion"] == "pc2" and ident["batch_size"] == BATCH_SIZE
+    assert ident["scenario"] == "spatial6-small" and ident["criterion"] == "pj2r" and ident["batch_size"] == BATCH_SIZE
     for change, key in ((dict(epsilon=0.05), "epsilon"), (dict(unit_budget=64), "unit_budget"), (dict(prune=True), "prune"),
                         (dict(criterion="pa2"), "criterion")):
         other = a.replace(**change).prepare().identity()

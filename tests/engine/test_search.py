@@ -274,12 +274,13 @@ def test_scenario_criterion_is_read_and_checked(tmp_path):
     from smap_core.engine.scenario import SCENARIOS_DIR, load_scenario
 
     assert load_scenario("spatial6-full").criterion == "pcs3r"
-    assert load_scenario("spatial6").criterion is None  # the robot's default
+    assert load_scenario("spatial6").criterion == "pj2r"
+    assert load_scenario("planar3").criterion is None  # the robot's default
     text = (SCENARIOS_DIR / "spatial6-small.toml").read_text()
     good, bad = tmp_path / "good.toml", tmp_path / "bad.toml"
-    good.write_text(text.replace("[scenario]", '[scenario]\ncriterion = "pa2"', 1))
+    good.write_text(text.replace('criterion = "pj2r"', 'criterion = "pa2"', 1))
     assert load_scenario(good).criterion == "pa2"
-    bad.write_text(text.replace("[scenario]", '[scenario]\ncriterion = "pc9"', 1))
+    bad.write_text(text.replace('criterion = "pj2r"', 'criterion = "pc9"', 1))
     with pytest.raises(SmapError, match="unknown criterion 'pc9'"):
         load_scenario(bad)
 

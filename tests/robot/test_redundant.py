@@ -18,6 +18,7 @@ from scipy.optimize import least_squares
 import smap_core
 from smap_core import SmapError
 from smap_core.engine.compute import build_problem
+from smap_core.engine.request import MapRequest
 from smap_core.engine.scenario import load_scenario
 from smap_core.robot.model import PRESETS_DIR
 
@@ -124,5 +125,6 @@ def test_det_criteria_are_refused_on_a_redundant_arm(criterion):
 
 
 def test_rank_default_and_square_defaults():
-    assert build_problem("spatial7-small")[0].criterion == "pr2"
-    assert build_problem("spatial6-small")[0].criterion == "pc2"
+    assert build_problem("spatial7-small")[0].criterion == "pr2r"
+    assert build_problem("spatial6-small")[0].criterion == "pj2r"  # the scenario's own
+    assert MapRequest(robot="spatial6", epsilon=0.5, initial_splits=1).prepare().problem.criterion == "pc2r"
