@@ -6,7 +6,7 @@ Run:  python benchmarks/bench_engine.py [--scenarios planar3,spatial6] [--criter
       python benchmarks/bench_engine.py --baseline 419a185 --scenarios planar3,spatial6 --criteria default --repeat 2
 
 ``--criteria default`` runs each engine with its own default criterion (``pa2`` at 419a185,
-``pc2`` now), the map a user gets from ``smap compute``.
+``pc2`` at 14e7a74; now the scenario's criterion, else ``pc2r``), the map a user gets from ``smap compute``.
 
 Each (scenario, criterion) is one ``compute_map`` call on the process pool, in a fresh
 interpreter. A run that exceeds ``--timeout`` seconds is stopped (with its pool workers)

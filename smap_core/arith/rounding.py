@@ -539,8 +539,19 @@ def sum_up(x: ArrayLike, axis: Any = None, *, rel: float = 0.0, abs_per_term: fl
 
 
 # --------------------------------------------------------------------- compiled array forms
+_DOWN1: Any = None
+_UP1: Any = None
+"""``down1`` / ``up1`` compiled (inlined into the flat loops), set by ``_compile_flat``."""
+
+
 def _compile_flat() -> tuple[Any, Any]:
-    """``down_raw`` / ``up_raw`` on flat float64 arrays as numba loops of ``down1`` / ``up1``."""
+    """``down_raw`` / ``up_raw`` on flat float64 arrays as numba loops of ``down1`` / ``up1``.
+
+    The loops read the compiled ``down1`` / ``up1`` as module globals, not as variables of
+    this function's closure: numba's cache keys a closure's kernel by the pickled closure
+    variables, and a pickled dispatcher carries a fresh id in every process, so a closure
+    over one missed the cache and was compiled again (about 0.5 s) at every start."""
+    global _DOWN1, _UP1
     try:
         import numba
 
@@ -548,18 +559,18 @@ def _compile_flat() -> tuple[Any, Any]:
     except ImportError:  # pragma: no cover - numba is a dependency
         return None, None
     jit = numba.njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-    d1 = numba.njit(fastmath=False, error_model="numpy", inline="always")(down1)
-    u1 = numba.njit(fastmath=False, error_model="numpy", inline="always")(up1)
+    _DOWN1 = numba.njit(fastmath=False, error_model="numpy", inline="always")(down1)
+    _UP1 = numba.njit(fastmath=False, error_model="numpy", inline="always")(up1)
 
     @jit
     def down_flat(x, out):  # pragma: no cover - compiled
         for i in range(x.size):
-            out[i] = d1(x[i])
+            out[i] = _DOWN1(x[i])
 
     @jit
     def up_flat(x, out):  # pragma: no cover - compiled
         for i in range(x.size):
-            out[i] = u1(x[i])
+            out[i] = _UP1(x[i])
 
     return down_flat, up_flat
 
