@@ -218,6 +218,14 @@ def test_cascade_proves_exactly_what_pj_or_pa_proves(robot):
     pc, pj, pa = (certificates.CRITERIA[k](r.model, lo, hi) for k in ("pc2", "pj2", "pa2"))
     np.testing.assert_array_equal(pc, pj | pa)
     assert 50 < pc.sum() < 600  # the boxes are a mix the criteria prove and fail
+    # pc2r: the same cascade on J* in the frame of body 2 (a planar chain keeps the spacecraft's)
+    pcr, pjr = (certificates.CRITERIA[k](r.model, lo, hi) for k in ("pc2r", "pj2r"))
+    np.testing.assert_array_equal(pcr, pjr | pa)
+    np.testing.assert_array_equal(pjr, certificates.pj(r.model, lo, hi, order=2, root=0 if robot == "planar3" else 2))
+    if robot == "planar3":
+        np.testing.assert_array_equal(pcr, pc)
+    else:  # the frame of body 2 proves more of these boxes than the spacecraft's
+        assert pjr.sum() > pj.sum()
 
 
 def test_cascade_map_is_never_larger_than_pa():
