@@ -196,7 +196,8 @@ def test_a_matrix_tape_encloses_mpmath(robot_name: str, order: int) -> None:
 
 
 @pytest.mark.parametrize("robot_name,order,root", [("planar3", 2, 0), ("spatial6", 2, 0), ("spatial7", 2, 0), ("spatial6", 3, 0),
-                                                   ("spatial7", 3, 0), ("spatial6", 3, 2), ("spatial7", 2, 2), ("spatial6", 2, 5)])
+                                                   ("spatial7", 3, 0), ("spatial6", 3, 2), ("spatial6", 2, 2), ("spatial7", 2, 2),
+                                                   ("spatial6", 2, 5)])
 def test_generalized_jacobian_tape_encloses_mpmath(robot_name: str, order: int, root: int) -> None:
     """J* (eq. 8, with the Taylor-model reciprocal of inverse3's determinant) from the tape,
     in the spacecraft's frame and in the frame of another body (``root``: the program's
@@ -290,30 +291,35 @@ def _mp_pivots(X: mpmath.matrix) -> list:
     return piv
 
 
-@pytest.mark.parametrize("robot_name,matrix,order", [("planar3", "A", 2), ("planar3", "J", 2), ("spatial6", "A", 2),
-                                                      ("spatial6", "J", 2), ("spatial7", "J", 2), ("spatial7", "J", 1),
-                                                      ("spatial6", "A", 3), ("spatial6", "J", 3), ("spatial7", "J", 3)])
-def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int) -> None:
-    """Square ``A``/``J*`` and the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6)), orders 1 to 3."""
+@pytest.mark.parametrize("robot_name,matrix,order,root", [("planar3", "A", 2, 0), ("planar3", "J", 2, 0), ("spatial6", "A", 2, 0),
+                                                           ("spatial6", "J", 2, 0), ("spatial7", "J", 2, 0), ("spatial7", "J", 1, 0),
+                                                           ("spatial6", "A", 3, 0), ("spatial6", "J", 3, 0), ("spatial7", "J", 3, 0),
+                                                           ("spatial6", "J", 2, 2), ("spatial6", "J", 3, 2), ("spatial7", "J", 2, 2)])
+def test_pivot_bounds_enclose_mpmath(robot_name: str, matrix: str, order: int, root: int) -> None:
+    """Square ``A``/``J*`` and the redundant arm's wide ``J*`` (6x7, ``Q`` of shape (7, 6)), orders 1 to 3;
+    ``J*`` also in the frame of body 2 (``pj2r``, ``pcs3r``'s ``pj3``, ``pr2r``)."""
     robot = load_robot(robot_name)
     model = robot.model
     rng = np.random.default_rng(21)
     lo, hi = _boxes(robot, rng, 4, 0.02)
     axes = var_axes(lo, hi)
     space = TMSpace(len(axes), order)
-    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix)
-    finite, d = _pivots_inside(model, matrix, space, lo, hi, axes, plo, phi, good, lambda: _points(len(axes), rng, 1)[-3:])
+    plo, phi, good = cert.pivot_bounds_compiled(model, lo, hi, order=order, matrix=matrix, root=root)
+    finite, d = _pivots_inside(model, matrix, space, lo, hi, axes, plo, phi, good, lambda: _points(len(axes), rng, 1)[-3:], root=root)
     assert finite > 0.9 * len(lo) * 3 * d  # the bounds were finite: the test checked them
 
 
-def _pivots_inside(model, matrix: str, space: TMSpace, lo, hi, axes, plo, phi, good, points) -> tuple[int, int]:
+def _pivots_inside(model, matrix: str, space: TMSpace, lo, hi, axes, plo, phi, good, points, *, root: int = 0) -> tuple[int, int]:
     """Assert the exact pivots of ``P A(q) Q`` (elimination in mpmath, ``P``, ``Q`` the
-    kernel's SVD factors) lie in ``[plo, phi]`` at the points ``points()`` of each box;
-    returns ``(bounds checked that were finite, d)``."""
-    fn = tm_tape.a_matrix if matrix == "A" else tm_tape.generalized_jacobian
+    kernel's SVD factors) lie in ``[plo, phi]`` at the points ``points()`` of each box
+    (``root``: ``J*`` in the frame of that body); returns ``(bounds checked that were finite, d)``."""
+    if matrix == "A":
+        fn, gen = tm_tape.a_matrix, dynamics.a_matrix
+    else:
+        fn = lambda *args: tm_tape.generalized_jacobian(*args, root=root)  # noqa: E731
+        gen = lambda m, q: dynamics.generalized_jacobian(m, q, root=root)  # noqa: E731
     coef, _, _ = fn(model, space, lo, hi, axes)
     Pm, Qm, _ = cert._svd_factors(coef[..., 0])
-    gen = dynamics.a_matrix if matrix == "A" else dynamics.generalized_jacobian
     prog = interval_tape.record(lambda q: {"A": gen(model, q)}, model.n)
     d, cols = coef.shape[1], coef.shape[2]
     assert Pm.shape[1:] == (d, d) and Qm.shape[1:] == (cols, d)
