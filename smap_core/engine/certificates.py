@@ -47,9 +47,9 @@ the box; ``False`` only means the test failed.
   ``pc2`` search of spatial6 tries it proves 95.0 % (every box ``pc2`` proves, 91.0 %, and
   more) at about 0.65 of ``pc2``'s CPU, and ``pa2`` proves none of the boxes it fails.
 * ``pr2r`` (the default for a redundant arm), ``pr3r`` — ours: ``pr2`` / ``pr3`` with ``J*``
-  in the frame of body 2 (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by that body's orientation,
-  the same determinant and rank, every body at most four joint rotations away instead of
-  six), whose Taylor models carry less remainder: on the whole 7-DOF Panda's finest cells
+  in the frame of body 2 (``dynamics.rooted_kinematics``: the twists of ``S`` rotated by
+  that body's orientation, the same determinant and rank, every body at most four joint
+  rotations away instead of six), whose Taylor models carry less remainder: on the whole 7-DOF Panda's finest cells
   at epsilon 0.2 ``pr3r`` proves 84-87 % where ``pr3`` proves 66-69 %, and 82 % of the cells
   with two sides doubled where ``pr3`` proves 1 % (``benchmarks/bench_spatial7_full.py``);
   the on-demand proofs take ``J*`` in that frame too (``smap_core.certify``).

@@ -9,6 +9,7 @@ statuses in map order, the same boxes evaluated and the same certified fraction.
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 
@@ -37,9 +38,15 @@ def test_the_digests_are_of_the_old_engine_and_cover_every_case():
     assert set(DIGESTS["cases"]) == set(CASES)
 
 
+@functools.lru_cache(maxsize=None)
+def case_map(name: str):
+    """The map of ``CASES[name]`` with today's engine (computed once per test process)."""
+    return compute_map(request_of_case(CASES[name]), backend="process")
+
+
 @pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW else n for n in CASES])
 def test_the_map_is_the_old_engines_box_for_box(name):
-    got = digest(compute_map(request_of_case(CASES[name]), backend="process"))
+    got = digest(case_map(name))
     want = DIGESTS["cases"][name]
     assert got["boxes"] == want["boxes"] and got["boxes_evaluated"] == want["boxes_evaluated"]
     assert got["sha256"] == want["sha256"], f"{name}: the boxes differ from the old engine's"
@@ -96,7 +103,7 @@ def test_the_default_criterions_map_lies_inside_the_old_engines(name):
     and a planar chain's map is the old one box for box."""
     kw = {k: v for k, v in CASES[name].items() if k != "criterion"}
     new = compute_map(request_of_case(kw), backend="process")
-    old = compute_map(request_of_case(CASES[name]), backend="process")
+    old = case_map(name)
     assert digest(old) == DIGESTS["cases"][name]  # the old engine's map, box for box
     assert new.stats["criterion"] != CASES[name]["criterion"] or name.startswith("planar3")
     if name.startswith("planar3"):
