@@ -52,7 +52,7 @@ _V3_FEATURES = frozenset({"avx", "avx2", "bmi", "bmi2", "f16c", "fma", "lzcnt", 
                           "cx16", "popcnt", "sse3", "sse4.1", "sse4.2", "ssse3", "sahf"})
 KERNEL_MODULES = (
     "arith/rounding.py", "arith/interval_kernels.py", "arith/interval_det.py", "arith/regularity.py",
-    "arith/taylor_space.py", "arith/tm_ops.py", "arith/tm_kernels.py", "robot/float_kernels.py", "robot/interval_tape.py",
+    "arith/taylor_space.py", "arith/tm_ops.py", "arith/tm_kernels.py", "arith/svd_kernels.py", "robot/float_kernels.py", "robot/interval_tape.py",
     "maps/query.py", "_kernel_cache.py",
 )
 """Every module of ``smap_core`` that compiles kernels, and those whose functions they

@@ -83,7 +83,7 @@ from typing import Literal
 
 import numpy as np
 
-from smap_core.arith import tm_kernels
+from smap_core.arith import svd_kernels, tm_kernels
 from smap_core.robot import dynamics, float_kernels, interval_tape, tm_tape
 from smap_core.arith.interval import Interval
 from smap_core.engine.boxes import corner_points, var_axes as _var_axes
@@ -168,14 +168,10 @@ def _pivots_exclude_zero(X) -> np.ndarray:
 def _svd_factors(A0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``P = S^-1 U^T (m, m)``, ``Q = V[:, :m] (n, m)`` of ``A0 = U S V^T`` (float,
     ``A0`` of shape ``(B, m, n)``, ``n >= m``), and where they are usable. For a square
-    ``A0`` ``Q = V``; for a wide one ``Q`` spans the row space of ``A0`` (``A0 Q = U S``)."""
-    m = A0.shape[-2]
-    U, S, Vt = np.linalg.svd(A0)
-    good = np.all(np.isfinite(S), axis=-1) & (S[..., -1] > 0)
-    S = np.where(good[..., None], S, 1.0)
-    P = np.where(good[..., None, None], np.swapaxes(U, -1, -2) / S[..., :, None], 0.0)
-    Q = np.where(good[..., None, None], np.swapaxes(Vt[..., :m, :], -1, -2), 0.0)
-    return np.ascontiguousarray(P), np.ascontiguousarray(Q), good
+    ``A0`` ``Q = V``; for a wide one ``Q`` spans the row space of ``A0`` (``A0 Q = U S``).
+    The compiled Jacobi SVD (``smap_core.arith.svd_kernels``: LAPACK's factors to
+    rounding, two to four times as fast on these sizes)."""
+    return svd_kernels.svd_factors(A0)
 
 
 def pivot_bounds_compiled(model: ChainModel, lo: np.ndarray, hi: np.ndarray, *, order: int = 2,
