@@ -31,7 +31,6 @@ from functools import lru_cache
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sps
 from numpy.typing import NDArray
 
 from smap_core.errors import SmapError
@@ -165,7 +164,7 @@ class TMSpace:
         "power_index",
         "mul_i",
         "mul_j",
-        "mul_sum",
+        "_mul_sum",
         "first_pair",
         "pair_cache",
         "mul_terms",
@@ -186,6 +185,19 @@ class TMSpace:
 
     def __repr__(self) -> str:
         return f"TMSpace(nvars={self.nvars}, order={self.order})"
+
+    @property
+    def mul_sum(self) -> Any:
+        """The sparse ``(P, K)`` 0/1 matrix that sums the pair products into their targets,
+        made on first use (only the numpy path multiplies with it: the compiled kernels and
+        the command line never import scipy.sparse for it)."""
+        if self._mul_sum is None:
+            import scipy.sparse as sps
+
+            K = len(self.mul_i)
+            target = np.repeat(np.arange(self.size), np.diff(np.r_[self.first_pair, K]))
+            self._mul_sum = sps.csr_matrix((np.ones(K), (target, np.arange(K))), shape=(self.size, K))
+        return self._mul_sum
 
     def __reduce__(self) -> tuple[Any, ...]:
         return (TMSpace, (self.nvars, self.order))
@@ -246,7 +258,7 @@ def _space(nvars: int, order: int) -> TMSpace:
     sp.power_index = power
     sp.mul_i = ii
     sp.mul_j = jj
-    sp.mul_sum = sps.csr_matrix((np.ones(K), (target, np.arange(K))), shape=(P, K))
+    sp._mul_sum = None
     sp.mul_terms = int(counts.max())
     sp.first_pair = np.searchsorted(target, np.arange(P))
     sp.pair_cache = {}

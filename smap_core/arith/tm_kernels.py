@@ -255,7 +255,7 @@ def affine_sincos(r, rin, dlo, dhi, dmax, invf, invf_up, gam, etas, coef, err): 
 
 @_jit
 def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, out_lo, out_hi, n, order, qi, qj, pt, k,
-             mono, in_vars):  # pragma: no cover - compiled
+             mono, in_vars, plist, pstart):  # pragma: no cover - compiled
     """Replay a program on Taylor models, a block of boxes at a time.
 
     ``op, a, b, c, dst``: the program (opcode, operand slots, float constant, result
@@ -267,6 +267,10 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     ``tm_tape.input_vars``), followed through the program (a sum or product depends on
     the variables of its operands), so that a product skips the pairs that are exactly
     zero (:func:`_mul`: the same bits). Empty ``in_vars``: every pair.
+    ``plist (3, L)``, ``pstart (rows + 1,)``: at order 3, each product's own pairs
+    (``plist[:, pstart[row]:pstart[row + 1]]``, ``tm_tape.product_pairs``: those of degree
+    2 and 3 that the variables followed through the program leave), run without
+    scanning the whole table (the same bits); ``pstart`` empty: the table, scanned.
     """
     B, n_in, P = in_coef.shape
     K = min(TAPE_BLOCK, max(B, 1))  # a smaller batch needs no wider block (its scratch slots are touched, page by page)
@@ -287,6 +291,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
                 sq[qi[q]] = n + 1 + q
     V = np.full(n_slots + 4, -1, dtype=np.int64)  # per slot: bits of the variables it may depend on
     track = in_vars.shape[0] == n_in and mono.shape[0] == P
+    listed = order >= 3 and pstart.shape[0] == op.shape[0] + 1
     for start in range(0, B, K):
         m = min(K, B - start)
         if track:
@@ -311,7 +316,10 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
                     V[t] = V[i] | V[j]  # every slot is written before it is read: never -1 here
                 else:  # MULC, ADDC, CSUB, NEG, SQR, RECIP: the operand's variables
                     V[t] = V[i]
-            if o == MUL:
+            if listed and (o == MUL or o == SQR):
+                _mul(C, RL, RH, S, t, i, j if o == MUL else i, m, n, order, qi, qj, plist[:, pstart[row] : pstart[row + 1]], k,
+                     mono[:0], -1, -1)
+            elif o == MUL:
                 _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, V[i], V[j])
             elif o == MULC:
                 _mulc(C, RL, RH, S, t, i, c[row], m, n, order, k)
@@ -353,25 +361,68 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
 def _float_matmul_entry(C, RL, RH, S, t, rows, F, frow, fcol, left, d, m, n, order, k, err, rem, fv):
     """Slot ``t`` = sum_l F[box, frow, l] slot rows[l] (``left``), else sum_l slot rows[l] F[box, l, fcol];
     remainder symmetric: ``gamma_d sum_l |f_l| norm_l + P d eta + sum_l |f_l| |I_l|``.
-    ``F`` per box of the block (``(K, ., d)``, ``d`` the inner dimension here); ``err``, ``rem``, ``fv (K,)`` scratch."""
+    ``F`` per box of the block (``(K, ., d)``, ``d`` the inner dimension here); ``err``, ``rem (K,)``
+    and ``fv (4, K)`` scratch. Each coefficient sums its terms in order from ``+0``, up to
+    four terms per pass over the coefficients (the same bits as one pass per term)."""
     P = C.shape[1]
-    for v in range(P):
-        for r in range(m):
-            C[t, v, r] = 0.0
     for r in range(m):
         err[r] = 0.0
         rem[r] = 0.0
-    for l in range(d):
-        s = rows[l]
-        for r in range(m):
-            fv[r] = F[r, frow, l] if left else F[r, l, fcol]
+    for l0 in range(0, d, 4):
+        cnt = min(4, d - l0)
+        s0 = rows[l0]
+        s1 = rows[l0 + 1] if cnt > 1 else s0
+        s2 = rows[l0 + 2] if cnt > 2 else s0
+        s3 = rows[l0 + 3] if cnt > 3 else s0
+        for g in range(cnt):
+            s = rows[l0 + g]
+            for r in range(m):
+                f = F[r, frow, l0 + g] if left else F[r, l0 + g, fcol]
+                fv[g, r] = f
+                af = abs(f)
+                err[r] = _up(err[r] + _up(af * S[s, NORM, r]))
+                rem[r] = _up(rem[r] + _up(af * _mag(RL[s, r], RH[s, r])))
+        f0 = fv[0]
+        f1 = fv[1]
+        f2 = fv[2]
+        f3 = fv[3]
+        if l0 == 0:  # the first terms, from +0
+            if cnt == 1:
+                for v in range(P):
+                    for r in range(m):
+                        C[t, v, r] = 0.0 + f0[r] * C[s0, v, r]
+            elif cnt == 2:
+                for v in range(P):
+                    for r in range(m):
+                        C[t, v, r] = (0.0 + f0[r] * C[s0, v, r]) + f1[r] * C[s1, v, r]
+            elif cnt == 3:
+                for v in range(P):
+                    for r in range(m):
+                        C[t, v, r] = ((0.0 + f0[r] * C[s0, v, r]) + f1[r] * C[s1, v, r]) + f2[r] * C[s2, v, r]
+            else:
+                for v in range(P):
+                    for r in range(m):
+                        C[t, v, r] = (((0.0 + f0[r] * C[s0, v, r]) + f1[r] * C[s1, v, r]) + f2[r] * C[s2, v, r]) + f3[r] * C[s3, v, r]
+        elif cnt == 1:
+            for v in range(P):
+                for r in range(m):
+                    C[t, v, r] = C[t, v, r] + f0[r] * C[s0, v, r]
+        elif cnt == 2:
+            for v in range(P):
+                for r in range(m):
+                    C[t, v, r] = (C[t, v, r] + f0[r] * C[s0, v, r]) + f1[r] * C[s1, v, r]
+        elif cnt == 3:
+            for v in range(P):
+                for r in range(m):
+                    C[t, v, r] = ((C[t, v, r] + f0[r] * C[s0, v, r]) + f1[r] * C[s1, v, r]) + f2[r] * C[s2, v, r]
+        else:
+            for v in range(P):
+                for r in range(m):
+                    C[t, v, r] = (((C[t, v, r] + f0[r] * C[s0, v, r]) + f1[r] * C[s1, v, r]) + f2[r] * C[s2, v, r]) + f3[r] * C[s3, v, r]
+    if d == 0:
         for v in range(P):
             for r in range(m):
-                C[t, v, r] += fv[r] * C[s, v, r]
-        for r in range(m):
-            af = abs(fv[r])
-            err[r] = _up(err[r] + _up(af * S[s, NORM, r]))
-            rem[r] = _up(rem[r] + _up(af * _mag(RL[s, r], RH[s, r])))
+                C[t, v, r] = 0.0
     g = k[G_DOT]
     de = k[DOT_ETA]
     fl = k[FLOOR]
@@ -486,7 +537,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
     rows = np.empty(e, dtype=np.int64)
     err = np.empty(K)
     rem = np.empty(K)
-    fv = np.empty(K)
+    fv = np.empty((4, K))
     inv_lo = np.empty(K)
     inv_hi = np.empty(K)
     R = np.empty(K)

@@ -147,6 +147,48 @@ def _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3):
             C[t, w, r] = (((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]
 
 
+@_inline
+def _pairs_set(C, S, t, i, j, w, d, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7):
+    """Coefficient ``w`` of slot ``t`` = the sum of its ``cnt`` (1 to 8) pair products
+    ``C[i, a] C[j, b]`` in their order, from ``+0``, and its magnitude added to the degree
+    sum ``S[t, d]``: in one pass over the boxes, the same operations in the same order as
+    zeroing the coefficient, adding the pairs four at a time (:func:`_pairs`) and adding
+    its magnitude in a pass of its own (the same bits; a partial sum is a double either
+    way). An order-3 coefficient has at most 8 pairs."""
+    if cnt == 1:
+        for r in range(m):
+            z = 0.0 + C[i, a0, r] * C[j, b0, r]
+            C[t, w, r] = z
+    elif cnt == 2:
+        for r in range(m):
+            z = (0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]
+            C[t, w, r] = z
+    elif cnt == 3:
+        for r in range(m):
+            z = ((0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]
+            C[t, w, r] = z
+    elif cnt == 4:
+        for r in range(m):
+            z = (((0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]
+            C[t, w, r] = z
+    elif cnt == 5:
+        for r in range(m):
+            z = ((((0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]) + C[i, a4, r] * C[j, b4, r]
+            C[t, w, r] = z
+    elif cnt == 6:
+        for r in range(m):
+            z = (((((0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]) + C[i, a4, r] * C[j, b4, r]) + C[i, a5, r] * C[j, b5, r]
+            C[t, w, r] = z
+    elif cnt == 7:
+        for r in range(m):
+            z = ((((((0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]) + C[i, a4, r] * C[j, b4, r]) + C[i, a5, r] * C[j, b5, r]) + C[i, a6, r] * C[j, b6, r]
+            C[t, w, r] = z
+    else:
+        for r in range(m):
+            z = (((((((0.0 + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]) + C[i, a4, r] * C[j, b4, r]) + C[i, a5, r] * C[j, b5, r]) + C[i, a6, r] * C[j, b6, r]) + C[i, a7, r] * C[j, b7, r]
+            C[t, w, r] = z
+
+
 @_op
 def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     """Slot ``t`` = slot ``i`` * slot ``j`` (``t`` differs from both).
@@ -158,7 +200,10 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     never becomes -0: ``x + (+-0) = x``, ``+0 + (-0) = +0``).
 
     Each coefficient is the sum of its pairs' products in the pair table's order, from
-    ``+0``; at order 3 up to four pairs of one coefficient per pass over the boxes. The
+    ``+0``; at order 3 up to four pairs of one coefficient per pass over the boxes. ``pt``
+    may also be a product's own list of the pairs that are not exactly zero (in the full
+    table's order, ``tm_tape.product_pairs``, with ``mono`` empty): a target without a
+    pair there is an exact ``+0``, which the degree sums skip (the same bits). The
     degree sums of the summary are added up as each coefficient is made, in
     :func:`_summary`'s order (the same bits)."""
     P = C.shape[1]
@@ -193,16 +238,20 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     elif order >= 3:  # the same, coefficient by coefficient, up to four pairs per pass over the boxes
         Q = pt.shape[1]
         q = 0
+        done = n  # the targets up to here are written; a target without a pair in pt is zero
         while q < Q:
             w = pt[2, q]
             if w <= n:
                 q += 1
                 continue
+            for z in range(done + 1, w):
+                for r in range(m):
+                    C[t, z, r] = 0.0
+            done = w
             d = 2 if w < top2 else 3
-            for r in range(m):
-                C[t, w, r] = 0.0
-            cnt = 0
-            a0 = b0 = a1 = b1 = a2 = b2 = a3 = b3 = 0
+            cnt = 0  # this target's pairs (at order 3 at most 8), gathered
+            a0 = b0 = a1 = b1 = a2 = b2 = a3 = b3 = a4 = b4 = a5 = b5 = a6 = b6 = a7 = b7 = 0
+            first = q
             while q < Q and pt[2, q] == w:
                 ii = pt[0, q]
                 jj = pt[1, q]
@@ -215,16 +264,52 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
                     a1, b1 = ii, jj
                 elif cnt == 2:
                     a2, b2 = ii, jj
-                else:
+                elif cnt == 3:
                     a3, b3 = ii, jj
+                elif cnt == 4:
+                    a4, b4 = ii, jj
+                elif cnt == 5:
+                    a5, b5 = ii, jj
+                elif cnt == 6:
+                    a6, b6 = ii, jj
+                elif cnt == 7:
+                    a7, b7 = ii, jj
                 cnt += 1
-                if cnt == 4:
+            if cnt == 0:  # an exact +0 (its magnitude adds nothing to the degree sum)
+                for r in range(m):
+                    C[t, w, r] = 0.0
+            elif cnt <= 8:
+                _pairs_set(C, S, t, i, j, w, d, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7)
+                for r in range(m):
+                    S[t, d, r] += abs(C[t, w, r])
+            else:  # more pairs than an order-3 coefficient has: four per pass, then the degree sum
+                for r in range(m):
+                    C[t, w, r] = 0.0
+                cnt = 0
+                for qq in range(first, q):
+                    ii = pt[0, qq]
+                    jj = pt[1, qq]
+                    if skip and ((mono[ii] & ~mi) != 0 or (mono[jj] & ~mj) != 0):
+                        continue
+                    if cnt == 0:
+                        a0, b0 = ii, jj
+                    elif cnt == 1:
+                        a1, b1 = ii, jj
+                    elif cnt == 2:
+                        a2, b2 = ii, jj
+                    else:
+                        a3, b3 = ii, jj
+                    cnt += 1
+                    if cnt == 4:
+                        _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
+                        cnt = 0
+                if cnt > 0:
                     _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
-                    cnt = 0
-            if cnt > 0:
-                _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
+                for r in range(m):
+                    S[t, d, r] += abs(C[t, w, r])
+        for z in range(done + 1, P):
             for r in range(m):
-                S[t, d, r] += abs(C[t, w, r])
+                C[t, z, r] = 0.0
     elif order == 2:
         for q in range(qi.shape[0]):
             w = n + 1 + q

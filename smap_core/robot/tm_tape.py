@@ -97,6 +97,7 @@ class TMProgram:
         self.dst = np.array([r[4] for r in out_rows], dtype=np.int64)
         self.out = np.array([where[s] for s in outs], dtype=np.int64)
         self.shapes = prog.shapes
+        self._pairs: dict[tuple, tuple[Array, Array]] = {}
 
     def __len__(self) -> int:
         return len(self.op)
@@ -109,8 +110,10 @@ class TMProgram:
         m = len(self.out)
         oc, ol, oh = np.empty((B, m, P)), np.empty((B, m)), np.empty((B, m))
         sp = space
+        in_vars = input_vars(sp, coef)
+        plist, pstart = self.product_pairs(sp, in_vars) if sp.order >= 3 else (_NO_PAIRS, _NO_START)
         tk.run_tape(self.op, self.a, self.b, self.c, self.dst, self.n_slots, coef, lo, hi, self.out, oc, ol, oh,
-                    sp.nvars, sp.order, *tk.tables(sp), kernel_constants(sp, 1), monomial_vars(sp), input_vars(sp, coef))
+                    sp.nvars, sp.order, *tk.tables(sp), kernel_constants(sp, 1), monomial_vars(sp), in_vars, plist, pstart)
         result, start = {}, 0
         for name, shape in self.shapes.items():
             size = int(np.prod(shape))
@@ -118,6 +121,56 @@ class TMProgram:
             result[name] = (oc[:, part].reshape((B, *shape, P)), ol[:, part].reshape((B, *shape)), oh[:, part].reshape((B, *shape)))
             start += size
         return result
+
+
+    def product_pairs(self, space: TMSpace, in_vars: Array) -> tuple[Array, Array]:
+        """Each product's pairs that are not exactly zero, for ``tm_kernels.run_tape`` at
+        order 3: ``(plist (3, L), pstart (rows + 1,))``, row ``r``'s pairs
+        ``plist[:, pstart[r]:pstart[r + 1]]`` (factor ``i``, factor ``j``, target), of the
+        targets of degree 2 and 3, in the order of the space's pair table.
+
+        The variables each slot may depend on are followed through the program from
+        ``in_vars`` as the kernel follows them (a constant: none; a sum or a product: the
+        union of its operands'; any other operation: its operand's); a pair is kept where
+        each factor's monomial lies in its operand's variables (the kernel's rule for
+        skipping a pair: the same pairs, in the same order). Made once per space and
+        ``in_vars`` (a search has one pattern), kept on the program."""
+        key = (space.nvars, space.order, in_vars.tobytes())
+        hit = self._pairs.get(key)
+        if hit is not None:
+            return hit
+        mono = monomial_vars(space)
+        qi, qj, pt = tk.tables(space)
+        high = pt[2] > space.nvars
+        fi, fj = mono[pt[0]], mono[pt[1]]
+        V = np.full(self.n_slots + 4, -1, dtype=np.int64)
+        V[: len(in_vars)] = in_vars
+        parts, start = [], [0]
+        for o, i, j, t in zip(self.op.tolist(), self.a.tolist(), self.b.tolist(), self.dst.tolist()):
+            if o == CONST:
+                vt = 0
+            elif o in (ADD, SUB, MUL):
+                vt = int(V[i] | V[j])
+            else:
+                vt = int(V[i])
+            if o in (MUL, SQR):
+                mi, mj = int(V[i]), int(V[j] if o == MUL else V[i])
+                keep = high & ((fi & ~mi) == 0) & ((fj & ~mj) == 0)
+                parts.append(pt[:, keep])
+                start.append(start[-1] + int(keep.sum()))
+            else:
+                start.append(start[-1])
+            V[t] = vt
+        plist = np.ascontiguousarray(np.concatenate(parts, axis=1) if parts else np.zeros((3, 0), dtype=np.int64))
+        if len(self._pairs) >= 64:  # on-demand proofs meet a few patterns (held coordinates)
+            self._pairs.clear()
+        hit = self._pairs[key] = (plist, np.array(start, dtype=np.int64))
+        return hit
+
+
+_NO_PAIRS = np.zeros((3, 0), dtype=np.int64)
+_NO_START = np.zeros(0, dtype=np.int64)
+"""``run_tape``'s pair lists below order 3: none (the products there are written out)."""
 
 
 @functools.lru_cache(maxsize=None)

@@ -523,8 +523,10 @@ def test_tape_results_do_not_depend_on_the_block(order: int, root: int) -> None:
                 np.testing.assert_array_equal(x[b : b + 1].view(np.uint8), y.view(np.uint8))
 
 
-_EVERY_PAIR = (np.zeros(0, np.int64), np.zeros(0, np.int64))
-"""``run_tape``'s ``mono, in_vars`` when no variables are followed: every product pair."""
+_UNLISTED = (np.zeros((3, 0), np.int64), np.zeros(0, np.int64))
+"""``run_tape``'s ``plist, pstart`` when the products scan the whole pair table."""
+_EVERY_PAIR = (np.zeros(0, np.int64), np.zeros(0, np.int64), *_UNLISTED)
+"""``run_tape``'s ``mono, in_vars, plist, pstart`` when no variables are followed: every product pair."""
 
 
 @pytest.mark.parametrize("robot_name", ["planar3", "spatial6", "spatial7"])
@@ -533,7 +535,8 @@ def test_products_skip_exact_zeros_bit_for_bit(robot_name: str, order: int) -> N
     """Following each slot's variables (``tm_tape.input_vars``) skips only products of exact
     zeros: the robots' recorded ``A`` and ``J*`` (spacecraft's frame and body 2's), on every
     joint and on two, give the same bits as every pair (``_EVERY_PAIR``), blocks and the
-    reuse of slots included."""
+    reuse of slots included; and so do, at order 3, each product's own pair lists
+    (``TMProgram.product_pairs``), which run no other pair."""
     model = load_robot(robot_name).model
     rng = np.random.default_rng(11 + order)
     progs = [tm_tape.a_matrix_program(model), tm_tape.generalized_jacobian_program(model, 0),
@@ -551,14 +554,21 @@ def test_products_skip_exact_zeros_bit_for_bit(robot_name: str, order: int) -> N
         skipped += int(np.sum(vars_ == 0))
         for prog in progs:
             runs = []
-            for tail in ((tm_tape.monomial_vars(space), vars_), _EVERY_PAIR):
+            tails = [(tm_tape.monomial_vars(space), vars_, *_UNLISTED), _EVERY_PAIR]
+            if order >= 3:
+                plist, pstart = prog.product_pairs(space, vars_)
+                tails.append((tm_tape.monomial_vars(space), vars_, plist, pstart))
+                every = int(np.sum(np.isin(prog.op, [tm_tape.MUL, tm_tape.SQR]))) * int(np.sum(tk.tables(space)[2][2] > space.nvars))
+                assert pstart[-1] < every  # fewer pairs than the table's
+            for tail in tails:
                 oc, ol, oh = np.empty((B, len(prog.out), space.size)), np.empty((B, len(prog.out))), np.empty((B, len(prog.out)))
                 with np.errstate(all="ignore"):
                     tk.run_tape(prog.op, prog.a, prog.b, prog.c, prog.dst, prog.n_slots, coef, lo, hi, prog.out, oc, ol, oh,
                                 space.nvars, order, *tk.tables(space), tm_tape.kernel_constants(space, 1), *tail)
                 runs.append((oc, ol, oh))
-            for x, y in zip(*runs):
-                np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
+            for other in runs[1:]:
+                for x, y in zip(runs[0], other):
+                    np.testing.assert_array_equal(x.view(np.int64), y.view(np.int64))
     assert skipped > 0  # the held joints' models are constants
 
 
