@@ -215,6 +215,63 @@ def _range(C, RL, RH, t, r, n, order, qi, qj, sq, bw):
     return lo, hi
 
 
+@_op
+def _range_block(C, RL, RH, t, m, n, order, qi, qj, sq, bw, out_lo, out_hi, W):
+    """:func:`_range` of boxes ``0 .. m-1`` of slot ``t`` into ``out_lo``, ``out_hi (K,)``:
+    :func:`_bound1`'s operations for each box in its order, the loops over the boxes
+    innermost (the boxes' chains of rounded sums run side by side instead of one after
+    the other: the same bits); the ball's bound per box. ``W (3, K)`` scratch."""
+    for r in range(m):
+        W[0, r] = 0.0
+        W[1, r] = 0.0
+        W[2, r] = 0.0
+    for v in range(n):
+        for r in range(m):
+            a = C[t, 1 + v, r]
+            if order >= 2:
+                b = C[t, sq[v], r]
+                ab = abs(b)
+                vertex = 0.0
+                if abs(a) <= 2.0 * ab and b != 0.0:  # the vertex -a/(2b) lies in [-1, 1]
+                    vertex = _up(_up(_up(a * a) / ab) * 0.25)
+                neg = _up(-(a + b))
+                x = _up(-(b - a))
+                neg = neg if neg >= x else x
+                pos = _up(a + b)
+                x = _up(b - a)
+                pos = pos if pos >= x else x
+                if b > 0.0 and vertex > neg:
+                    neg = vertex
+                if b < 0.0 and vertex > pos:
+                    pos = vertex
+                neg = neg if neg > 0.0 else 0.0
+                pos = pos if pos > 0.0 else 0.0
+            else:
+                neg = abs(a)
+                pos = neg
+            W[0, r] = _up(W[0, r] + neg)
+            W[1, r] = _up(W[1, r] + pos)
+    if order >= 2:
+        for q in range(qi.shape[0]):
+            if qi[q] != qj[q]:
+                for r in range(m):
+                    W[2, r] = _up(W[2, r] + abs(C[t, n + 1 + q, r]))
+    if order >= 3:  # every cubic monomial has an odd power: in [-|c|, |c|]
+        for v in range(n + 1 + qi.shape[0], C.shape[1]):
+            for r in range(m):
+                W[2, r] = _up(W[2, r] + abs(C[t, v, r]))
+    for r in range(m):
+        c0 = C[t, 0, r]
+        lo = _down(_down(c0 - _up(W[0, r] + W[2, r])) + RL[t, r])
+        hi = _up(_up(c0 + _up(W[1, r] + W[2, r])) + RH[t, r])
+        if bw.shape[0] > 0:
+            blo, bhi = _bound_ball(C, RL, RH, t, r, n, order, qi, qj, sq, bw)
+            lo = blo if blo > lo else lo
+            hi = bhi if bhi < hi else hi
+        out_lo[r] = lo
+        out_hi[r] = hi
+
+
 @_jit
 def affine_sincos(r, rin, dlo, dhi, dmax, invf, invf_up, gam, etas, coef, err):  # pragma: no cover - compiled
     """The arithmetic of ``taylor_ops.sincos`` on affine models ``c + r x_j`` (the box
@@ -283,6 +340,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     inv_hi = np.empty(K)
     R = np.empty(K)
     alive = np.empty(K, dtype=np.bool_)
+    RB = np.empty((7, K))
     box = np.empty(0)  # no ball weights: reciprocals bounded over the box
     sq = np.empty(n, dtype=np.int64)  # positions of x_v^2 (order 2 and above)
     if order >= 2:
@@ -338,7 +396,7 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
             elif o == RECIP:
                 for r in range(m):
                     alive[r] = True
-                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, box)
+                _reciprocal(C, RL, RH, S, t, i, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, box, RB)
                 for r in range(m):
                     if not alive[r]:  # 0 may be in the divisor: the whole line (as on_zero="entire")
                         for v in range(P):
@@ -448,9 +506,9 @@ def _mul_interval_lane(C, RL, RH, S, t, i, ilo, ihi, r, k):
 
 
 @_op
-def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw):
+def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw, RB):
     """Slot ``t`` = 1 / slot ``i`` (as ``taylor_ops.reciprocal``), boxes with ``alive[r]``;
-    scratch slots ``w .. w+3``, scratch ``inv_lo``, ``inv_hi``, ``R (K,)``. A box where the
+    scratch slots ``w .. w+3``, scratch ``inv_lo``, ``inv_hi``, ``R (K,)``, ``RB (7, K)``. A box where the
     hull of the range and the constant coefficient contains 0 gets ``alive[r] = False``."""
     d = w
     nw = w + 1
@@ -465,8 +523,11 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
         RL[d, r] = RL[i, r]
         RH[d, r] = RH[i, r]
     _summary(C, S, d, m, n, order, k)
+    _range_block(C, RL, RH, i, m, n, order, qi, qj, sq, bw, RB[0], RB[1], RB[4:])
+    _range_block(C, RL, RH, d, m, n, order, qi, qj, sq, bw, RB[2], RB[3], RB[4:])
     for r in range(m):
-        blo, bhi = _range(C, RL, RH, i, r, n, order, qi, qj, sq, bw)
+        blo = RB[0, r]
+        bhi = RB[1, r]
         c0 = C[i, 0, r]
         ylo = blo if blo <= c0 else c0
         yhi = bhi if bhi >= c0 else c0
@@ -480,8 +541,7 @@ def _reciprocal(C, RL, RH, S, t, i, w, m, n, order, qi, qj, pt, sq, k, inv_lo, i
         ihi = _up(1.0 / c0)
         inv_lo[r] = ilo
         inv_hi[r] = ihi
-        dlo, dhi = _range(C, RL, RH, d, r, n, order, qi, qj, sq, bw)
-        dmag = _mag(dlo, dhi)
+        dmag = _mag(RB[2, r], RB[3, r])
         mig = ylo if ylo > 0.0 else -yhi
         num = dmag
         den = mig
@@ -542,6 +602,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
     inv_hi = np.empty(K)
     R = np.empty(K)
     alive = np.empty(K, dtype=np.bool_)
+    RB = np.empty((7, K))
     Pb = np.empty((K, d, d))
     Qb = np.empty((K, e, d))
     recip = tmp
@@ -582,9 +643,11 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
         for p in range(d):
             pv = base_a + p * d + p
             n_alive = 0
+            _range_block(C, RL, RH, pv, m, n, order, qi, qj, sq, bw, RB[0], RB[1], RB[4:])
             for r in range(m):
                 if alive[r]:
-                    lo, hi = _range(C, RL, RH, pv, r, n, order, qi, qj, sq, bw)
+                    lo = RB[0, r]
+                    hi = RB[1, r]
                     piv_lo[start + r, p] = lo
                     piv_hi[start + r, p] = hi
                     if not (lo > 0.0 or hi < 0.0):
@@ -593,7 +656,7 @@ def precondition_eliminate(A_coef, A_lo, A_hi, Pm, Qm, n, order, qi, qj, pt, sq,
                         n_alive += 1
             if n_alive == 0 or p == d - 1:
                 break
-            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw)
+            _reciprocal(C, RL, RH, S, recip, pv, work, m, n, order, qi, qj, pt, sq, k, inv_lo, inv_hi, R, alive, bw, RB)
             for i in range(p + 1, d):
                 _mul(C, RL, RH, S, fac, base_a + i * d + p, recip, m, n, order, qi, qj, pt, k, pt[0, :0], -1, -1)
                 for j in range(p + 1, d):

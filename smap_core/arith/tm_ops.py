@@ -34,10 +34,11 @@ NORM = 4
 """Index of ``norm`` in a slot's summary ``S[t]``: rows 0 to 3 hold the degree sums D_0 to D_3."""
 
 
-GROUP_MIN = 32
-"""Boxes per pass from which an order-3 product sums each coefficient's pairs four at a
-time (one loop over the boxes per four pairs; with fewer boxes, as a small batch's last
-block, one loop per pair costs less)."""
+GROUP_MIN = 16
+"""Boxes per pass from which an order-3 product sums each coefficient's pairs in one loop
+over the boxes (with fewer boxes, as a small batch's last block, one loop per pair costs
+less: a dense product in 5 variables 480 against 600 ns per box on 8 boxes, the same on
+12 to 16, 210 against 255 on 20 and 190 against 245 on 31)."""
 
 
 @_inline

@@ -413,7 +413,8 @@ def test_kernels_contain_no_fma() -> None:
     sq = np.ascontiguousarray(space.power_index[:, 2])
     for f in (tk._bound1, tk._range, tk._bound_ball):  # called from Python too: a signature even where the callers came from the cache
         f(C, R, R, 0, 0, 2, 2, qi, qj, sq, *(() if f is tk._bound1 else (ball_weights(space),)))
-    for f in (tk.run_tape, tk.precondition_eliminate, tk._mul, tk._add, tk._mulc, tk._summary, tk._bound1, tk._bound_ball, tk._range, tk._reciprocal,
+    tk._range_block(C, R, R, 0, 1, 2, 2, qi, qj, sq, ball_weights(space), np.empty(1), np.empty(1), np.empty((3, 1)))
+    for f in (tk.run_tape, tk.precondition_eliminate, tk._mul, tk._add, tk._mulc, tk._summary, tk._bound1, tk._bound_ball, tk._range, tk._range_block, tk._reciprocal,
               tk._float_matmul_entry, tk._addc, tk._mul_interval_lane):
         assert f.signatures, f
         g = numba.njit(fastmath=False, nogil=True, error_model="numpy")(f.py_func)  # as tk._op, uncached
@@ -603,6 +604,40 @@ def _ball_points(n: int, rng: np.random.Generator, k: int) -> list[list]:
         pts.append([s / mpmath.sqrt(3)] * 3 + [mpmath.mpf(0)] * (n - 3))
         pts += [[mpmath.mpf(s if v == j else 0) for v in range(n)] for j in range(n)]
     return pts + [[mpmath.mpf(0)] * n]
+
+
+@pytest.mark.parametrize("order", [1, 2, 3])
+def test_range_block_is_range_bit_for_bit(order: int) -> None:
+    """``_range_block`` (the elimination's and the reciprocal's bounds, the boxes side by
+    side) gives each box ``_range``'s bounds bit for bit, over the box and over the ball,
+    special values included."""
+    from smap_core.arith.taylor_space import ball_weights
+
+    n = 5
+    space = TMSpace(n, order)
+    rng = np.random.default_rng(70 + order)
+    K = 37
+    C = rng.normal(size=(2, space.size, K)) * rng.choice([1e-3, 1.0, 1e3], size=(2, space.size, K))
+    C[rng.random(size=C.shape) < 0.3] = 0.0
+    C[0, 1, 3] = np.inf
+    C[0, 2, 5] = np.nan
+    C[0, :, 7] = -0.0
+    RL = -np.abs(rng.normal(size=(2, K))) * 1e-6
+    RH = np.abs(rng.normal(size=(2, K))) * 1e-6
+    RH[0, 9] = np.inf
+    qi, qj, _ = tk.tables(space)
+    sq = np.ascontiguousarray(space.power_index[:, min(order, 2)])
+    for bw in (np.empty(0), ball_weights(space)):
+        for t in (0, 1):
+            lo, hi, W = np.full(K, 7.0), np.full(K, 7.0), np.empty((3, K))
+            m = K - 2  # the last two boxes are not bounded
+            tk._range_block(C, RL, RH, t, m, n, order, qi, qj, sq, bw, lo, hi, W)
+            for r in range(m):
+                want = tk._range(C, RL, RH, t, r, n, order, qi, qj, sq, bw)
+                got = (lo[r], hi[r])
+                assert np.array_equal(np.array(got).view(np.int64), np.array(want).view(np.int64), equal_nan=False) or (
+                    np.isnan(got).tolist() == np.isnan(want).tolist() and np.array_equal(np.nan_to_num(got), np.nan_to_num(want))), (t, r, got, want)
+            assert lo[m] == 7.0 and hi[m + 1] == 7.0
 
 
 @pytest.mark.parametrize("order", [1, 2, 3])
