@@ -63,6 +63,35 @@ def main(argv: list[str] | None = None) -> int:
         return _run(args)
 
 
+def entry() -> None:
+    """The ``smap`` program (the console script and ``python -m smap_core.cli``): :func:`main`,
+    then the process ends.
+
+    Once ``main`` has returned, the exit handlers run and the standard streams are flushed,
+    and where no other thread than daemons is left the process ends there, without the
+    interpreter's teardown: after a computation that teardown (freeing the compiled
+    kernels' code and every module) takes about 0.3 s, which the user would wait for with
+    nothing left to do (planar3's whole command: 3.45 s instead of 3.71). ``main`` itself,
+    as tests and scripts call it, returns as usual; an exception leaves the usual way.
+    """
+    import atexit
+    import os
+    import threading
+
+    rc = main()
+    others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
+    run_exit_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if others or run_exit_handlers is None:
+        sys.exit(rc)
+    run_exit_handlers()
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # closed, or a pipe whose reader left
+            pass
+    os._exit(rc)
+
+
 def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args) or 0)

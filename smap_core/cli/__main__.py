@@ -1,5 +1,3 @@
-import sys
+from smap_core.cli import entry
 
-from smap_core.cli import main
-
-sys.exit(main())
+entry()
