@@ -149,13 +149,13 @@ def _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3):
 
 
 @_inline
-def _pairs_set(C, S, t, i, j, w, d, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7):
+def _pairs_set(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7):
     """Coefficient ``w`` of slot ``t`` = the sum of its ``cnt`` (1 to 8) pair products
-    ``C[i, a] C[j, b]`` in their order, from ``+0``, and its magnitude added to the degree
-    sum ``S[t, d]``: in one pass over the boxes, the same operations in the same order as
-    zeroing the coefficient, adding the pairs four at a time (:func:`_pairs`) and adding
-    its magnitude in a pass of its own (the same bits; a partial sum is a double either
-    way). An order-3 coefficient has at most 8 pairs."""
+    ``C[i, a] C[j, b]`` in their order, from ``+0``, in one pass over the boxes: the same
+    operations in the same order as zeroing the coefficient and adding the pairs four at a
+    time (:func:`_pairs`; the same bits: a partial sum is a double either way). An order-3
+    coefficient has at most 8 pairs. (Adding its magnitude to the degree sum in the same
+    pass measured slower: a dense product 114 -> 130 ns per box.)"""
     if cnt == 1:
         for r in range(m):
             z = 0.0 + C[i, a0, r] * C[j, b0, r]
@@ -280,7 +280,7 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
                 for r in range(m):
                     C[t, w, r] = 0.0
             elif cnt <= 8:
-                _pairs_set(C, S, t, i, j, w, d, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7)
+                _pairs_set(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7)
                 for r in range(m):
                     S[t, d, r] += abs(C[t, w, r])
             else:  # more pairs than an order-3 coefficient has: four per pass, then the degree sum

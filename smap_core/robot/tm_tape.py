@@ -122,7 +122,6 @@ class TMProgram:
             start += size
         return result
 
-
     def product_pairs(self, space: TMSpace, in_vars: Array) -> tuple[Array, Array]:
         """Each product's pairs that are not exactly zero, for ``tm_kernels.run_tape`` at
         order 3: ``(plist (3, L), pstart (rows + 1,))``, row ``r``'s pairs
