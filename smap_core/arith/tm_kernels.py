@@ -115,6 +115,29 @@ def tables(space) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 # sums D_0, D_1, D_2 and of the norm.
 
 
+@_inline
+def _univariate(a, b):
+    """Upper bounds ``(neg, pos)`` of ``-min`` and ``max`` of ``a x + b x^2`` over ``x in
+    [-1, 1]``, both at least 0: the ends exactly, the vertex where it lies inside."""
+    ab = abs(b)
+    vertex = 0.0
+    if abs(a) <= 2.0 * ab and b != 0.0:  # the vertex -a/(2b) lies in [-1, 1]
+        vertex = _up(_up(_up(a * a) / ab) * 0.25)
+    neg = _up(-(a + b))
+    x = _up(-(b - a))
+    neg = neg if neg >= x else x
+    pos = _up(a + b)
+    x = _up(b - a)
+    pos = pos if pos >= x else x
+    if b > 0.0 and vertex > neg:
+        neg = vertex
+    if b < 0.0 and vertex > pos:
+        pos = vertex
+    neg = neg if neg > 0.0 else 0.0
+    pos = pos if pos > 0.0 else 0.0
+    return neg, pos
+
+
 @_op
 def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
     """Range enclosure ``[lo, hi]`` of box ``r`` of slot ``t`` over ``[-1, 1]^n`` (as
@@ -124,23 +147,7 @@ def _bound1(C, RL, RH, t, r, n, order, qi, qj, sq):
     for v in range(n):
         a = C[t, 1 + v, r]
         if order >= 2:
-            b = C[t, sq[v], r]
-            ab = abs(b)
-            vertex = 0.0
-            if abs(a) <= 2.0 * ab and b != 0.0:  # the vertex -a/(2b) lies in [-1, 1]
-                vertex = _up(_up(_up(a * a) / ab) * 0.25)
-            neg = _up(-(a + b))
-            x = _up(-(b - a))
-            neg = neg if neg >= x else x
-            pos = _up(a + b)
-            x = _up(b - a)
-            pos = pos if pos >= x else x
-            if b > 0.0 and vertex > neg:
-                neg = vertex
-            if b < 0.0 and vertex > pos:
-                pos = vertex
-            neg = neg if neg > 0.0 else 0.0
-            pos = pos if pos > 0.0 else 0.0
+            neg, pos = _univariate(a, C[t, sq[v], r])
         else:
             neg = abs(a)
             pos = neg
@@ -229,23 +236,7 @@ def _range_block(C, RL, RH, t, m, n, order, qi, qj, sq, bw, out_lo, out_hi, W):
         for r in range(m):
             a = C[t, 1 + v, r]
             if order >= 2:
-                b = C[t, sq[v], r]
-                ab = abs(b)
-                vertex = 0.0
-                if abs(a) <= 2.0 * ab and b != 0.0:  # the vertex -a/(2b) lies in [-1, 1]
-                    vertex = _up(_up(_up(a * a) / ab) * 0.25)
-                neg = _up(-(a + b))
-                x = _up(-(b - a))
-                neg = neg if neg >= x else x
-                pos = _up(a + b)
-                x = _up(b - a)
-                pos = pos if pos >= x else x
-                if b > 0.0 and vertex > neg:
-                    neg = vertex
-                if b < 0.0 and vertex > pos:
-                    pos = vertex
-                neg = neg if neg > 0.0 else 0.0
-                pos = pos if pos > 0.0 else 0.0
+                neg, pos = _univariate(a, C[t, sq[v], r])
             else:
                 neg = abs(a)
                 pos = neg

@@ -131,29 +131,11 @@ def _mulc_remainder(RL, RH, S, t, i, c, r, k):
 
 
 @_inline
-def _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3):
-    """Add ``cnt`` (1 to 4) pair products ``C[i, a] C[j, b]`` to coefficient ``w`` of slot
-    ``t``, in their order (one loop over the boxes per count: each vectorizes)."""
-    if cnt == 1:
-        for r in range(m):
-            C[t, w, r] = C[t, w, r] + C[i, a0, r] * C[j, b0, r]
-    elif cnt == 2:
-        for r in range(m):
-            C[t, w, r] = (C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]
-    elif cnt == 3:
-        for r in range(m):
-            C[t, w, r] = ((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]
-    else:
-        for r in range(m):
-            C[t, w, r] = (((C[t, w, r] + C[i, a0, r] * C[j, b0, r]) + C[i, a1, r] * C[j, b1, r]) + C[i, a2, r] * C[j, b2, r]) + C[i, a3, r] * C[j, b3, r]
-
-
-@_inline
 def _pairs_set(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7):
     """Coefficient ``w`` of slot ``t`` = the sum of its ``cnt`` (1 to 8) pair products
     ``C[i, a] C[j, b]`` in their order, from ``+0``, in one pass over the boxes: the same
     operations in the same order as zeroing the coefficient and adding the pairs four at a
-    time (:func:`_pairs`; the same bits: a partial sum is a double either way). An order-3
+    time, as before (the same bits: a partial sum is a double either way). An order-3
     coefficient has at most 8 pairs. (Adding its magnitude to the degree sum in the same
     pass measured slower: a dense product 114 -> 130 ns per box.)"""
     if cnt == 1:
@@ -252,7 +234,6 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
             d = 2 if w < top2 else 3
             cnt = 0  # this target's pairs (at order 3 at most 8), gathered
             a0 = b0 = a1 = b1 = a2 = b2 = a3 = b3 = a4 = b4 = a5 = b5 = a6 = b6 = a7 = b7 = 0
-            first = q
             while q < Q and pt[2, q] == w:
                 ii = pt[0, q]
                 jj = pt[1, q]
@@ -279,33 +260,8 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
             if cnt == 0:  # an exact +0 (its magnitude adds nothing to the degree sum)
                 for r in range(m):
                     C[t, w, r] = 0.0
-            elif cnt <= 8:
+            else:  # order 3: at most 8 pairs (the subsets of a cubic monomial's factors)
                 _pairs_set(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3, a4, b4, a5, b5, a6, b6, a7, b7)
-                for r in range(m):
-                    S[t, d, r] += abs(C[t, w, r])
-            else:  # more pairs than an order-3 coefficient has: four per pass, then the degree sum
-                for r in range(m):
-                    C[t, w, r] = 0.0
-                cnt = 0
-                for qq in range(first, q):
-                    ii = pt[0, qq]
-                    jj = pt[1, qq]
-                    if skip and ((mono[ii] & ~mi) != 0 or (mono[jj] & ~mj) != 0):
-                        continue
-                    if cnt == 0:
-                        a0, b0 = ii, jj
-                    elif cnt == 1:
-                        a1, b1 = ii, jj
-                    elif cnt == 2:
-                        a2, b2 = ii, jj
-                    else:
-                        a3, b3 = ii, jj
-                    cnt += 1
-                    if cnt == 4:
-                        _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
-                        cnt = 0
-                if cnt > 0:
-                    _pairs(C, t, i, j, w, m, cnt, a0, b0, a1, b1, a2, b2, a3, b3)
                 for r in range(m):
                     S[t, d, r] += abs(C[t, w, r])
         for z in range(done + 1, P):
