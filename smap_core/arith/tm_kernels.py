@@ -232,16 +232,17 @@ def _range_block(C, RL, RH, t, m, n, order, qi, qj, sq, bw, out_lo, out_hi, W):
         W[0, r] = 0.0
         W[1, r] = 0.0
         W[2, r] = 0.0
-    for v in range(n):
-        for r in range(m):
-            a = C[t, 1 + v, r]
-            if order >= 2:
-                neg, pos = _univariate(a, C[t, sq[v], r])
-            else:
-                neg = abs(a)
-                pos = neg
-            W[0, r] = _up(W[0, r] + neg)
-            W[1, r] = _up(W[1, r] + pos)
+    for v in range(n):  # one loop per order (no test of the order inside a loop over the boxes)
+        if order >= 2:
+            for r in range(m):
+                neg, pos = _univariate(C[t, 1 + v, r], C[t, sq[v], r])
+                W[0, r] = _up(W[0, r] + neg)
+                W[1, r] = _up(W[1, r] + pos)
+        else:
+            for r in range(m):
+                neg = abs(C[t, 1 + v, r])
+                W[0, r] = _up(W[0, r] + neg)
+                W[1, r] = _up(W[1, r] + neg)
     if order >= 2:
         for q in range(qi.shape[0]):
             if qi[q] != qj[q]:
@@ -253,14 +254,15 @@ def _range_block(C, RL, RH, t, m, n, order, qi, qj, sq, bw, out_lo, out_hi, W):
                 W[2, r] = _up(W[2, r] + abs(C[t, v, r]))
     for r in range(m):
         c0 = C[t, 0, r]
-        lo = _down(_down(c0 - _up(W[0, r] + W[2, r])) + RL[t, r])
-        hi = _up(_up(c0 + _up(W[1, r] + W[2, r])) + RH[t, r])
-        if bw.shape[0] > 0:
+        out_lo[r] = _down(_down(c0 - _up(W[0, r] + W[2, r])) + RL[t, r])
+        out_hi[r] = _up(_up(c0 + _up(W[1, r] + W[2, r])) + RH[t, r])
+    if bw.shape[0] > 0:  # the ball's bound where it is tighter
+        for r in range(m):
+            lo = out_lo[r]
+            hi = out_hi[r]
             blo, bhi = _bound_ball(C, RL, RH, t, r, n, order, qi, qj, sq, bw)
-            lo = blo if blo > lo else lo
-            hi = bhi if bhi < hi else hi
-        out_lo[r] = lo
-        out_hi[r] = hi
+            out_lo[r] = blo if blo > lo else lo
+            out_hi[r] = bhi if bhi < hi else hi
 
 
 @_jit
@@ -425,10 +427,14 @@ def _float_matmul_entry(C, RL, RH, S, t, rows, F, frow, fcol, left, d, m, n, ord
         s3 = rows[l0 + 3] if cnt > 3 else s0
         for g in range(cnt):
             s = rows[l0 + g]
+            if left:  # the factors first, then the bounds (no test inside a loop over the boxes)
+                for r in range(m):
+                    fv[g, r] = F[r, frow, l0 + g]
+            else:
+                for r in range(m):
+                    fv[g, r] = F[r, l0 + g, fcol]
             for r in range(m):
-                f = F[r, frow, l0 + g] if left else F[r, l0 + g, fcol]
-                fv[g, r] = f
-                af = abs(f)
+                af = abs(fv[g, r])
                 err[r] = _up(err[r] + _up(af * S[s, NORM, r]))
                 rem[r] = _up(rem[r] + _up(af * _mag(RL[s, r], RH[s, r])))
         f0 = fv[0]

@@ -92,17 +92,32 @@ def _scale_summary(S, t, m, order, k):
     f1 = k[F_LIN]
     f2 = k[F_QUAD]
     f3 = k[F_CUBE]
-    for r in range(m):
-        d1 = _ub(S[t, 1, r] * f1, fl)
-        d2 = _ub(S[t, 2, r] * f2, fl) if order >= 2 else 0.0
-        d3 = _ub(S[t, 3, r] * f3, fl) if order >= 3 else 0.0
-        S[t, 1, r] = d1
-        S[t, 2, r] = d2
-        S[t, 3, r] = d3
-        if order >= 3:
+    # One loop per order: a test of the order inside the loop over the boxes keeps LLVM
+    # from vectorizing it (order 2: 7.8 against 2.4 ns per box); the same operations.
+    if order >= 3:
+        for r in range(m):
+            d1 = _ub(S[t, 1, r] * f1, fl)
+            d2 = _ub(S[t, 2, r] * f2, fl)
+            d3 = _ub(S[t, 3, r] * f3, fl)
+            S[t, 1, r] = d1
+            S[t, 2, r] = d2
+            S[t, 3, r] = d3
             S[t, NORM, r] = _ub(_up(_up(S[t, 0, r] + d1) + d2) + d3, fl)
-        else:  # as before order 3 existed, bit for bit
+    elif order == 2:  # the norm as before order 3 existed, bit for bit
+        for r in range(m):
+            d1 = _ub(S[t, 1, r] * f1, fl)
+            d2 = _ub(S[t, 2, r] * f2, fl)
+            S[t, 1, r] = d1
+            S[t, 2, r] = d2
+            S[t, 3, r] = 0.0
             S[t, NORM, r] = _ub(_up(S[t, 0, r] + d1) + d2, fl)
+    else:
+        for r in range(m):
+            d1 = _ub(S[t, 1, r] * f1, fl)
+            S[t, 1, r] = d1
+            S[t, 2, r] = 0.0
+            S[t, 3, r] = 0.0
+            S[t, NORM, r] = _ub(_up(S[t, 0, r] + d1) + 0.0, fl)
 
 
 @_inline
@@ -119,8 +134,15 @@ def _open_summary(S, t, r, c0):
 def _mulc_remainder(RL, RH, S, t, i, c, r, k):
     """Box ``r``'s remainder of slot ``t`` = slot ``i`` * ``c``, from slot ``i``'s remainder
     and summary (``sum_t |fl(a_t c) - a_t c| <= u norm |c| + P eta``); ``t`` may be ``i``."""
+    _mulc_remainder_signed(RL, RH, S, t, i, c, r, k, c >= 0.0)
+
+
+@_inline
+def _mulc_remainder_signed(RL, RH, S, t, i, c, r, k, nonneg):
+    """:func:`_mulc_remainder` with ``nonneg = c >= 0`` given (a caller's loop over the
+    boxes then holds no test of ``c``)."""
     e = _ub(_up(_up(_up(S[i, NORM, r] * abs(c)) * k[U_MULC]) + k[TERMS_ETA]), k[FLOOR])
-    if c >= 0.0:
+    if nonneg:
         lo = _down(RL[i, r] * c)
         hi = _up(RH[i, r] * c)
     else:
@@ -286,23 +308,36 @@ def _mul(C, RL, RH, S, t, i, j, m, n, order, qi, qj, pt, k, mono, mi, mj):
     fl = k[FLOOR]
     g = k[G_MUL]
     pe = k[PAIRS_ETA]
-    for r in range(m):
-        ma = _mag(RL[i, r], RH[i, r])
-        mb = _mag(RL[j, r], RH[j, r])
-        na = S[i, NORM, r]
-        nb = S[j, NORM, r]
-        if order >= 3:  # sum over d + e > 3 of D^a_d D^b_e
+    # The truncation bound of each order in its own loop over the boxes (vectorized, as in
+    # :func:`_scale_summary`); the rest of the remainder in :func:`_mul_remainder`.
+    if order >= 3:  # sum over d + e > 3 of D^a_d D^b_e
+        for r in range(m):
             trunc = _up(_up(_up(S[i, 1, r] * S[j, 3, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 3, r])))
                         + _up(S[i, 3, r] * _up(_up(S[j, 1, r] + S[j, 2, r]) + S[j, 3, r])))
-        elif order == 2:
+            _mul_remainder(RL, RH, S, t, i, j, r, trunc, g, pe, fl)
+    elif order == 2:
+        for r in range(m):
             trunc = _up(_up(S[i, 1, r] * S[j, 2, r]) + _up(S[i, 2, r] * _up(S[j, 2, r] + S[j, 1, r])))
-        else:
+            _mul_remainder(RL, RH, S, t, i, j, r, trunc, g, pe, fl)
+    else:
+        for r in range(m):
             trunc = _up(S[i, 1, r] * S[j, 1, r])
-        cross = _up(_up(na * mb) + _up(ma * _up(nb + mb)))
-        rnde = _up(_up(g * _up(na * nb)) + pe)
-        e = _ub(_up(trunc + cross) + rnde, fl)
-        RL[t, r] = -e
-        RH[t, r] = e
+            _mul_remainder(RL, RH, S, t, i, j, r, trunc, g, pe, fl)
+
+
+@_inline
+def _mul_remainder(RL, RH, S, t, i, j, r, trunc, g, pe, fl):
+    """Box ``r``'s remainder of slot ``t`` = slot ``i`` * slot ``j`` from the truncation bound
+    ``trunc``: the cross terms of the polynomial parts with the remainders, and rounding."""
+    ma = _mag(RL[i, r], RH[i, r])
+    mb = _mag(RL[j, r], RH[j, r])
+    na = S[i, NORM, r]
+    nb = S[j, NORM, r]
+    cross = _up(_up(na * mb) + _up(ma * _up(nb + mb)))
+    rnde = _up(_up(g * _up(na * nb)) + pe)
+    e = _ub(_up(trunc + cross) + rnde, fl)
+    RL[t, r] = -e
+    RH[t, r] = e
 
 
 @_op
@@ -313,10 +348,16 @@ def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
     order: the same bits)."""
     P = C.shape[1]
     top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
-    for r in range(m):
-        c0 = C[i, 0, r] + C[j, 0, r] if sign > 0 else C[i, 0, r] - C[j, 0, r]
-        C[t, 0, r] = c0
-        _open_summary(S, t, r, c0)
+    if sign > 0:
+        for r in range(m):
+            c0 = C[i, 0, r] + C[j, 0, r]
+            C[t, 0, r] = c0
+            _open_summary(S, t, r, c0)
+    else:
+        for r in range(m):
+            c0 = C[i, 0, r] - C[j, 0, r]
+            C[t, 0, r] = c0
+            _open_summary(S, t, r, c0)
     for v in range(1, P):
         d = _degree_of(v, n, top2)
         if sign > 0:
@@ -332,16 +373,20 @@ def _add(C, RL, RH, S, t, i, j, m, n, order, k, sign):
     _scale_summary(S, t, m, order, k)
     fl = k[FLOOR]
     u = k[U]
-    for r in range(m):
-        e = _ub(u * S[t, NORM, r], fl)
-        if sign > 0:
+    if sign > 0:  # one loop per sign (vectorized, as in _scale_summary)
+        for r in range(m):
+            e = _ub(u * S[t, NORM, r], fl)
             lo = _down(_down(RL[i, r] + RL[j, r]) - e)
             hi = _up(_up(RH[i, r] + RH[j, r]) + e)
-        else:
+            RL[t, r] = lo
+            RH[t, r] = hi
+    else:
+        for r in range(m):
+            e = _ub(u * S[t, NORM, r], fl)
             lo = _down(_down(RL[i, r] - RH[j, r]) - e)
             hi = _up(_up(RH[i, r] - RL[j, r]) + e)
-        RL[t, r] = lo
-        RH[t, r] = hi
+            RL[t, r] = lo
+            RH[t, r] = hi
 
 
 @_op
@@ -367,26 +412,40 @@ def _addc(C, RL, RH, S, t, i, c, m, k, sign):
     for v in range(1, C.shape[1]):
         for r in range(m):
             C[t, v, r] = sign * C[i, v, r]  # exact
-    for r in range(m):
-        c0 = C[i, 0, r] + c if sign > 0 else c - C[i, 0, r]
-        C[t, 0, r] = c0
-        e = _ub(u * abs(c0), fl)
-        if sign > 0:
+    if sign > 0:  # one loop per sign (vectorized, as in _scale_summary)
+        for r in range(m):
+            c0 = C[i, 0, r] + c
+            C[t, 0, r] = c0
+            e = _ub(u * abs(c0), fl)
             lo = _down(RL[i, r] - e)
             hi = _up(RH[i, r] + e)
-        else:
-            lo = _down(-RH[i, r] - e)
+            RL[t, r] = lo
+            RH[t, r] = hi
+            _addc_summary(S, t, i, r, c0, fl)
+    else:
+        for r in range(m):
+            c0 = c - C[i, 0, r]
+            C[t, 0, r] = c0
+            e = _ub(u * abs(c0), fl)
+            lo = _down(-RH[i, r] - e)  # both read before either is written (t may be i)
             hi = _up(-RL[i, r] + e)
-        RL[t, r] = lo
-        RH[t, r] = hi
-        S[t, 0, r] = abs(c0)
-        S[t, 1, r] = S[i, 1, r]
-        S[t, 2, r] = S[i, 2, r]
-        S[t, 3, r] = S[i, 3, r]
-        if S[i, 3, r] != 0.0:  # a cubic part (order 3); else the sum as at order 2, bit for bit
-            S[t, NORM, r] = _ub(_up(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r]) + S[i, 3, r], fl)
-        else:
-            S[t, NORM, r] = _ub(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r], fl)
+            RL[t, r] = lo
+            RH[t, r] = hi
+            _addc_summary(S, t, i, r, c0, fl)
+
+
+@_inline
+def _addc_summary(S, t, i, r, c0, fl):
+    """Box ``r``'s summary of slot ``t`` = slot ``i`` plus a constant, its constant
+    coefficient ``c0``: slot ``i``'s degree sums and a new norm."""
+    S[t, 0, r] = abs(c0)
+    S[t, 1, r] = S[i, 1, r]
+    S[t, 2, r] = S[i, 2, r]
+    S[t, 3, r] = S[i, 3, r]
+    if S[i, 3, r] != 0.0:  # a cubic part (order 3); else the sum as at order 2, bit for bit
+        S[t, NORM, r] = _ub(_up(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r]) + S[i, 3, r], fl)
+    else:
+        S[t, NORM, r] = _ub(_up(abs(c0) + S[i, 1, r]) + S[i, 2, r], fl)
 
 
 @_op
@@ -402,8 +461,12 @@ def _mulc_lane(C, RL, RH, S, t, i, c, r, k):
 def _mulc(C, RL, RH, S, t, i, c, m, n, order, k):
     """Slot ``t`` = slot ``i`` * the float ``c`` (the remainder first, from slot ``i``'s
     summary; then the coefficients and their degree sums in one pass, as :func:`_add`)."""
-    for r in range(m):
-        _mulc_remainder(RL, RH, S, t, i, c, r, k)
+    if c >= 0.0:  # one loop per sign of c (vectorized, as in _scale_summary)
+        for r in range(m):
+            _mulc_remainder_signed(RL, RH, S, t, i, c, r, k, True)
+    else:
+        for r in range(m):
+            _mulc_remainder_signed(RL, RH, S, t, i, c, r, k, False)
     P = C.shape[1]
     top2 = n + 1 + n * (n + 1) // 2 if order >= 3 else P
     for r in range(m):
