@@ -83,8 +83,7 @@ def point_det_sign(model: ChainModel, q: np.ndarray) -> np.ndarray:
     """
     if len(q) == 0:
         return np.zeros(0, dtype=np.int8)
-    sm = interval_tape.system_matrices(model, Interval.point(q))  # dynamics.system_matrices, replayed compiled
-    return interval_det.det_sign(Interval._concatenate([Interval._concatenate([sm.M_b, sm.M_bm], -1), Interval._concatenate([sm.J_b, sm.J_m], -1)], -2))
+    return interval_det.det_sign(interval_tape.a_matrix(model, Interval.point(q)))  # dynamics.a_matrix, replayed compiled
 
 
 CORNER_MAX_AXES = 3

@@ -263,6 +263,45 @@ class Program:
         self.shapes = {k: v.shape for k, v in outputs.items()}
         self.out = np.concatenate([new[v.ravel()] for v in outputs.values()]) if outputs else np.zeros(0, np.int64)
         self.n_slots = n_in + len(kept)
+        self._physical = None
+
+    def physical(self) -> tuple[Array, Array, Array, Array, int]:
+        """The slots :func:`_run` computes in: ``(a, b, dst, out, n)``, the operands, result
+        and outputs of each row renumbered so that a slot is used again once its last
+        reader has run (``n`` slots in all instead of ``n_slots``: spatial6's
+        ``system_matrices`` in a few hundred, not thousands, so one block of boxes stays in
+        the core's cache). Each row's result goes to a slot that none of its operands
+        holds. The values are those of the numbering ``n_in + row``, bit for bit."""
+        if self._physical is not None:
+            return self._physical
+        n_in = 2 * self.n
+        rows = len(self.op)
+        last = np.full(n_in + rows, -1, dtype=np.int64)  # the last row that reads each logical slot
+        for r in range(rows):
+            for x in (int(self.a[r]), int(self.b[r])):
+                if x >= 0:
+                    last[x] = r
+        last[self.out] = rows  # the outputs live to the end
+        where = np.arange(n_in + rows, dtype=np.int64)
+        free = [s for s in range(n_in) if last[s] < 0]
+        top = n_in
+        pa, pb, dst = (np.empty(rows, dtype=np.int64) for _ in range(3))
+        for r in range(rows):
+            a, b = int(self.a[r]), int(self.b[r])
+            pa[r] = where[a] if a >= 0 else -1
+            pb[r] = where[b] if b >= 0 else -1
+            if free:
+                t = free.pop()
+            else:
+                t, top = top, top + 1
+            where[n_in + r] = dst[r] = t
+            for x in {a, b}:
+                if x >= 0 and last[x] == r:
+                    free.append(int(where[x]))
+            if last[n_in + r] < 0:  # never read
+                free.append(t)
+        self._physical = (pa, pb, dst, np.ascontiguousarray(where[self.out]), top)
+        return self._physical
 
     def __len__(self) -> int:
         return len(self.op)
@@ -277,7 +316,8 @@ class Program:
         B = lo.shape[0]
         out_lo = np.empty((B, len(self.out)))
         out_hi = np.empty((B, len(self.out)))
-        _run(self.op, self.a, self.b, self.c, self.n_slots, lo, hi, self.out, out_lo, out_hi)
+        pa, pb, dst, out, n_phys = self.physical()
+        _run(self.op, pa, pb, self.c, dst, n_phys, lo, hi, out, out_lo, out_hi)
         result, start = {}, 0
         for name, shape in self.shapes.items():
             size = int(np.prod(shape))
@@ -312,7 +352,9 @@ per operation and block, inner loops over contiguous slots)."""
 
 
 @ik._jit
-def _run(op: Array, a: Array, b: Array, c: Array, n_slots: int, in_lo: Array, in_hi: Array, out: Array, out_lo: Array, out_hi: Array) -> None:
+def _run(op: Array, a: Array, b: Array, c: Array, dst: Array, n_slots: int, in_lo: Array, in_hi: Array, out: Array, out_lo: Array,
+         out_hi: Array) -> None:
+    """Row ``k`` reads slots ``a[k]``, ``b[k]`` and writes slot ``dst[k]`` (``Program.physical``)."""
     B, n_in = in_lo.shape
     K = BLOCK
     lo = np.empty((n_slots, K))
@@ -327,7 +369,7 @@ def _run(op: Array, a: Array, b: Array, c: Array, n_slots: int, in_lo: Array, in
             o = op[k]
             i = a[k]
             j = b[k]
-            t = n_in + k
+            t = dst[k]
             cc = c[k]
             if o == MUL:
                 for r in range(m):
@@ -381,3 +423,19 @@ def system_matrices(model: Any, Q: Interval) -> Any:
         entry = _PROGRAMS[id(model)] = (model, record(lambda q: dynamics.system_matrices(model, q), model.n))
     out = entry[1].evaluate(Q)
     return dynamics.SystemMatrices(out["M_b"], out["M_bm"], out["J_b"], out["J_m"])
+
+
+_A_PROGRAMS: dict[int, tuple[Any, Program]] = {}
+"""``id(model) -> (model, program of a_matrix)``, as ``_PROGRAMS``."""
+
+
+def a_matrix(model: Any, Q: Interval) -> Interval:
+    """``dynamics.a_matrix(model, Q)`` (``[[M_b, M_bm], [J_b, J_m]]``) for interval boxes
+    ``Q (B, n)``, replayed: the blocks of :func:`system_matrices`, bit for bit (the same
+    operations), written in place instead of concatenated afterwards."""
+    from smap_core.robot import dynamics
+
+    entry = _A_PROGRAMS.get(id(model))
+    if entry is None:
+        entry = _A_PROGRAMS[id(model)] = (model, record(lambda q: {"A": dynamics.a_matrix(model, q)}, model.n))
+    return entry[1].evaluate(Q)["A"]

@@ -130,3 +130,42 @@ def test_bad_shapes_and_foreign_nodes():
     r1, r2 = interval_tape._Recorder(2), interval_tape._Recorder(2)
     with pytest.raises(ValueError):
         interval_tape.Node(r1, 0) + interval_tape.Node(r2, 0)
+
+
+@pytest.mark.parametrize("name", ["planar3", "spatial6"])
+def test_reused_slots_give_the_bits_of_one_slot_per_row(name):
+    """``Program.physical``: the replay in reused slots writes no row's result over one of
+    its operands, needs a fraction of the slots, and gives every output bit for bit as
+    the replay with one slot per row (the numbering ``2 n + row``), boxes of width 0 and
+    wider, across blocks."""
+    robot, prog = _program(name)
+    pa, pb, dst, out, n_phys = prog.physical()
+    assert not np.any((dst == pa) | (dst == pb))
+    assert n_phys < prog.n_slots / 4
+    rng = np.random.default_rng(5)
+    B = 3 * interval_tape.BLOCK + 5
+    c = rng.uniform(robot.lower, robot.upper, (B, robot.n))
+    w = rng.uniform(0.0, 0.2, (B, robot.n)) * (np.arange(B) % 2 == 0)[:, None]
+    Q = Interval(c - w, c + w)
+    C, S = Q.cos(), Q.sin()
+    lo = np.ascontiguousarray(np.concatenate([C.lo, S.lo], axis=1))
+    hi = np.ascontiguousarray(np.concatenate([C.hi, S.hi], axis=1))
+    got, want = [(np.empty((B, len(out))), np.empty((B, len(out)))) for _ in range(2)]
+    interval_tape._run(prog.op, pa, pb, prog.c, dst, n_phys, lo, hi, out, *got)
+    one = 2 * robot.n + np.arange(len(prog.op), dtype=np.int64)
+    interval_tape._run(prog.op, prog.a, prog.b, prog.c, one, prog.n_slots, lo, hi, prog.out, *want)
+    for g, x in zip(got, want):
+        assert np.array_equal(g.view(np.int64), x.view(np.int64))
+
+
+def test_a_matrix_is_the_blocks_of_system_matrices():
+    """``interval_tape.a_matrix``: ``[[M_b, M_bm], [J_b, J_m]]`` of ``system_matrices``, bit for bit."""
+    robot = smap_core.load_robot("spatial6")
+    rng = np.random.default_rng(8)
+    c = rng.uniform(robot.lower, robot.upper, (40, robot.n))
+    Q = Interval(c - 0.05, c + 0.05)
+    sm = interval_tape.system_matrices(robot.model, Q)
+    A = interval_tape.a_matrix(robot.model, Q)
+    for part in ("lo", "hi"):
+        ref = np.block([[getattr(sm.M_b, part), getattr(sm.M_bm, part)], [getattr(sm.J_b, part), getattr(sm.J_m, part)]])
+        assert np.array_equal(getattr(A, part).view(np.int64), ref.view(np.int64))
