@@ -265,42 +265,63 @@ class Program:
         self.n_slots = n_in + len(kept)
         self._physical = None
 
-    def physical(self) -> tuple[Array, Array, Array, Array, int]:
-        """The slots :func:`_run` computes in: ``(a, b, dst, out, n)``, the operands, result
-        and outputs of each row renumbered so that a slot is used again once its last
-        reader has run (``n`` slots in all instead of ``n_slots``: spatial6's
-        ``system_matrices`` in a few hundred, not thousands, so one block of boxes stays in
-        the core's cache). Each row's result goes to a slot that none of its operands
-        holds. The values are those of the numbering ``n_in + row``, bit for bit."""
+    def physical(self) -> tuple[Array, Array, Array, Array, Array, Array, int]:
+        """The program as :func:`_run` computes it: ``(op, a, b, c, dst, out, n)``.
+
+        A row that repeats an earlier one (the same operation on the same operands, the
+        same constant's bits) is dropped and its readers read the earlier result: each
+        operation is a function of its operands alone, so the values are the same bits
+        (the generic code recomputes about a tenth of its values). The slots are
+        renumbered so that a slot is used again once its last reader has run (``n`` slots
+        in all instead of ``n_slots``: spatial6's ``system_matrices`` in a few hundred,
+        not thousands, so one block of boxes stays in the core's cache); a row's result
+        goes to a slot that none of its operands holds. The outputs are those of the
+        numbering ``2 n + row``, bit for bit."""
         if self._physical is not None:
             return self._physical
         n_in = 2 * self.n
-        rows = len(self.op)
-        last = np.full(n_in + rows, -1, dtype=np.int64)  # the last row that reads each logical slot
-        for r in range(rows):
-            for x in (int(self.a[r]), int(self.b[r])):
-                if x >= 0:
-                    last[x] = r
-        last[self.out] = rows  # the outputs live to the end
-        where = np.arange(n_in + rows, dtype=np.int64)
-        free = [s for s in range(n_in) if last[s] < 0]
-        top = n_in
-        pa, pb, dst = (np.empty(rows, dtype=np.int64) for _ in range(3))
-        for r in range(rows):
+        alias = np.arange(n_in + len(self.op), dtype=np.int64)
+        seen: dict[tuple, int] = {}
+        rows = []  # (logical row, operands after aliasing)
+        for r in range(len(self.op)):
             a, b = int(self.a[r]), int(self.b[r])
-            pa[r] = where[a] if a >= 0 else -1
-            pb[r] = where[b] if b >= 0 else -1
+            a = int(alias[a]) if a >= 0 else -1
+            b = int(alias[b]) if b >= 0 else -1
+            key = (int(self.op[r]), a, b, float(self.c[r]).hex())
+            if key in seen:
+                alias[n_in + r] = seen[key]
+                continue
+            seen[key] = n_in + r
+            rows.append((r, a, b))
+        outs = alias[self.out]
+        last: dict[int, int] = {}  # logical slot -> the last kept row that reads it
+        for k, (_, a, b) in enumerate(rows):
+            for x in (a, b):
+                if x >= 0:
+                    last[x] = k
+        for x in outs.tolist():  # the outputs live to the end
+            last[x] = len(rows)
+        where: dict[int, int] = {s: s for s in range(n_in)}
+        free = [s for s in range(n_in) if s not in last]
+        top = n_in
+        K = len(rows)
+        pa, pb, dst = (np.empty(K, dtype=np.int64) for _ in range(3))
+        for k, (r, a, b) in enumerate(rows):
+            pa[k] = where[a] if a >= 0 else -1
+            pb[k] = where[b] if b >= 0 else -1
             if free:
                 t = free.pop()
             else:
                 t, top = top, top + 1
-            where[n_in + r] = dst[r] = t
+            where[n_in + r] = dst[k] = t
             for x in {a, b}:
-                if x >= 0 and last[x] == r:
-                    free.append(int(where[x]))
-            if last[n_in + r] < 0:  # never read
+                if x >= 0 and last[x] == k:
+                    free.append(where[x])
+            if n_in + r not in last:  # never read
                 free.append(t)
-        self._physical = (pa, pb, dst, np.ascontiguousarray(where[self.out]), top)
+        keep = np.array([r for r, _, _ in rows], dtype=np.int64)
+        self._physical = (np.ascontiguousarray(self.op[keep]), pa, pb, np.ascontiguousarray(self.c[keep]), dst,
+                          np.array([where[int(x)] for x in outs], dtype=np.int64), top)
         return self._physical
 
     def __len__(self) -> int:
@@ -316,8 +337,7 @@ class Program:
         B = lo.shape[0]
         out_lo = np.empty((B, len(self.out)))
         out_hi = np.empty((B, len(self.out)))
-        pa, pb, dst, out, n_phys = self.physical()
-        _run(self.op, pa, pb, self.c, dst, n_phys, lo, hi, out, out_lo, out_hi)
+        _run(*self.physical(), lo, hi, out_lo, out_hi)
         result, start = {}, 0
         for name, shape in self.shapes.items():
             size = int(np.prod(shape))
@@ -352,7 +372,7 @@ per operation and block, inner loops over contiguous slots)."""
 
 
 @ik._jit
-def _run(op: Array, a: Array, b: Array, c: Array, dst: Array, n_slots: int, in_lo: Array, in_hi: Array, out: Array, out_lo: Array,
+def _run(op: Array, a: Array, b: Array, c: Array, dst: Array, out: Array, n_slots: int, in_lo: Array, in_hi: Array, out_lo: Array,
          out_hi: Array) -> None:
     """Row ``k`` reads slots ``a[k]``, ``b[k]`` and writes slot ``dst[k]`` (``Program.physical``)."""
     B, n_in = in_lo.shape

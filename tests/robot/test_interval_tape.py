@@ -133,15 +133,16 @@ def test_bad_shapes_and_foreign_nodes():
 
 
 @pytest.mark.parametrize("name", ["planar3", "spatial6"])
-def test_reused_slots_give_the_bits_of_one_slot_per_row(name):
-    """``Program.physical``: the replay in reused slots writes no row's result over one of
-    its operands, needs a fraction of the slots, and gives every output bit for bit as
-    the replay with one slot per row (the numbering ``2 n + row``), boxes of width 0 and
-    wider, across blocks."""
+def test_shared_and_reused_slots_give_the_bits_of_one_slot_per_row(name):
+    """``Program.physical``: the replay without repeated rows and in reused slots writes no
+    row's result over one of its operands, needs a fraction of the slots, and gives every
+    output bit for bit as the replay of every row with one slot per row (the numbering
+    ``2 n + row``), boxes of width 0 and wider, across blocks."""
     robot, prog = _program(name)
-    pa, pb, dst, out, n_phys = prog.physical()
+    op, pa, pb, const, dst, out, n_phys = prog.physical()
     assert not np.any((dst == pa) | (dst == pb))
     assert n_phys < prog.n_slots / 4
+    assert len(op) < 0.95 * len(prog.op)  # repeated rows dropped
     rng = np.random.default_rng(5)
     B = 3 * interval_tape.BLOCK + 5
     c = rng.uniform(robot.lower, robot.upper, (B, robot.n))
@@ -151,9 +152,9 @@ def test_reused_slots_give_the_bits_of_one_slot_per_row(name):
     lo = np.ascontiguousarray(np.concatenate([C.lo, S.lo], axis=1))
     hi = np.ascontiguousarray(np.concatenate([C.hi, S.hi], axis=1))
     got, want = [(np.empty((B, len(out))), np.empty((B, len(out)))) for _ in range(2)]
-    interval_tape._run(prog.op, pa, pb, prog.c, dst, n_phys, lo, hi, out, *got)
+    interval_tape._run(op, pa, pb, const, dst, out, n_phys, lo, hi, *got)
     one = 2 * robot.n + np.arange(len(prog.op), dtype=np.int64)
-    interval_tape._run(prog.op, prog.a, prog.b, prog.c, one, prog.n_slots, lo, hi, prog.out, *want)
+    interval_tape._run(prog.op, prog.a, prog.b, prog.c, one, prog.out, prog.n_slots, lo, hi, *want)
     for g, x in zip(got, want):
         assert np.array_equal(g.view(np.int64), x.view(np.int64))
 
