@@ -96,6 +96,7 @@ block size never changes a result."""
 
 
 @functools.lru_cache(maxsize=None)
+@functools.lru_cache(maxsize=256)
 def tables(space) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The monomial tables of ``space`` (a ``taylor_space.TMSpace``) the kernels take:
     ``qi, qj`` (the factors of the quadratic monomials) and ``pt (3, K)``, the pairs of a

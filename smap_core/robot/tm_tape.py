@@ -269,9 +269,11 @@ def _common_subexpressions(rows: list[tuple[int, int, int, float, int]], outs: A
     return kept, np.array([alias.get(int(s), int(s)) for s in outs], dtype=np.int64)
 
 
+@functools.lru_cache(maxsize=256)
 def kernel_constants(space: TMSpace, d: int) -> Array:
     """The factors ``tm_kernels`` needs (``tm_kernels.CONST_NAMES``), from ``rounding`` and
-    ``taylor_space``; ``d`` is the inner dimension of float matrix products."""
+    ``taylor_space``; ``d`` is the inner dimension of float matrix products. Made once per
+    space and ``d`` (shared: not to be written)."""
     n, P = space.nvars, space.size
     k = np.empty(len(tk.CONST_NAMES))
     k[tk.U] = rnd.U
