@@ -114,15 +114,23 @@ def sample_points(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.stack(pts, axis=1)
 
 
-def sign_change_candidates(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def sign_change_candidates(lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray],
+                           samples: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Float ``det J*`` at the sample points; where it changes sign, the two extreme samples.
 
     A heuristic filter only (float signs are not proven): returns ``(mask (B,), q_pos (K, n),
-    q_neg (K, n))`` with ``K = mask.sum()``.
+    q_neg (K, n))`` with ``K = mask.sum()``. ``samples (B, S)``: the values where already
+    known (bit for bit ``det_fn`` at those points; NaN: not known, evaluated here).
     """
     pts = sample_points(lo, hi)
     B, S, n = pts.shape
-    det = det_fn(pts.reshape(-1, n)).reshape(B, S)
+    if samples is None or samples.shape != (B, S):
+        det = det_fn(pts.reshape(-1, n)).reshape(B, S)
+    else:
+        det = samples.copy()
+        todo = np.isnan(det)
+        if todo.any():
+            det[todo] = det_fn(pts[todo])
     rows = np.arange(B)
     i_max, i_min = np.argmax(det, axis=1), np.argmin(det, axis=1)
     mask = (det[rows, i_max] > 0) & (det[rows, i_min] < 0)
@@ -228,15 +236,17 @@ def facing_corners(lo: np.ndarray, hi: np.ndarray, axes: list[int], det: np.ndar
     return q
 
 
-def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+def proven_singular(model: ChainModel, lo: np.ndarray, hi: np.ndarray, det_fn: Callable[[np.ndarray], np.ndarray],
+                    samples: np.ndarray | None = None) -> np.ndarray:
     """True where the box provably contains a singular configuration. Shape: (B,).
 
     ``det_fn`` is the float ``det J*`` (a filter): where its samples change sign, the
     signs at the two extreme samples are proven by ``point_det_sign``; opposite proven
     signs and the continuity of ``det J*`` on the connected box prove a zero inside.
-    Neighbouring boxes share corners, so each distinct point is proven once.
+    Neighbouring boxes share corners, so each distinct point is proven once. ``samples``:
+    as :func:`sign_change_candidates` (the float values the search already has).
     """
-    mask, q_pos, q_neg = sign_change_candidates(lo, hi, det_fn)
+    mask, q_pos, q_neg = sign_change_candidates(lo, hi, det_fn, samples)
     out = np.zeros(len(lo), dtype=bool)
     if mask.any():
         k = len(q_pos)

@@ -218,6 +218,9 @@ class _Evaluator:
         """
         p = self.problem
         B = len(lo)
+        self.last_samples = None
+        """The float ``det J*`` at the boxes' centre and corners where the pre-pass had them
+        (``probes.sample_points``' order; NaN rows elsewhere), else None."""
         _, width = _widest(lo, hi, p.searched)
         at_eps = width <= p.epsilon
         status = np.zeros(B, dtype=np.uint8)
@@ -240,6 +243,8 @@ class _Evaluator:
             elif rest.size and corner_dets is not None:
                 dets = np.concatenate([self.robot.det_generalized_jacobian(0.5 * (lo[rest] + hi[rest]))[:, None], corner_dets[rest]], axis=1)
                 singular[rest] = (dets.max(axis=1) > 0) & (dets.min(axis=1) < 0)  # as sign_change_candidates
+                self.last_samples = np.full((B, dets.shape[1]), np.nan)
+                self.last_samples[rest] = dets
             elif rest.size:
                 lr, hr = lo[rest], hi[rest]
                 v = len(var_axes(lr, hr))
@@ -347,6 +352,10 @@ class UnitResult:
     """Boxes evaluated per depth below the initial split (from depth 0). Shape: (levels,)."""
     regular_volume: float
     children: list[WorkUnit]
+    samples: np.ndarray | None = None
+    """Float ``det J*`` at each leaf's ``probes.sample_points`` where the search sampled
+    its corners (bit for bit a fresh evaluation; NaN where not evaluated), else None
+    (``finish_task`` then evaluates them). Shape: (L, 1 + 2^v)."""
 
 
 def task_unit(problem: SearchProblem, task: int) -> WorkUnit:
@@ -383,6 +392,7 @@ def search_unit(problem: SearchProblem, unit: WorkUnit, evaluator: _Evaluator | 
     spent = 0
     regular_volume = 0.0
     leaves: list[tuple] = []
+    samples: list[np.ndarray] = []  # the leaves' samples, where the search sampled corners
     while len(lo) and (budget is None or spent == 0 or spent + len(lo) <= budget):
         if depth > MAX_DEPTH:
             raise SmapError(f"the search went {MAX_DEPTH} bisections below the initial split: epsilon {problem.epsilon:g} is too small for this box")
@@ -392,6 +402,8 @@ def search_unit(problem: SearchProblem, unit: WorkUnit, evaluator: _Evaluator | 
         regular_volume += float(np.sum(_volume(lo[regular], hi[regular], problem.searched)))
         if np.any(leaf):
             leaves.append((lo[leaf], hi[leaf], status[leaf], initial[leaf], np.full(int(leaf.sum()), depth, np.int64), code[leaf]))
+            if corners is not None:
+                samples.append(ev.last_samples[leaf] if ev.last_samples is not None else np.full((int(leaf.sum()), 1 + corners.shape[1]), np.nan))
         split = ~regular & ~leaf
         if corners is not None and np.any(split):
             corners = ev.child_corner_dets(lo[split], hi[split], corners[split], axes)
@@ -410,54 +422,89 @@ def search_unit(problem: SearchProblem, unit: WorkUnit, evaluator: _Evaluator | 
         lower=cat(0, (0, n), float), upper=cat(1, (0, n), float), status=cat(2, (0,), np.uint8).astype(np.uint8),
         initial=cat(3, (0,), np.int64), depth=cat(4, (0,), np.int64), code=cat(5, (0,), np.int64),
         evaluated=np.array(evaluated, dtype=np.int64), regular_volume=regular_volume, children=children,
+        samples=(np.concatenate(samples) if samples else np.zeros((0, 1 + corners.shape[1]))) if corners is not None else None,
     )
 
 
-def merge_leaves(lower, upper, status, initial, depth, code) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def merge_leaves(lower, upper, status, initial, depth, code, samples=None, axes=None) -> tuple[np.ndarray, ...]:
     """The stored boxes of a set of stored leaves: sibling pairs that are both full merge
     into their parent (status: the larger), bottom-up; ordered by depth, initial box, path.
 
     The parent of siblings ``2c``/``2c+1`` is their union: child 0 keeps the parent's lower
     bound and child 1 its upper bound on the cut axis, so min/max restore it bit for bit.
+
+    ``samples (L, 1 + 2^v)`` (the leaves' float ``det J*`` at their centre and corners over
+    the coordinates ``axes``, ``probes.sample_points``' order): also returned, for the
+    stored boxes, as a fourth array. A parent's corners are its children's on their sides
+    of the cut (the same points); its centre, a new point, is NaN (not evaluated).
     """
     n = lower.shape[-1]
     out: list[tuple] = []
     carry = None
     top = int(depth.max()) if len(depth) else 0
+    S = samples.shape[1] if samples is not None else 0
+    if samples is None:
+        samples = np.zeros((len(lower), 0))
     for d in range(top, -1, -1):
         at = depth == d
-        parts = [lower[at], upper[at], status[at], initial[at], code[at]]
+        parts = [lower[at], upper[at], status[at], initial[at], code[at], samples[at]]
         if carry is not None:
             parts = [np.concatenate([a, b]) for a, b in zip(parts, carry)]
-        lo, hi, st, ini, c = parts
+        lo, hi, st, ini, c, sm = parts
         order = np.lexsort((c, ini))
-        lo, hi, st, ini, c = lo[order], hi[order], st[order], ini[order], c[order]
+        lo, hi, st, ini, c, sm = lo[order], hi[order], st[order], ini[order], c[order], sm[order]
         carry = None
         if d > 0 and len(c) > 1:
             pair = ((c[:-1] & 1) == 0) & (c[1:] == c[:-1] + 1) & (ini[1:] == ini[:-1])
             left = np.flatnonzero(pair)
             if left.size:
                 right = left + 1
-                carry = [np.minimum(lo[left], lo[right]), np.maximum(hi[left], hi[right]), np.maximum(st[left], st[right]), ini[left], c[left] >> 1]
+                carry = [np.minimum(lo[left], lo[right]), np.maximum(hi[left], hi[right]), np.maximum(st[left], st[right]), ini[left], c[left] >> 1,
+                         _parent_samples(lo[left], hi[left], hi[right], sm[left], sm[right], axes) if S else sm[left]]
                 keep = np.ones(len(c), dtype=bool)
                 keep[left] = keep[right] = False
-                lo, hi, st, ini, c = lo[keep], hi[keep], st[keep], ini[keep], c[keep]
-        out.append((lo, hi, st))
+                lo, hi, st, ini, c, sm = lo[keep], hi[keep], st[keep], ini[keep], c[keep], sm[keep]
+        out.append((lo, hi, st, sm))
     out.reverse()
     if not out:
-        return np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8)
-    return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]), np.concatenate([o[2] for o in out]).astype(np.uint8)
+        empty = (np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8))
+        return (*empty, np.zeros((0, S))) if S else empty
+    merged = (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]), np.concatenate([o[2] for o in out]).astype(np.uint8))
+    return (*merged, np.concatenate([o[3] for o in out])) if S else merged
 
 
-def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray) -> np.ndarray:
-    """Status 2 where an undecided stored box provably contains a singular configuration."""
+def _parent_samples(lo0: np.ndarray, hi0: np.ndarray, hi1: np.ndarray, s0: np.ndarray, s1: np.ndarray, axes: list[int]) -> np.ndarray:
+    """The samples of the parents of siblings 0 (``lo0, hi0``, samples ``s0``) and 1
+    (upper bound ``hi1``, samples ``s1``): corner ``c`` of a parent is child 0's where bit
+    ``b`` of ``c`` (the cut axis ``axes[b]``) is clear, else child 1's; the centre NaN."""
+    cut = hi0[:, axes] != hi1[:, axes]  # (B, v): only the cut axis differs
+    b = np.argmax(cut, axis=1)
+    corner = np.arange(s0.shape[1] - 1)
+    high = ((corner[None, :] >> b[:, None]) & 1) == 1
+    out = np.empty_like(s0)
+    out[:, 0] = np.nan
+    out[:, 1:] = np.where(high, s1[:, 1:], s0[:, 1:])
+    return out
+
+
+def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray,
+                   samples: np.ndarray | None = None) -> np.ndarray:
+    """Status 2 where an undecided stored box provably contains a singular configuration.
+
+    ``samples``: the boxes' float ``det J*`` at ``probes.sample_points`` where known (NaN
+    elsewhere), for ``probes.proven_singular`` (the same statuses, fewer evaluations)."""
+
+
     status = status.copy()
     if problem.prepass and not ev.rank and len(lower):  # no proof of rank loss: rank maps have no status 2
         undecided = np.flatnonzero(status == UNDECIDED)
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
-            prove = probes.proven_singular_grid if problem.criterion in cert.GRID_PROOF else probes.proven_singular
-            proven = prove(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+            if problem.criterion in cert.GRID_PROOF:
+                proven = probes.proven_singular_grid(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
+            else:
+                proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian,
+                                                samples=None if samples is None else samples[undecided])
         status[undecided[proven]] = PROVEN
     return status
 
@@ -465,8 +512,13 @@ def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, up
 def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: _Evaluator, volume: float | None = None) -> TaskResult:
     """The ``TaskResult`` of a task from all its units' results (any split, any order)."""
     cat = lambda k: np.concatenate([getattr(u, k) for u in units])  # noqa: E731
-    lower, upper, status = merge_leaves(cat("lower"), cat("upper"), cat("status"), cat("initial"), cat("depth"), cat("code"))
-    status = prove_statuses(problem, ev, lower, upper, status)
+    leaves = (cat("lower"), cat("upper"), cat("status"), cat("initial"), cat("depth"), cat("code"))
+    axes = ev.corner_axes(leaves[0], leaves[1]) if len(leaves[0]) else None
+    if axes is not None and all(u.samples is not None and u.samples.shape[1] == 1 + 2 ** len(axes) for u in units):
+        lower, upper, status, samples = merge_leaves(*leaves, samples=cat("samples"), axes=axes)
+    else:  # units without samples (restored from a checkpoint, or sampled otherwise)
+        (lower, upper, status), samples = merge_leaves(*leaves), None
+    status = prove_statuses(problem, ev, lower, upper, status, samples)
     levels = max((len(u.evaluated) for u in units), default=0)
     evaluated = np.zeros(levels, dtype=np.int64)
     for u in units:

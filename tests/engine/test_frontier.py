@@ -156,3 +156,37 @@ def test_an_epsilon_over_a_billion_boxes_is_refused_unless_forced(tmp_path):
     assert not out.exists() and not default_path(out).exists()
     with pytest.raises(SmapError, match="would need about"):
         compute_map(MapRequest.from_scenario("spatial6-full", epsilon=0.02), backend="process", max_boxes=MAX_BOXES)
+
+
+def test_leaf_samples_are_fresh_values_and_give_the_same_statuses():
+    """The float ``det J*`` that a unit keeps at its leaves' centres and corners (and that
+    ``merge_leaves`` carries to merged parents, their corners from the children) is bit
+    for bit a fresh evaluation at ``probes.sample_points``; a task finished from them has
+    the statuses of one finished without them (every point evaluated anew)."""
+    from smap_core.engine import probes, search
+
+    problem = MapRequest.from_scenario("planar3", epsilon=0.02).prepare().problem
+    ev = search._Evaluator(problem)
+    checked = merged = 0
+    for task in (1, 3, 9):
+        unit = search.search_unit(problem, search.task_unit(problem, task), ev)
+        assert unit.samples is not None and len(unit.samples) == len(unit.status) > 0
+        fresh = ev.robot.det_generalized_jacobian(probes.sample_points(unit.lower, unit.upper).reshape(-1, 3)).reshape(unit.samples.shape)
+        known = ~np.isnan(unit.samples)
+        assert known.mean() > 0.9
+        np.testing.assert_array_equal(unit.samples[known].view(np.int64), fresh[known].view(np.int64))
+        axes = ev.corner_axes(unit.lower, unit.upper)
+        lo, hi, st, sm = merge_leaves(unit.lower, unit.upper, unit.status, unit.initial, unit.depth, unit.code, samples=unit.samples, axes=axes)
+        ref = merge_leaves(unit.lower, unit.upper, unit.status, unit.initial, unit.depth, unit.code)
+        for a, b in zip((lo, hi, st), ref):
+            np.testing.assert_array_equal(a, b)
+        fresh = ev.robot.det_generalized_jacobian(probes.sample_points(lo, hi).reshape(-1, 3)).reshape(sm.shape)
+        known = ~np.isnan(sm)
+        np.testing.assert_array_equal(sm[known].view(np.int64), fresh[known].view(np.int64))
+        merged += int(np.isnan(sm[:, 0]).sum())
+        with_samples = search.finish_task(problem, task, [unit], ev)
+        without = search.finish_task(problem, task, [search.UnitResult(**{**unit.__dict__, "samples": None})], ev)
+        np.testing.assert_array_equal(with_samples.status, without.status)
+        assert (with_samples.status == 2).any()
+        checked += len(sm)
+    assert merged > 0 and checked > 1000, "no merged parent: the test proves little"
