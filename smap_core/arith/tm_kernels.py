@@ -88,11 +88,14 @@ Each box is computed alone: the block size never changes a result. Measured on 2
 boxes of the whole robot (0.19 rad, spatial6's ``J*`` in the frame of body 2 at order 3,
 its ``A`` at order 2): the elimination of ``J*`` 48 us per box at 16, 42 at 32 or 64;
 ``pa2`` 209 us at 16, 192 at 64."""
-TAPE_BLOCK = 64
-"""Boxes per pass of ``run_tape``: a program of about 1,800 operations costs a call per
+TAPE_BLOCK = 128
+"""Boxes per pass of ``run_tape`` at orders 1 and 2 (half as many at order 3, where a
+slot is four times as large): a program of about 1,800 operations costs a call per
 operation and block, so wider blocks pay (spatial6's ``J*`` at order 2 in 5 variables:
-90 us per box at 16, 78 at 32, 70 at 64, 72 at 128). Each box is computed alone: the
-block size never changes a result."""
+90 us per box at 16, 78 at 32, 70 at 64, 72 at 128 with the kernels of scalar loops;
+with the loops over the boxes vectorized, 32.9 at 64, 28.5 at 128, 28.1 at 256; at
+order 3 66.3 at 64 and 128, 68.9 at 256). Each box is computed alone: the block size
+never changes a result."""
 
 
 @functools.lru_cache(maxsize=None)
@@ -324,7 +327,8 @@ def run_tape(op, a, b, c, dst, n_slots, in_coef, in_lo, in_hi, out, out_coef, ou
     scanning the whole table (the same bits); ``pstart`` empty: the table, scanned.
     """
     B, n_in, P = in_coef.shape
-    K = min(TAPE_BLOCK, max(B, 1))  # a smaller batch needs no wider block (its scratch slots are touched, page by page)
+    # a smaller batch needs no wider block (its scratch slots are touched, page by page)
+    K = min(TAPE_BLOCK if order <= 2 else TAPE_BLOCK // 2, max(B, 1))
     work = n_slots  # four scratch slots for reciprocals
     C = np.empty((n_slots + 4, P, K))
     RL = np.empty((n_slots + 4, K))
