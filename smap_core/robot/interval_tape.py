@@ -366,9 +366,11 @@ def record(fn: Callable[[Any], Any], n: int) -> Program:
     return Program(n, rec.rows, outputs)
 
 
-BLOCK = 32
+BLOCK = 64
 """Boxes per pass of the program: each operation runs over a block of boxes (one dispatch
-per operation and block, inner loops over contiguous slots)."""
+per operation and block, inner loops over contiguous slots). With the slots reused
+(``Program.physical``) a wider block pays: the proofs of a sign at points, 2.02 / 7.63 us
+per point (planar3 / spatial6) at 32, 1.83 / 7.20 at 64, 1.82 / 7.27 at 128."""
 
 
 @ik._jit
