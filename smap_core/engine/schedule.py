@@ -30,17 +30,33 @@ MAX_BOXES = 10**9
 
 @dataclass
 class FinishJob:
-    """A task whose units are all done: merge its leaves, prove its singular boxes."""
+    """A task whose units are all done: merge its leaves, prove its singular boxes (share
+    ``part`` of ``parts`` of the proofs)."""
 
     task: int
     units: list[UnitResult]
     volume: float
+    part: int = 0
+    parts: int = 1
+
+
+FINISH_SPLIT_LEAVES = 20_000
+"""A task with at least this many stored leaves is finished in two jobs, each proving half
+of its singular boxes (both merge the leaves): a large task that finishes last otherwise
+proves them on one worker while the others wait (planar3's last task: about 0.1 s of a
+1.6 s run)."""
+
+
+def finish_jobs(task: int, units: list[UnitResult], volume: float) -> list[FinishJob]:
+    """The finish jobs of a task whose units are all done."""
+    parts = 2 if sum(len(u.status) for u in units) >= FINISH_SPLIT_LEAVES else 1
+    return [FinishJob(task, units, volume, k, parts) for k in range(parts)]
 
 
 def run_job(problem: SearchProblem, job, evaluator) -> UnitResult | TaskResult:
     """Worker side: a ``WorkUnit`` (searched within ``problem.unit_budget``) or a ``FinishJob``."""
     if isinstance(job, FinishJob):
-        return finish_task(problem, job.task, job.units, evaluator, job.volume)
+        return finish_task(problem, job.task, job.units, evaluator, job.volume, (job.part, job.parts))
     return search_unit(problem, job, evaluator, problem.unit_budget)
 
 
@@ -54,6 +70,8 @@ class Frontier:
         self._pending: dict[int, int] = {}
         """Task -> units open or in flight."""
         self._finishing: list[FinishJob] = []
+        self._parts: dict[int, dict[int, TaskResult]] = {}
+        """Task -> the results of its finish parts back so far."""
         self.evaluated = 0
         self.regular = 0.0
         self.leaves = 0
@@ -73,7 +91,7 @@ class Frontier:
                     if child.key not in done:
                         self._push(child)
             if self._pending[t] == 0:
-                self._finishing.append(FinishJob(t, self._units.pop(t), task_volume(problem, t)))
+                self._finishing.extend(finish_jobs(t, self._units.pop(t), task_volume(problem, t)))
 
     def _push(self, unit: WorkUnit) -> None:
         heapq.heappush(self._heap, (unit.key, id(unit), unit))
@@ -105,10 +123,25 @@ class Frontier:
         for child in res.children:
             self._push(child)
         if self._pending[res.task] == 0:
-            self._finishing.append(FinishJob(res.task, self._units.pop(res.task), task_volume(self.problem, res.task)))
+            self._finishing.extend(finish_jobs(res.task, self._units.pop(res.task), task_volume(self.problem, res.task)))
 
     def finished(self, res: TaskResult) -> None:
         self._pending.pop(res.task, None)
+
+    def finished_part(self, job: FinishJob, res: TaskResult) -> TaskResult | None:
+        """The task's result once every part of its finish is back (each box's largest
+        status over the parts), else None."""
+        if job.parts == 1:
+            return res
+        got = self._parts.setdefault(job.task, {})
+        got[job.part] = res
+        if len(got) < job.parts:
+            return None
+        del self._parts[job.task]
+        first = got[0]
+        return TaskResult(task=first.task, lower=first.lower, upper=first.upper,
+                          status=np.maximum.reduce([got[k].status for k in range(job.parts)]), evaluated=first.evaluated,
+                          regular_volume=first.regular_volume, volume=first.volume)
 
     @property
     def open_boxes(self) -> int:
@@ -193,8 +226,10 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
                 replace_backend(job)
                 break
             if isinstance(res, TaskResult):
-                frontier.finished(res)
-                on_task(res)
+                res = frontier.finished_part(job, res)
+                if res is not None:
+                    frontier.finished(res)
+                    on_task(res)
             else:
                 frontier.add(res)
                 on_unit(res)

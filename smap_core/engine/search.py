@@ -490,16 +490,19 @@ def _parent_samples(lo0: np.ndarray, hi0: np.ndarray, hi1: np.ndarray, s0: np.nd
 
 
 def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray,
-                   samples: np.ndarray | None = None) -> np.ndarray:
+                   samples: np.ndarray | None = None, part: tuple[int, int] = (0, 1)) -> np.ndarray:
     """Status 2 where an undecided stored box provably contains a singular configuration.
 
     ``samples``: the boxes' float ``det J*`` at ``probes.sample_points`` where known (NaN
-    elsewhere), for ``probes.proven_singular`` (the same statuses, fewer evaluations)."""
-
-
+    elsewhere), for ``probes.proven_singular`` (the same statuses, fewer evaluations).
+    ``part = (k, K)``: only the ``k``-th of ``K`` consecutive shares of the undecided boxes
+    is tried (each box's proof is its own: the shares' statuses, each box's largest, are
+    those of one call on all)."""
     status = status.copy()
     if problem.prepass and not ev.rank and len(lower):  # no proof of rank loss: rank maps have no status 2
         undecided = np.flatnonzero(status == UNDECIDED)
+        if part[1] > 1:
+            undecided = np.array_split(undecided, part[1])[part[0]]
         with warnings.catch_warnings(), np.errstate(all="ignore"):
             warnings.simplefilter("ignore", RuntimeWarning)
             if problem.criterion in cert.GRID_PROOF:
@@ -511,8 +514,11 @@ def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, up
     return status
 
 
-def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: _Evaluator, volume: float | None = None) -> TaskResult:
-    """The ``TaskResult`` of a task from all its units' results (any split, any order)."""
+def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: _Evaluator, volume: float | None = None,
+                part: tuple[int, int] = (0, 1)) -> TaskResult:
+    """The ``TaskResult`` of a task from all its units' results (any split, any order);
+    with ``part = (k, K)`` only that share of its proofs of singular boxes
+    (``prove_statuses``: the ``K`` parts' statuses, each box's largest, are the task's)."""
     cat = lambda k: np.concatenate([getattr(u, k) for u in units])  # noqa: E731
     leaves = (cat("lower"), cat("upper"), cat("status"), cat("initial"), cat("depth"), cat("code"))
     axes = ev.corner_axes(leaves[0], leaves[1]) if len(leaves[0]) else None
@@ -520,7 +526,7 @@ def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: 
         lower, upper, status, samples = merge_leaves(*leaves, samples=cat("samples"), axes=axes)
     else:  # units without samples (restored from a checkpoint, or sampled otherwise)
         (lower, upper, status), samples = merge_leaves(*leaves), None
-    status = prove_statuses(problem, ev, lower, upper, status, samples)
+    status = prove_statuses(problem, ev, lower, upper, status, samples, part)
     levels = max((len(u.evaluated) for u in units), default=0)
     evaluated = np.zeros(levels, dtype=np.int64)
     for u in units:

@@ -190,3 +190,21 @@ def test_leaf_samples_are_fresh_values_and_give_the_same_statuses():
         assert (with_samples.status == 2).any()
         checked += len(sm)
     assert merged > 0 and checked > 1000, "no merged parent: the test proves little"
+
+
+def test_finishing_a_task_in_parts_gives_the_same_map(monkeypatch):
+    """Every task finished in two jobs, each proving half of its singular boxes
+    (``schedule.FINISH_SPLIT_LEAVES`` 1), on one process and on the pool: the map of the
+    reference search, box for box and status for status."""
+    from smap_core.engine import schedule
+
+    request = MapRequest.from_scenario("planar3", epsilon=0.05)
+    ref = _unsplit(request)
+    assert (ref.status == 2).sum() > 100
+    seen = []
+    real = schedule.finish_jobs
+    monkeypatch.setattr(schedule, "FINISH_SPLIT_LEAVES", 1)
+    monkeypatch.setattr(schedule, "finish_jobs", lambda *a: seen.append(len(real(*a))) or real(*a))
+    for backend in ("process", "pool:2"):
+        assert_same_map(compute_map(request, backend=backend), ref)
+    assert seen.count(2) >= 4  # tasks with leaves were split (those without have one job)
