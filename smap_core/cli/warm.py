@@ -51,12 +51,6 @@ def run(args: argparse.Namespace) -> int:
             t = time.perf_counter()
             compute_map(MapRequest.from_scenario(scenario, initial_splits=1, epsilon=0.5, criterion=criterion), backend="process")
             say(f"warm: {label} kernels ready in {time.perf_counter() - t:.1f} s")
-        from smap_core.arith import interval_det
-        from smap_core.engine import probes
-        from smap_core.robot.robot import load_robot
-
-        q = np.zeros((interval_det.LANES, load_robot("planar3").n))
-        probes.point_det_sign(load_robot("planar3").model, q)  # the proofs of a sign on a batch of points (a tiny map has few)
         t = time.perf_counter()
         smap = load_map(shipped("data") / "planar3.h5")
         q = 0.5 * (smap.search_lower + smap.search_upper)
@@ -66,6 +60,7 @@ def run(args: argparse.Namespace) -> int:
         say(f"warm: map queries ready in {time.perf_counter() - t:.1f} s")
         t = time.perf_counter()
         from smap_core.certify import certify_clearance, certify_path, warm
+        from smap_core.robot.robot import load_robot
 
         for name in ("spatial6", "spatial7"):
             robot = load_robot(name)

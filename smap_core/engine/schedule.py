@@ -18,7 +18,7 @@ from __future__ import annotations
 import heapq
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -138,10 +138,7 @@ class Frontier:
         if len(got) < job.parts:
             return None
         del self._parts[job.task]
-        first = got[0]
-        return TaskResult(task=first.task, lower=first.lower, upper=first.upper,
-                          status=np.maximum.reduce([got[k].status for k in range(job.parts)]), evaluated=first.evaluated,
-                          regular_volume=first.regular_volume, volume=first.volume)
+        return replace(got[0], status=np.maximum.reduce([got[k].status for k in range(job.parts)]))
 
     @property
     def open_boxes(self) -> int:

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from smap_core.arith import interval_det
 from smap_core.engine import certificates as cert
 from smap_core.engine import probes
 from smap_core.engine.boxes import corner_points, var_axes
@@ -282,8 +281,7 @@ def warm(ev: _Evaluator) -> None:
         ev.criterion(ev.robot.model, c - w, c + w)
         if ev.robot.singularity == "det":
             ev.robot.det_generalized_jacobian(c)
-            probes.point_det_sign(ev.robot.model, c)  # one point, and a batch (interval_det's two kernels)
-            probes.point_det_sign(ev.robot.model, np.repeat(c, interval_det.LANES, axis=0))
+            probes.point_det_sign(ev.robot.model, c)
 
 
 def make_evaluator(problem: SearchProblem) -> _Evaluator:

@@ -103,20 +103,20 @@ def test_det_sign_with_structural_zeros(zeros: float) -> None:
 
 @pytest.mark.parametrize("d", [1, 3, 6, 12])
 @pytest.mark.parametrize("width", [0.0, 1e-12, 1e-3, 0.3])
-def test_lanes_give_the_signs_of_one_matrix_at_a_time(d: int, width: float) -> None:
-    """``_det_sign_lanes`` (``LANES`` matrices side by side, a partial last pass) gives each
-    matrix the sign of ``_det_sign`` on it alone: pivoting ties, exact zeros, NaN entries,
-    undecided matrices."""
-    rng = np.random.default_rng(d * 7 + int(width * 1e6))
-    K = 5 * interval_det.LANES + 3
+@pytest.mark.parametrize("K", [1, 5, 5 * interval_det.LANES + 3])
+def test_lanes_give_the_signs_of_one_matrix_at_a_time(d: int, width: float, K: int) -> None:
+    """``det_sign``'s lanes (``LANES`` matrices side by side, a partial last pass, fewer
+    lanes for a smaller batch) give each matrix the sign of the vectorized reference on
+    it: pivoting ties, exact zeros, NaN entries, undecided matrices."""
+    rng = np.random.default_rng(d * 7 + int(width * 1e6) + K)
     A = _random_matrices(rng, K, d, width)
     lo, hi = np.array(A.lo), np.array(A.hi)
-    lo[7, 0, 0] = hi[7, 0, 0] = np.nan
-    if d > 1:
+    lo[min(7, K - 1), 0, 0] = hi[min(7, K - 1), 0, 0] = np.nan
+    if d > 1 and K > 11:
         lo[11, 1, :] = hi[11, 1, :] = 0.0
-    one, lanes = np.zeros(K, np.int8), np.zeros(K, np.int8)
-    interval_det._det_sign(lo.copy(), hi.copy(), one)
-    interval_det._det_sign_lanes(lo.copy(), hi.copy(), lanes)
-    assert np.array_equal(one, lanes)
-    if width < 1e-3:
-        assert np.count_nonzero(one) > K // 2  # mostly decided: the test compares signs
+    A = Interval._make(lo, hi)  # unchecked: the NaN entries stay
+    ref = probes.det_sign(A)
+    got = interval_det.det_sign(A)
+    assert np.array_equal(got, ref)
+    if width < 1e-3 and K > 1:
+        assert np.count_nonzero(got) > K // 2  # mostly decided: the test compares signs
