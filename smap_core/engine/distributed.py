@@ -112,7 +112,7 @@ class DaskBackend:
 
     def submit(self, job):
         kind = "finish" if type(job).__name__ == "FinishJob" else "unit"
-        name = "-".join(str(k) for k in (job.key if kind == "unit" else (job.task,)))
+        name = "-".join(str(k) for k in (job.key if kind == "unit" else (job.task, job.part)))  # a task's parts: one key each
         return self.client.submit(_dask_task, self.key, self.problem, job, key=f"smap-{self.key}-{kind}-{name}", retries=RETRIES, pure=False)
 
     def wait(self, handles, timeout: float):

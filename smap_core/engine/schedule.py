@@ -4,8 +4,10 @@ A task's first work unit holds its initial boxes; each unit returns its stored l
 its open frontier as child units (``smap_core.engine.search.search_unit``). ``Frontier``
 keeps the open units (earliest task first, then depth-first by key, so few tasks are open
 at once), the finished units of the unfinished tasks, and, once a task has no open unit,
-hands out a *finish job*: the merge of its leaves and the proofs of its singular boxes
-(``search.finish_task``), run on a worker like a unit. ``drive`` runs the jobs on a
+merges its leaves (``search.merge_units``) and hands out the proofs of its undecided
+boxes as one or two *finish jobs* (``search.prove_singular``), run on a worker like a
+unit; their answers make the task's result (``search.finish_task`` does the same in one
+process). Only the boxes to prove travel to a worker, not the task's leaves. ``drive`` runs the jobs on a
 backend (``LocalBackend`` in this process, the process pool or Dask in ``compute``) and
 calls back for each result and at least every ``interval`` seconds.
 
@@ -18,11 +20,12 @@ from __future__ import annotations
 import heapq
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
-from smap_core.engine.search import SearchProblem, TaskResult, UnitResult, WorkUnit, _volume, finish_task, search_unit, task_unit, task_volume
+from smap_core.engine.search import (PROVEN, UNDECIDED, SearchProblem, TaskResult, UnitResult, WorkUnit, _volume, merge_units, prove_singular,
+                                     proves_singular, search_unit, task_result, task_unit, task_volume)
 
 MAX_BOXES = 10**9
 """Above this estimate of boxes evaluated a run is refused unless forced."""
@@ -30,34 +33,60 @@ MAX_BOXES = 10**9
 
 @dataclass
 class FinishJob:
-    """A task whose units are all done: merge its leaves, prove its singular boxes (share
-    ``part`` of ``parts`` of the proofs)."""
+    """One share of a finished task's proofs of singular boxes: the undecided stored boxes
+    ``lower``/``upper`` (with their ``samples``, or None) of ``part`` of ``parts`` (the
+    driver merged the task's leaves, ``search.merge_units``)."""
 
     task: int
-    units: list[UnitResult]
-    volume: float
+    lower: np.ndarray
+    upper: np.ndarray
+    samples: np.ndarray | None
     part: int = 0
     parts: int = 1
 
 
-FINISH_SPLIT_LEAVES = 20_000
-"""A task with at least this many stored leaves is finished in two jobs, each proving half
-of its singular boxes (both merge the leaves): a large task that finishes last otherwise
-proves them on one worker while the others wait (planar3's last task: about 0.1 s of a
-1.6 s run)."""
+@dataclass
+class FinishResult:
+    """A finish job's answer: which of its boxes provably contain a singular configuration."""
+
+    task: int
+    part: int
+    proven: np.ndarray
+    """Shape: (B,) bool, per box of the job."""
 
 
-def finish_jobs(task: int, units: list[UnitResult], volume: float) -> list[FinishJob]:
-    """The finish jobs of a task whose units are all done."""
-    parts = 2 if sum(len(u.status) for u in units) >= FINISH_SPLIT_LEAVES else 1
-    return [FinishJob(task, units, volume, k, parts) for k in range(parts)]
+FINISH_SPLIT_BOXES = 2_000
+"""A task with at least this many undecided boxes is proven in two jobs, half of the boxes
+each: a large task that finishes last otherwise proves them on one worker while the others
+wait (planar3's last task: about 0.1 s of a 1.6 s run, on the 2-core machine)."""
 
 
-def run_job(problem: SearchProblem, job, evaluator) -> UnitResult | TaskResult:
+def finish_jobs(task: int, lower: np.ndarray, upper: np.ndarray, samples: np.ndarray | None, undecided: np.ndarray) -> list[FinishJob]:
+    """The finish jobs of a task whose stored boxes are ``lower``/``upper`` (``samples``):
+    its ``undecided`` boxes (indices) in one or two consecutive shares."""
+    shares = np.array_split(undecided, 2 if len(undecided) >= FINISH_SPLIT_BOXES else 1)
+    return [FinishJob(task, lower[s], upper[s], None if samples is None else samples[s], k, len(shares)) for k, s in enumerate(shares)]
+
+
+def run_job(problem: SearchProblem, job, evaluator) -> UnitResult | FinishResult:
     """Worker side: a ``WorkUnit`` (searched within ``problem.unit_budget``) or a ``FinishJob``."""
     if isinstance(job, FinishJob):
-        return finish_task(problem, job.task, job.units, evaluator, job.volume, (job.part, job.parts))
+        return FinishResult(job.task, job.part, prove_singular(problem, evaluator, job.lower, job.upper, job.samples))
     return search_unit(problem, job, evaluator, problem.unit_budget)
+
+
+@dataclass
+class _Merged:
+    """A task whose units are all done, merged, its proofs in flight."""
+
+    units: list[UnitResult]
+    lower: np.ndarray
+    upper: np.ndarray
+    status: np.ndarray
+    shares: list[np.ndarray]
+    """The indices of each finish job's boxes."""
+    proven: dict[int, np.ndarray]
+    """Part -> its answers, as they come back."""
 
 
 class Frontier:
@@ -70,8 +99,13 @@ class Frontier:
         self._pending: dict[int, int] = {}
         """Task -> units open or in flight."""
         self._finishing: list[FinishJob] = []
-        self._parts: dict[int, dict[int, TaskResult]] = {}
-        """Task -> the results of its finish parts back so far."""
+        self._merged: dict[int, _Merged] = {}
+        """Task -> its merged boxes while its finish jobs run."""
+        self._ready: list[TaskResult] = []
+        """Finished tasks not yet taken (``take_ready``)."""
+        from smap_core.robot.robot import load_robot
+
+        self._proves = proves_singular(problem, load_robot(problem.robot).singularity == "rank")
         self.evaluated = 0
         self.regular = 0.0
         self.leaves = 0
@@ -91,7 +125,7 @@ class Frontier:
                     if child.key not in done:
                         self._push(child)
             if self._pending[t] == 0:
-                self._finishing.extend(finish_jobs(t, self._units.pop(t), task_volume(problem, t)))
+                self._finish(t)
 
     def _push(self, unit: WorkUnit) -> None:
         heapq.heappush(self._heap, (unit.key, id(unit), unit))
@@ -123,22 +157,39 @@ class Frontier:
         for child in res.children:
             self._push(child)
         if self._pending[res.task] == 0:
-            self._finishing.extend(finish_jobs(res.task, self._units.pop(res.task), task_volume(self.problem, res.task)))
+            self._finish(res.task)
 
-    def finished(self, res: TaskResult) -> None:
-        self._pending.pop(res.task, None)
+    def _finish(self, task: int) -> None:
+        """A task whose units are all done: its leaves merged here, its undecided boxes'
+        proofs handed out as finish jobs (none: the task is ready)."""
+        units = self._units.pop(task)
+        lower, upper, status, samples = merge_units(units)
+        undecided = np.flatnonzero(status == UNDECIDED) if self._proves else np.zeros(0, dtype=np.int64)
+        if not undecided.size:
+            self._ready.append(task_result(self.problem, task, units, lower, upper, status))
+            return
+        jobs = finish_jobs(task, lower, upper, samples, undecided)
+        self._merged[task] = _Merged(units, lower, upper, status, np.array_split(undecided, len(jobs)), {})
+        self._finishing.extend(jobs)
 
-    def finished_part(self, job: FinishJob, res: TaskResult) -> TaskResult | None:
-        """The task's result once every part of its finish is back (each box's largest
-        status over the parts), else None."""
-        if job.parts == 1:
-            return res
-        got = self._parts.setdefault(job.task, {})
-        got[job.part] = res
-        if len(got) < job.parts:
-            return None
-        del self._parts[job.task]
-        return replace(got[0], status=np.maximum.reduce([got[k].status for k in range(job.parts)]))
+    def finished_part(self, res: FinishResult) -> None:
+        """A finish job's answers; the task is ready once every part is back."""
+        m = self._merged[res.task]
+        m.proven[res.part] = res.proven
+        if len(m.proven) < len(m.shares):
+            return
+        del self._merged[res.task]
+        status = m.status.copy()
+        for k, share in enumerate(m.shares):
+            status[share[m.proven[k]]] = PROVEN
+        self._ready.append(task_result(self.problem, res.task, m.units, m.lower, m.upper, status))
+
+    def take_ready(self) -> list[TaskResult]:
+        """The tasks finished since the last call (each once)."""
+        ready, self._ready = self._ready, []
+        for res in ready:
+            self._pending.pop(res.task, None)
+        return ready
 
     @property
     def open_boxes(self) -> int:
@@ -202,6 +253,8 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
             frontier.requeue(inflight.pop(other))
         backend.restart()
 
+    for task in frontier.take_ready():  # restored tasks with nothing left to prove
+        on_task(task)
     while not frontier.empty or inflight:
         while len(inflight) < window and not frontier.empty:
             job = frontier.pop()
@@ -222,14 +275,13 @@ def drive(frontier: Frontier, backend, *, on_unit: Callable[[UnitResult], None],
             except lost:
                 replace_backend(job)
                 break
-            if isinstance(res, TaskResult):
-                res = frontier.finished_part(job, res)
-                if res is not None:
-                    frontier.finished(res)
-                    on_task(res)
+            if isinstance(job, FinishJob):
+                frontier.finished_part(res)
             else:
                 frontier.add(res)
                 on_unit(res)
+            for task in frontier.take_ready():
+                on_task(task)
         if done or time.monotonic() - last >= interval:
             tick()
             last = time.monotonic()

@@ -439,20 +439,35 @@ def merge_leaves(lower, upper, status, initial, depth, code, samples=None, axes=
     of the cut (the same points); its centre, a new point, is NaN (not evaluated).
     """
     n = lower.shape[-1]
-    out: list[tuple] = []
-    carry = None
-    top = int(depth.max()) if len(depth) else 0
     S = samples.shape[1] if samples is not None else 0
+    if not len(lower):
+        empty = (np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8))
+        return (*empty, np.zeros((0, S))) if S else empty
     if samples is None:
         samples = np.zeros((len(lower), 0))
+    top = int(depth.max())
+    # The leaves grouped by depth, deepest first: one gather, then a slice per level.
+    by_depth = np.argsort(top - depth, kind="stable")
+    count = np.bincount(depth, minlength=top + 1)
+    leaf = [a[by_depth] for a in (lower, upper, status, initial, code, samples)]
+    ini_bits = int(initial.max()).bit_length()
+    out: list[tuple] = []
+    carry = None
+    pos = 0
     for d in range(top, -1, -1):
-        at = depth == d
-        parts = [lower[at], upper[at], status[at], initial[at], code[at], samples[at]]
+        parts = [a[pos : pos + count[d]] for a in leaf]
+        pos += count[d]
         if carry is not None:
             parts = [np.concatenate([a, b]) for a, b in zip(parts, carry)]
         lo, hi, st, ini, c, sm = parts
-        order = np.lexsort((c, ini))
-        lo, hi, st, ini, c, sm = lo[order], hi[order], st[order], ini[order], c[order], sm[order]
+        if not len(c):
+            carry = None
+            continue
+        # Ordered by initial box, then path: one integer key where it fits (a path has d bits).
+        key = (ini << d) | c if ini_bits + d <= 62 else None
+        if key is None or np.any(key[1:] < key[:-1]):
+            order = np.argsort(key, kind="stable") if key is not None else np.lexsort((c, ini))
+            lo, hi, st, ini, c, sm = lo[order], hi[order], st[order], ini[order], c[order], sm[order]
         carry = None
         if d > 0 and len(c) > 1:
             pair = ((c[:-1] & 1) == 0) & (c[1:] == c[:-1] + 1) & (ini[1:] == ini[:-1])
@@ -466,9 +481,6 @@ def merge_leaves(lower, upper, status, initial, depth, code, samples=None, axes=
                 lo, hi, st, ini, c, sm = lo[keep], hi[keep], st[keep], ini[keep], c[keep], sm[keep]
         out.append((lo, hi, st, sm))
     out.reverse()
-    if not out:
-        empty = (np.zeros((0, n)), np.zeros((0, n)), np.zeros(0, np.uint8))
-        return (*empty, np.zeros((0, S))) if S else empty
     merged = (np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out]), np.concatenate([o[2] for o in out]).astype(np.uint8))
     return (*merged, np.concatenate([o[3] for o in out])) if S else merged
 
@@ -487,44 +499,55 @@ def _parent_samples(lo0: np.ndarray, hi0: np.ndarray, hi1: np.ndarray, s0: np.nd
     return out
 
 
-def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray,
-                   samples: np.ndarray | None = None, part: tuple[int, int] = (0, 1)) -> np.ndarray:
-    """Status 2 where an undecided stored box provably contains a singular configuration.
+def prove_singular(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, samples: np.ndarray | None = None) -> np.ndarray:
+    """Which of the undecided stored boxes ``lower``/``upper`` provably contain a singular
+    configuration (``probes.proven_singular``, or its grid form for a criterion of
+    ``cert.GRID_PROOF``). Shape: (B,) bool.
 
     ``samples``: the boxes' float ``det J*`` at ``probes.sample_points`` where known (NaN
-    elsewhere), for ``probes.proven_singular`` (the same statuses, fewer evaluations).
-    ``part = (k, K)``: only the ``k``-th of ``K`` consecutive shares of the undecided boxes
-    is tried (each box's proof is its own: the shares' statuses, each box's largest, are
-    those of one call on all)."""
+    elsewhere): the same answers, fewer evaluations. Each box's proof is its own, so any
+    share of the boxes gets the answers of one call on all."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        if problem.criterion in cert.GRID_PROOF:
+            return probes.proven_singular_grid(ev.robot.model, lower, upper, ev.robot.det_generalized_jacobian)
+        return probes.proven_singular(ev.robot.model, lower, upper, ev.robot.det_generalized_jacobian, samples=samples)
+
+
+def proves_singular(problem: SearchProblem, rank: bool) -> bool:
+    """Whether a map of ``problem`` proves singular boxes (status 2): with the pre-pass, for
+    a square ``J*`` (a rank loss has no proof)."""
+    return bool(problem.prepass) and not rank
+
+
+def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray,
+                   samples: np.ndarray | None = None) -> np.ndarray:
+    """Status 2 where an undecided stored box provably contains a singular configuration
+    (``prove_singular`` on every undecided box)."""
     status = status.copy()
-    if problem.prepass and not ev.rank and len(lower):  # no proof of rank loss: rank maps have no status 2
+    if proves_singular(problem, ev.rank) and len(lower):
         undecided = np.flatnonzero(status == UNDECIDED)
-        if part[1] > 1:
-            undecided = np.array_split(undecided, part[1])[part[0]]
-        with warnings.catch_warnings(), np.errstate(all="ignore"):
-            warnings.simplefilter("ignore", RuntimeWarning)
-            if problem.criterion in cert.GRID_PROOF:
-                proven = probes.proven_singular_grid(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian)
-            else:
-                proven = probes.proven_singular(ev.robot.model, lower[undecided], upper[undecided], ev.robot.det_generalized_jacobian,
-                                                samples=None if samples is None else samples[undecided])
+        proven = prove_singular(problem, ev, lower[undecided], upper[undecided], None if samples is None else samples[undecided])
         status[undecided[proven]] = PROVEN
     return status
 
 
-def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: _Evaluator, volume: float | None = None,
-                part: tuple[int, int] = (0, 1)) -> TaskResult:
-    """The ``TaskResult`` of a task from all its units' results (any split, any order);
-    with ``part = (k, K)`` only that share of its proofs of singular boxes
-    (``prove_statuses``: the ``K`` parts' statuses, each box's largest, are the task's)."""
+def merge_units(units: list[UnitResult]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The stored boxes of a task from all its units' leaves (any split, any order;
+    ``merge_leaves``): ``(lower, upper, status, samples)``, the samples where every unit
+    sampled its leaves' corners, else None."""
     cat = lambda k: np.concatenate([getattr(u, k) for u in units])  # noqa: E731
     leaves = (cat("lower"), cat("upper"), cat("status"), cat("initial"), cat("depth"), cat("code"))
-    axes = ev.corner_axes(leaves[0], leaves[1]) if len(leaves[0]) else None
+    axes = var_axes(leaves[0], leaves[1]) if len(leaves[0]) else None
+    # A unit has samples only where the search sampled corners (``_Evaluator.corner_axes``).
     if axes is not None and all(u.samples is not None and u.samples.shape[1] == 1 + 2 ** len(axes) for u in units):
-        lower, upper, status, samples = merge_leaves(*leaves, samples=cat("samples"), axes=axes)
-    else:  # units without samples (restored from a checkpoint, or sampled otherwise)
-        (lower, upper, status), samples = merge_leaves(*leaves), None
-    status = prove_statuses(problem, ev, lower, upper, status, samples, part)
+        return merge_leaves(*leaves, samples=cat("samples"), axes=axes)
+    return (*merge_leaves(*leaves), None)  # units without samples (restored from a checkpoint, or sampled otherwise)
+
+
+def task_result(problem: SearchProblem, task: int, units: list[UnitResult], lower: np.ndarray, upper: np.ndarray, status: np.ndarray,
+                volume: float | None = None) -> TaskResult:
+    """The ``TaskResult`` of a task: its stored boxes with their statuses, its units' statistics."""
     levels = max((len(u.evaluated) for u in units), default=0)
     evaluated = np.zeros(levels, dtype=np.int64)
     for u in units:
@@ -532,3 +555,11 @@ def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: 
     regular = float(sum(u.regular_volume for u in sorted(units, key=lambda u: u.key)))
     return TaskResult(task=task, lower=lower, upper=upper, status=status, evaluated=evaluated, regular_volume=regular,
                       volume=task_volume(problem, task) if volume is None else volume)
+
+
+def finish_task(problem: SearchProblem, task: int, units: list[UnitResult], ev: _Evaluator, volume: float | None = None) -> TaskResult:
+    """The ``TaskResult`` of a task from all its units' results, in this process: merged
+    (``merge_units``) and proven (``prove_statuses``). The pool and Dask split the same
+    steps: the driver merges, workers prove shares (``schedule.Frontier``)."""
+    lower, upper, status, samples = merge_units(units)
+    return task_result(problem, task, units, lower, upper, prove_statuses(problem, ev, lower, upper, status, samples), volume)

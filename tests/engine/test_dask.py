@@ -28,6 +28,20 @@ def test_local_cluster_gives_the_same_map(tmp_path):
     assert dask.stats["boxes_evaluated"] == pool.stats["boxes_evaluated"]
 
 
+@pytest.mark.timeout(120)
+def test_tasks_proven_in_two_parts_on_dask_give_the_same_map(monkeypatch):
+    """Every task's proofs in two finish jobs (``schedule.FINISH_SPLIT_BOXES`` 1): each part
+    is its own Dask task (its own key), so both shares come back."""
+    from smap_core.engine import schedule
+
+    monkeypatch.setattr(schedule, "FINISH_SPLIT_BOXES", 1)
+    pool = compute_map(REQ, backend="process")
+    assert (pool.status == 2).sum() > 10
+    dask = compute_map(REQ, backend="dask:2")
+    np.testing.assert_array_equal(dask.lower, pool.lower)
+    np.testing.assert_array_equal(dask.status, pool.status)
+
+
 def test_unreachable_scheduler_fails_fast():
     t0 = time.monotonic()
     with pytest.raises(SmapError, match="tcp://127.0.0.1:9"):

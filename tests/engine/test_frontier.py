@@ -71,6 +71,50 @@ def test_merge_restores_parents_bit_for_bit():
     np.testing.assert_array_equal(status, [2, 1, 0])
 
 
+def _random_leaves(rng, initial: int, depth_max: int):
+    """The leaves of a random bisection tree of the interval [initial, initial + 1] (one
+    coordinate), as (lower, upper, initial, depth, code) rows."""
+    rows, todo = [], [(float(initial), float(initial) + 1.0, 0, 0)]
+    while todo:
+        lo, hi, d, c = todo.pop()
+        # bushy near the top, then single deep paths (child 0 goes on), so the tree stays small
+        if d < depth_max and (d < 3 or (d < 8 and rng.random() < 0.6) or (d >= 8 and c % 2 == 0 and rng.random() < 0.97)):
+            mid = 0.5 * (lo + hi)
+            todo += [(lo, mid, d + 1, 2 * c), (mid, hi, d + 1, 2 * c + 1)]
+        else:
+            rows.append((lo, hi, initial, d, c))
+    return rows
+
+
+def _reference_merge(rows, status):
+    """Maximal full nodes (a stored leaf, or both children full), by depth, initial box and
+    path: the brute-force definition of ``merge_leaves``."""
+    full = {(r[2], r[3], r[4]): (r[0], r[1], s) for r, s in zip(rows, status)}
+    for d in range(max(r[3] for r in rows), 0, -1):
+        for (i, dd, c) in [k for k in full if k[1] == d and k[2] % 2 == 0]:
+            if (i, d, c + 1) in full:
+                (lo, _, s0), (_, hi, s1) = full[(i, d, c)], full[(i, d, c + 1)]
+                full[(i, d - 1, c // 2)] = (lo, hi, max(s0, s1))
+    top = [k for k in full if k[1] == 0 or not ((k[0], k[1] - 1, k[2] // 2) in full and (k[0], k[1], k[2] ^ 1) in full)]
+    return [full[k] + k for k in sorted(top, key=lambda k: (k[1], k[0], k[2]))]
+
+
+@pytest.mark.parametrize("initial, depth_max", [(5, 20), (2**23, 45)])  # the second orders by two keys (24 + 45 bits)
+def test_merge_is_the_maximal_full_nodes_in_order(initial, depth_max):
+    rng = np.random.default_rng(initial)
+    rows = _random_leaves(rng, initial, depth_max) + _random_leaves(rng, initial + 1, depth_max)
+    rows = [rows[k] for k in rng.permutation(len(rows)) if rng.random() < 0.9]  # any order, some leaves missing
+    status = rng.integers(0, 3, len(rows)).astype(np.uint8)
+    lo, hi = np.array([[r[0]] for r in rows]), np.array([[r[1]] for r in rows])
+    ini, depth, code = (np.array([r[k] for r in rows], dtype=np.int64) for k in (2, 3, 4))
+    lower, upper, st = merge_leaves(lo, hi, status, ini, depth, code)
+    ref = _reference_merge(rows, status)
+    assert len(ref) < len(rows)  # some merged
+    np.testing.assert_array_equal(lower[:, 0], [r[0] for r in ref])
+    np.testing.assert_array_equal(upper[:, 0], [r[1] for r in ref])
+    np.testing.assert_array_equal(st, [r[2] for r in ref])
+
+
 def test_progress_is_reported_while_units_run():
     calls, stamps = [], []
 
@@ -194,7 +238,7 @@ def test_leaf_samples_are_fresh_values_and_give_the_same_statuses():
 
 def test_finishing_a_task_in_parts_gives_the_same_map(monkeypatch):
     """Every task finished in two jobs, each proving half of its singular boxes
-    (``schedule.FINISH_SPLIT_LEAVES`` 1), on one process and on the pool: the map of the
+    (``schedule.FINISH_SPLIT_BOXES`` 1), on one process and on the pool: the map of the
     reference search, box for box and status for status."""
     from smap_core.engine import schedule
 
@@ -203,8 +247,8 @@ def test_finishing_a_task_in_parts_gives_the_same_map(monkeypatch):
     assert (ref.status == 2).sum() > 100
     seen = []
     real = schedule.finish_jobs
-    monkeypatch.setattr(schedule, "FINISH_SPLIT_LEAVES", 1)
+    monkeypatch.setattr(schedule, "FINISH_SPLIT_BOXES", 1)
     monkeypatch.setattr(schedule, "finish_jobs", lambda *a: seen.append(len(real(*a))) or real(*a))
     for backend in ("process", "pool:2"):
         assert_same_map(compute_map(request, backend=backend), ref)
-    assert seen.count(2) >= 4  # tasks with leaves were split (those without have one job)
+    assert seen.count(2) >= 4  # tasks with two undecided boxes or more were split
