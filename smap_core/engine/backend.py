@@ -236,10 +236,19 @@ class PoolBackend:
         self._start()
 
     def close(self, ok: bool = True) -> None:
+        """Stop the pool. After a run that went well its workers exit while the caller goes
+        on (it assembles the map meanwhile; ``join`` waits for them); else they are killed."""
         if ok:
-            self.pool.shutdown(wait=True)
+            self._exiting = list((getattr(self.pool, "_processes", None) or {}).values())
+            self.pool.shutdown(wait=False)
         else:
             _kill_pool(self.pool)
+
+    def join(self) -> None:
+        """Wait until the workers of a closed pool have exited."""
+        for proc in getattr(self, "_exiting", []):
+            proc.join(timeout=30)
+        self._exiting = []
 
 
 def _kill_pool(pool: ProcessPoolExecutor) -> None:

@@ -326,8 +326,11 @@ def _compute(prepared: PreparedRequest, backend: Backend, *, checkpoint, checkpo
         extra["checkpoint_seconds"] = ck.flush_seconds
     seconds = time.perf_counter() - t0
     parts = ck.iter_segments if ck is not None else memory.segments
-    return assemble_segments(problem, frame, parts, seconds=seconds, workers=runner.slots, scenario=scenario, extra=extra,
-                             request=request, engine_digest=ident["engine_digest"])
+    try:
+        return assemble_segments(problem, frame, parts, seconds=seconds, workers=runner.slots, scenario=scenario, extra=extra,
+                                 request=request, engine_digest=ident["engine_digest"])
+    finally:
+        getattr(runner, "join", lambda: None)()  # the pool's workers exited while the map was assembled
 
 
 def search_tasks(problem: SearchProblem, tasks: Iterable[int], *, backend: Backend | str | None = "process") -> list[TaskResult]:
@@ -346,6 +349,7 @@ def search_tasks(problem: SearchProblem, tasks: Iterable[int], *, backend: Backe
         ok = True
     finally:
         runner.close(ok)
+        getattr(runner, "join", lambda: None)()
     return [out[t] for t in sorted(out)]
 
 

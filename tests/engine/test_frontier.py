@@ -123,7 +123,7 @@ def test_progress_is_reported_while_units_run():
         stamps.append(time.monotonic())
 
     t0 = time.monotonic()
-    interval = 0.05  # short, so that even a fast run spans many intervals
+    interval = 0.02  # short, so that even a fast run spans many intervals
     smap = compute_map(SMALL.replace(unit_budget=8), backend="pool:2", progress=progress, progress_interval=interval)
     elapsed = time.monotonic() - t0
     assert elapsed > 10 * interval, "the run was too short to show periodic progress"
