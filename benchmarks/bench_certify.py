@@ -64,6 +64,58 @@ def float_distance(robot, q: np.ndarray, rays: int, rng: np.random.Generator, re
     return float(np.min(hi))
 
 
+def nearest_on_sheet(robot, q: np.ndarray, d_ray: float, rays: int, rng: np.random.Generator,
+                     starts: int = 8, steps: int = 25) -> float:
+    """A closer float estimate of the distance to the nearest singular configuration: from
+    the nearest sign changes along ``rays`` random directions (``float_distance``'s), the
+    closest-point iteration on the sheet det J* = 0 (``q`` projected on the tangent plane at
+    the current point, then Newton steps back onto the sheet along the gradient). A point
+    counts only where det J* changes sign within 1e-7 rad across it, inside the limits;
+    each is a singular configuration, so the result (the smallest such distance, at most
+    ``d_ray``) is still an upper bound of the true distance."""
+    if not np.isfinite(d_ray):
+        return d_ray
+    n = robot.n
+    S = np.ones(n, dtype=bool)
+    S[-1] = False
+    det = robot.det_generalized_jacobian
+    u = rng.normal(size=(rays, n))
+    u[:, ~S] = 0.0
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    t = np.linspace(0.0, 2.0, 201)[1:]
+    pts = q + t[None, :, None] * u[:, None, :]
+    inside = np.all((pts >= robot.lower) & (pts <= robot.upper), axis=2)
+    change = (np.sign(det(np.clip(pts, robot.lower, robot.upper).reshape(-1, n)).reshape(rays, -1)) != np.sign(det(q))) & inside
+    rows = np.flatnonzero(change.any(axis=1))
+    if rows.size == 0:
+        return d_ray
+    k = np.argmax(change[rows], axis=1)
+    p = pts[rows, k]
+    p = p[np.argsort(np.linalg.norm(p - q, axis=1))[:starts]]
+    h = 1e-6
+    eye = h * np.eye(n)[S]
+
+    def grad(x):  # (K, n): central differences over the searched joints
+        g = np.zeros_like(x)
+        fp = det((x[:, None, :] + eye[None]).reshape(-1, n)).reshape(len(x), -1)
+        fm = det((x[:, None, :] - eye[None]).reshape(-1, n)).reshape(len(x), -1)
+        g[:, S] = (fp - fm) / (2 * h)
+        return g
+
+    for _ in range(steps):
+        g = grad(p)
+        nh = g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+        p = q + np.sum((p - q) * nh, axis=1, keepdims=True) * nh  # q's foot on the tangent plane
+        for _ in range(3):  # back onto the sheet along the gradient
+            g = grad(p)
+            p = p - (det(p) / np.maximum(np.sum(g * g, axis=1), 1e-300))[:, None] * g
+    g = grad(p)
+    nh = 1e-7 * g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+    ok = (np.sign(det(p - nh)) * np.sign(det(p + nh)) < 0) & np.all((p >= robot.lower) & (p <= robot.upper), axis=1)
+    dist = np.linalg.norm(np.where(S, p - q, 0.0), axis=1)[ok]
+    return float(min(d_ray, dist.min() + 1e-7)) if dist.size else d_ray
+
+
 def _pct(values, p) -> float:
     return float(np.percentile(np.asarray(values), p))
 
@@ -78,7 +130,7 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
     warm(robot, smap)
     rng = np.random.default_rng(seed)
     qs = rng.uniform(robot.lower, robot.upper, (count, robot.n))
-    secs, cpu, r_lo, r_hi, est, boxes = [], [], [], [], [], []
+    secs, cpu, r_lo, r_hi, est, boxes, near = [], [], [], [], [], [], []
     for q in qs:
         t = time.process_time()
         c = smap_core.certify_clearance(robot, q, budget=budget)
@@ -88,7 +140,8 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
         r_hi.append(np.nan if c.r_hi is None else c.r_hi)
         boxes.append(c.boxes)
         est.append(float_distance(robot, q, rays, rng))
-    secs, r_lo, r_hi, est = map(np.array, (secs, r_lo, r_hi, est))
+        near.append(nearest_on_sheet(robot, q, est[-1], rays, rng))
+    secs, r_lo, r_hi, est, near = map(np.array, (secs, r_lo, r_hi, est, near))
     ratio = r_lo / est
     print(f"spatial6, {count} uniform configurations, budget {budget if budget is not None else 'default'}")
     print(f"  certify_clearance    median {1e3 * np.median(secs):.2f} ms, p95 {1e3 * _pct(secs, 95):.2f} ms, "
@@ -100,6 +153,16 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
     print(f"  r_lo                 median {np.median(r_lo):.3f} rad; r_lo > 0: {np.mean(r_lo > 0):.1%}")
     print(f"  r_lo / d             median {np.median(ratio):.2f}; >= 1/2: {np.mean(ratio >= 0.5):.1%}; "
           f">= 1/4: {np.mean(ratio >= 0.25):.1%}; above 1 (unsound if the estimate were exact): {np.mean(ratio > 1):.1%}")
+    rn = r_lo / near
+    print(f"  d' (the nearest point on the sheet from those sign changes: closest-point iteration, each point a sign change) "
+          f"median {np.median(near):.3f} rad, d'/d median {np.median(near / est):.2f}")
+    print(f"  r_lo / d'            median {np.median(rn):.2f}; >= 1/2: {np.mean(rn >= 0.5):.1%}; >= 1/4: {np.mean(rn >= 0.25):.1%}; "
+          f"above 1: {np.mean(rn > 1):.1%}")
+    for lo_, hi_ in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, np.inf)):
+        sel = (near >= lo_) & (near < hi_)
+        if sel.any():
+            print(f"    d' in [{lo_:.1f}, {hi_:.1f}): {np.mean(sel):.1%} of them, r_lo / d' >= 1/2 for {np.mean(rn[sel] >= 0.5):.1%}, "
+                  f"median r_lo {np.median(r_lo[sel]):.3f} rad")
     have = np.isfinite(r_hi)
     print(f"  r_hi                 proven for {np.mean(have):.1%}; r_hi / d median {np.median(r_hi[have] / est[have]):.2f}")
     if smap is not None:
