@@ -7,8 +7,12 @@ Usage: ``python benchmarks/bench_certify.py [--count 1000] [--budget N] [--paths
    ``certify_clearance`` time (the proof's own ``seconds``; median, p95), ``r_lo`` against
    a float estimate of the distance to the nearest singular configuration (the first sign
    change of the float det J* along ``--rays`` random directions, refined by bisection,
-   inside the limits; reported beside, never used by the certificate), ``r_hi``, and the
-   certified clearance that ``data/spatial6-full.h5`` gives at the same configurations.
+   inside the limits; reported beside, never used by the certificate), the same against a
+   closer estimate ``d'`` (``nearest_on_sheet``: from those sign changes, the nearest point
+   of the sheet det J* = 0 by a closest-point iteration, each point checked to be a sign
+   change; 64 rays in five dimensions overestimate the distance), by bands of ``d'``,
+   ``r_hi``, and the certified clearance that ``data/spatial6-full.h5`` gives at the same
+   configurations.
 2. ``--paths`` paths of 100 waypoints at margin 0.02 rad across the whole joint space: the
    certified planner's output (no map, towards the middle of the limits, resampled to 100
    waypoints at equal arc length) and straight lines between two uniform configurations
@@ -155,7 +159,7 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
           f">= 1/4: {np.mean(ratio >= 0.25):.1%}; above 1 (unsound if the estimate were exact): {np.mean(ratio > 1):.1%}")
     rn = r_lo / near
     print(f"  d' (the nearest point on the sheet from those sign changes: closest-point iteration, each point a sign change) "
-          f"median {np.median(near):.3f} rad, d'/d median {np.median(near / est):.2f}")
+          f"median {np.median(near):.3f} rad, d'/d median {np.median(near[np.isfinite(est)] / est[np.isfinite(est)]):.2f}")
     print(f"  r_lo / d'            median {np.median(rn):.2f}; >= 1/2: {np.mean(rn >= 0.5):.1%}; >= 1/4: {np.mean(rn >= 0.25):.1%}; "
           f"above 1: {np.mean(rn > 1):.1%}")
     for lo_, hi_ in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, np.inf)):

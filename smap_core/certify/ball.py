@@ -60,12 +60,14 @@ DEFAULT_BUDGET = 96
 around them; interactive in the explorer), doubled per further joint (spatial7: 192)."""
 R_CAP = 2.0
 """[rad] Half-width of the cube the cover starts from: the largest ``r_lo`` ever given."""
-W0_MAX = 0.22
+W0_MAX = 0.30
 """[rad] Largest half-width of the first cube tried, as its 2^k orthants (``q`` at a
-corner of each): on spatial6 order 2 proved those up to about 0.13-0.17 rad far from
-the singular sheets (a single cube around ``q`` only to about 0.08 rad), order 3 (the
-criterion now) about 1.4 times as far, and ``J*`` in the frame of body ``certificates.ROOT``
-1.3 times as far again; 0.17 times 1.3."""
+corner of each). Far from the singular sheets the cover's ``r_lo`` stops at this
+half-width within the default budget (the cells around the first cube are too many to
+try), so it is as large as the orthants are still proven there: on spatial6 (500 uniform
+configurations, ``benchmarks/bench_certify.py``'s nearest-point distance ``d'``) ``r_lo >= d'/2``
+for 59.6 % at 0.22, 62.0 % at 0.26, 63.4 % at 0.30 and 62.4 % at 0.33 (where ``d' >= 0.4``:
+9.2 %, 16.9 %, 21.5 %, 19.0 %), the time about the same."""
 W0_FRACTION = 0.5
 """The first box's half-width as a fraction of the float distance to the nearest sign
 change the ``r_hi`` search saw (the orthants reach 0.5-0.75 of it near a sheet)."""
