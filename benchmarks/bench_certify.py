@@ -177,6 +177,10 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
               f"/ d median {np.median(mr):.2f}; >= 1/2: {np.mean(mr >= 0.5):.1%}; r_lo >= map's: {np.mean(r_lo >= m):.1%}")
         both = np.maximum(r_lo, m) / est  # what certify_clearance(..., smap=map) gives, at least
         print(f"  max(r_lo, map's) / d median {np.median(both):.2f}; >= 1/2: {np.mean(both >= 0.5):.1%}")
+        both = np.maximum(r_lo, m) / near
+        far = near >= 0.4
+        print(f"  max(r_lo, map's) / d' >= 1/2: {np.mean(both >= 0.5):.1%} (where d' >= 0.4: {np.mean(both[far] >= 0.5):.1%}; "
+              f"the map's alone there {np.mean(m[far] / near[far] >= 0.5):.1%})")
 
 
 def _resample(path: np.ndarray, m: int) -> np.ndarray:

@@ -4,7 +4,7 @@ Method (the measurements behind the choices: docs/certify.md)
 -------------------------------------------------------------
 ``r_lo`` -- first the balls around ``q`` (``ball_radius``): a few cubes ``[q - r, q + r]``
 (``BALL_FRACTIONS`` of the float distance to the nearest sign change, capped by
-``BALL_CAPS``) in one call of the criterion's Taylor models with every pivot bounded over
+``BALL_CAPS``; from ``BALL_SKIP`` on only after the cover, where it proved nothing) in one call of the criterion's Taylor models with every pivot bounded over
 the ball inscribed in the cube (``certificates.ball_free``: the linear part by its
 Euclidean norm, not the sum of its magnitudes, so the proof reaches about 1.1 times as far
 near a singular sheet, up to 1.7 times); the largest ball proven, rounded down
@@ -102,6 +102,15 @@ about 0.1-0.15 rad around ``q`` with ``J*`` in the spacecraft's frame (on spatia
 uniform configurations, a ball of 0.35 times ``min(r_float, 0.3)`` for half, none of 0.95
 times it), about 1.3 times that in the frame of body ``certificates.ROOT``; so there the balls
 tried are a ladder below that instead of fractions of a distance they never reach."""
+BALL_SKIP = 0.4
+"""[rad] Where the float distance to the nearest sign change is at least this, the balls
+come after the cover and only where it proved nothing: the first cube's orthants
+(half-width ``W0_FRACTION`` of that distance, 0.2 rad here) then reach as far as the
+largest ball (``BALL_CAPS``), and the balls' call is saved. On spatial6 (400 uniform
+configurations, twice each; balls skipped there altogether): ``r_lo >= d'/2`` 59.2 % with
+or without the balls, mean ``r_lo`` 0.1727 against 0.1741 rad, CPU median 14.8-15.0
+against 15.8-16.3 ms; but ``r_lo > 0`` for 97.2 % of 1,000 instead of 98.7 %, which the
+late balls restore."""
 BALL_RANK = np.array([0.005, 0.015, 0.04])
 """[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),
 after the cover and only where it proved nothing: on spatial7 they give the same median
@@ -141,8 +150,11 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
             r_box, tried = r_ball, tried + more
     else:
         radii = np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS)) if budget else np.zeros(0)
-        r_ball, tried = ball_radius(st, q, radii)  # beside the budget: a few cubes, one call
+        late = r_float >= BALL_SKIP  # far from the sheets: the balls only where the cover proves nothing
+        r_ball, tried = ball_radius(st, q, radii) if not late else (0.0, 0)  # beside the budget: a few cubes, one call
         r_box, more = ball_search(st, q, budget, floor=max(r_map, r_ball), w0=w0)
+        if late and r_box == 0.0:
+            r_ball, tried = ball_radius(st, q, radii)
         r_box, tried = max(r_box, r_ball), tried + more
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
     seconds = time.perf_counter() - start
