@@ -197,3 +197,25 @@ def test_rooted_rank_criterion_map_is_sound_and_tighter(rank_map, ref):
         return float(np.prod(np.where(m.searched, m.upper - m.lower, 1.0), axis=1).sum())
 
     assert volume(other) <= volume(rank_map), (volume(other), volume(rank_map))
+
+
+def test_whole_arm_scenario_patch_is_sound(ref):
+    """``spatial7-full``'s request (its epsilon 0.2 and criterion ``pr3r``) on a patch of its
+    joint space around a rank-deficient configuration that pinocchio finds: every
+    rank-deficient configuration found in the patch lies in the map, and the map's
+    certified-free part has full rank by pinocchio."""
+    full = MapRequest.from_scenario("spatial7-full")
+    assert full.criterion == "pr3r" and full.epsilon == 0.2
+    lo, hi = np.array(full.lower), np.array(full.upper)
+    [center] = _rank_deficient(ref, lo, hi, starts=40, seed=11)[:1]  # a singular configuration over the whole arm's limits
+    plo = np.append(np.maximum(center - 0.4, lo[:6]), 0.0)
+    phi = np.append(np.minimum(center + 0.4, hi[:6]), 0.0)
+    smap = compute_map(full.replace(lower=tuple(plo), upper=tuple(phi), initial_splits=6), backend="process")
+    assert smap.criterion == "pr3r" and smap.singularity == "rank" and len(smap) > 0
+    x = _rank_deficient(ref, smap.search_lower, smap.search_upper, starts=8, seed=5)
+    assert len(x) and _in_map(smap, np.column_stack([x, np.zeros(len(x))])).all()
+    q = np.random.default_rng(9).uniform(smap.search_lower, smap.search_upper, (1500, 7))
+    free = q[~_in_map(smap, q)]
+    assert len(free) > 100
+    s = np.array([np.linalg.svd(ref.generalized_jacobian(v), compute_uv=False) for v in free])
+    assert np.min(s[:, -1] / s[:, 0]) > 1e-5
