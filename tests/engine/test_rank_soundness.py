@@ -185,13 +185,7 @@ def test_rooted_rank_criterion_map_is_sound_and_tighter(rank_map, ref):
     than ``pr2``'s (on spatial7-small both are at the floor: the same volume)."""
     other = compute_map(REQ.replace(criterion="pr2r"), backend="process")
     assert other.criterion == "pr2r" and other.singularity == "rank"
-    x = _rank_deficient(ref, other.search_lower, other.search_upper, starts=6, seed=3)
-    assert len(x) and _in_map(other, np.column_stack([x, np.zeros(len(x))])).all()
-    q = np.random.default_rng(7).uniform(other.search_lower, other.search_upper, (2000, 7))
-    free = q[~_in_map(other, q)]
-    assert len(free) > 300
-    s = np.array([np.linalg.svd(ref.generalized_jacobian(v), compute_uv=False) for v in free])
-    assert np.min(s[:, -1] / s[:, 0]) > 1e-5
+    _assert_sound(other, ref, starts=6, seed=3, samples=2000, min_free=300)
 
     def volume(m):
         return float(np.prod(np.where(m.searched, m.upper - m.lower, 1.0), axis=1).sum())
@@ -212,10 +206,16 @@ def test_whole_arm_scenario_patch_is_sound(ref):
     phi = np.append(np.minimum(center + 0.4, hi[:6]), 0.0)
     smap = compute_map(full.replace(lower=tuple(plo), upper=tuple(phi), initial_splits=6), backend="process")
     assert smap.criterion == "pr3r" and smap.singularity == "rank" and len(smap) > 0
-    x = _rank_deficient(ref, smap.search_lower, smap.search_upper, starts=8, seed=5)
+    _assert_sound(smap, ref, starts=8, seed=5, samples=1500, min_free=100)
+
+
+def _assert_sound(smap, ref: PinocchioRobot, *, starts: int, seed: int, samples: int, min_free: int) -> None:
+    """Rank-deficient configurations that pinocchio finds in the map's search box lie in
+    the map, and uniform configurations outside it have full rank by pinocchio."""
+    x = _rank_deficient(ref, smap.search_lower, smap.search_upper, starts=starts, seed=seed)
     assert len(x) and _in_map(smap, np.column_stack([x, np.zeros(len(x))])).all()
-    q = np.random.default_rng(9).uniform(smap.search_lower, smap.search_upper, (1500, 7))
+    q = np.random.default_rng(seed + 4).uniform(smap.search_lower, smap.search_upper, (samples, 7))
     free = q[~_in_map(smap, q)]
-    assert len(free) > 100
+    assert len(free) > min_free
     s = np.array([np.linalg.svd(ref.generalized_jacobian(v), compute_uv=False) for v in free])
     assert np.min(s[:, -1] / s[:, 0]) > 1e-5
