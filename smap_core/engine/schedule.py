@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smap_core.engine.search import (PROVEN, UNDECIDED, SearchProblem, TaskResult, UnitResult, WorkUnit, _volume, merge_units, prove_singular,
-                                     proves_singular, search_unit, task_result, task_unit, task_volume)
+                                     proves_singular, search_unit, task_result, task_unit)
 
 MAX_BOXES = 10**9
 """Above this estimate of boxes evaluated a run is refused unless forced."""
