@@ -205,6 +205,8 @@ class PoolBackend:
 
     def __init__(self, problem: SearchProblem, workers: int):
         self.problem, self.slots, self.restarts = problem, int(workers), 0
+        self._exiting: list = []
+        """The workers of a closed pool, until ``join``."""
         self._start()
 
     def _start(self) -> None:
@@ -246,7 +248,7 @@ class PoolBackend:
 
     def join(self) -> None:
         """Wait until the workers of a closed pool have exited."""
-        for proc in getattr(self, "_exiting", []):
+        for proc in self._exiting:
             proc.join(timeout=30)
         self._exiting = []
 

@@ -330,7 +330,7 @@ def _compute(prepared: PreparedRequest, backend: Backend, *, checkpoint, checkpo
         return assemble_segments(problem, frame, parts, seconds=seconds, workers=runner.slots, scenario=scenario, extra=extra,
                                  request=request, engine_digest=ident["engine_digest"])
     finally:
-        getattr(runner, "join", lambda: None)()  # the pool's workers exited while the map was assembled
+        runner.join()  # the pool's workers exited while the map was assembled
 
 
 def search_tasks(problem: SearchProblem, tasks: Iterable[int], *, backend: Backend | str | None = "process") -> list[TaskResult]:
@@ -349,7 +349,7 @@ def search_tasks(problem: SearchProblem, tasks: Iterable[int], *, backend: Backe
         ok = True
     finally:
         runner.close(ok)
-        getattr(runner, "join", lambda: None)()
+        runner.join()
     return [out[t] for t in sorted(out)]
 
 

@@ -132,3 +132,6 @@ class DaskBackend:
         self.client.close()
         if self.cluster is not None:
             self.cluster.close()
+
+    def join(self) -> None:
+        """Nothing to wait for: ``close`` waited for the cluster."""

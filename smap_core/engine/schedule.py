@@ -24,8 +24,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from smap_core.engine.search import (PROVEN, UNDECIDED, SearchProblem, TaskResult, UnitResult, WorkUnit, _volume, merge_units, prove_singular,
-                                     proves_singular, search_unit, task_result, task_unit)
+from smap_core.engine.search import (PROVEN, SearchProblem, TaskResult, UnitResult, WorkUnit, _volume, boxes_to_prove, merge_units, prove_singular,
+                                     search_unit, task_result, task_unit)
 
 MAX_BOXES = 10**9
 """Above this estimate of boxes evaluated a run is refused unless forced."""
@@ -61,10 +61,15 @@ each: a large task that finishes last otherwise proves them on one worker while 
 wait (planar3's last task: about 0.1 s of a 1.6 s run, on the 2-core machine)."""
 
 
-def finish_jobs(task: int, lower: np.ndarray, upper: np.ndarray, samples: np.ndarray | None, undecided: np.ndarray) -> list[FinishJob]:
+def finish_shares(undecided: np.ndarray) -> list[np.ndarray]:
+    """A finished task's undecided boxes (indices) in one or two consecutive shares, one
+    finish job each."""
+    return np.array_split(undecided, 2 if len(undecided) >= FINISH_SPLIT_BOXES else 1)
+
+
+def finish_jobs(task: int, lower: np.ndarray, upper: np.ndarray, samples: np.ndarray | None, shares: list[np.ndarray]) -> list[FinishJob]:
     """The finish jobs of a task whose stored boxes are ``lower``/``upper`` (``samples``):
-    its ``undecided`` boxes (indices) in one or two consecutive shares."""
-    shares = np.array_split(undecided, 2 if len(undecided) >= FINISH_SPLIT_BOXES else 1)
+    one per share of its boxes to prove (``finish_shares``)."""
     return [FinishJob(task, lower[s], upper[s], None if samples is None else samples[s], k, len(shares)) for k, s in enumerate(shares)]
 
 
@@ -105,7 +110,7 @@ class Frontier:
         """Finished tasks not yet taken (``take_ready``)."""
         from smap_core.robot.robot import load_robot
 
-        self._proves = proves_singular(problem, load_robot(problem.robot).singularity == "rank")
+        self._rank = load_robot(problem.robot).singularity == "rank"
         self.evaluated = 0
         self.regular = 0.0
         self.leaves = 0
@@ -164,13 +169,13 @@ class Frontier:
         proofs handed out as finish jobs (none: the task is ready)."""
         units = self._units.pop(task)
         lower, upper, status, samples = merge_units(units)
-        undecided = np.flatnonzero(status == UNDECIDED) if self._proves else np.zeros(0, dtype=np.int64)
+        undecided = boxes_to_prove(self.problem, self._rank, status)
         if not undecided.size:
             self._ready.append(task_result(self.problem, task, units, lower, upper, status))
             return
-        jobs = finish_jobs(task, lower, upper, samples, undecided)
-        self._merged[task] = _Merged(units, lower, upper, status, np.array_split(undecided, len(jobs)), {})
-        self._finishing.extend(jobs)
+        shares = finish_shares(undecided)
+        self._merged[task] = _Merged(units, lower, upper, status, shares, {})
+        self._finishing.extend(finish_jobs(task, lower, upper, samples, shares))
 
     def finished_part(self, res: FinishResult) -> None:
         """A finish job's answers; the task is ready once every part is back."""
@@ -226,6 +231,9 @@ class LocalBackend:
         return run_job(self.problem, handle.job, self.ev)
 
     def close(self, ok: bool = True) -> None:
+        pass
+
+    def join(self) -> None:
         pass
 
 

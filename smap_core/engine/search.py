@@ -460,8 +460,7 @@ def merge_leaves(lower, upper, status, initial, depth, code, samples=None, axes=
         if carry is not None:
             parts = [np.concatenate([a, b]) for a, b in zip(parts, carry)]
         lo, hi, st, ini, c, sm = parts
-        if not len(c):
-            carry = None
+        if not len(c):  # nothing at this depth, nothing carried up to it
             continue
         # Ordered by initial box, then path: one integer key where it fits (a path has d bits).
         key = (ini << d) | c if ini_bits + d <= 62 else None
@@ -514,19 +513,22 @@ def prove_singular(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, up
         return probes.proven_singular(ev.robot.model, lower, upper, ev.robot.det_generalized_jacobian, samples=samples)
 
 
-def proves_singular(problem: SearchProblem, rank: bool) -> bool:
-    """Whether a map of ``problem`` proves singular boxes (status 2): with the pre-pass, for
-    a square ``J*`` (a rank loss has no proof)."""
-    return bool(problem.prepass) and not rank
+def boxes_to_prove(problem: SearchProblem, rank: bool, status: np.ndarray) -> np.ndarray:
+    """The stored boxes (indices) whose singularity is tried: the undecided ones, where the
+    map proves singular boxes at all (with the pre-pass, for a square ``J*``: a rank loss
+    has no proof)."""
+    if not problem.prepass or rank:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(status == UNDECIDED)
 
 
 def prove_statuses(problem: SearchProblem, ev: _Evaluator, lower: np.ndarray, upper: np.ndarray, status: np.ndarray,
                    samples: np.ndarray | None = None) -> np.ndarray:
     """Status 2 where an undecided stored box provably contains a singular configuration
-    (``prove_singular`` on every undecided box)."""
+    (``prove_singular`` on ``boxes_to_prove``)."""
     status = status.copy()
-    if proves_singular(problem, ev.rank) and len(lower):
-        undecided = np.flatnonzero(status == UNDECIDED)
+    undecided = boxes_to_prove(problem, ev.rank, status)
+    if undecided.size:
         proven = prove_singular(problem, ev, lower[undecided], upper[undecided], None if samples is None else samples[undecided])
         status[undecided[proven]] = PROVEN
     return status
