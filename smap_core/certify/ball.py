@@ -38,8 +38,14 @@ configuration on the segment between them, both within ``r_hi`` of ``q`` (rounde
 A redundant arm gets no ``r_hi``: a rank loss has no sign.
 
 The map, when given, is a cache: its certified clearance (``SMap.certified_clearance``:
-the ball lies in its search box and meets none of its boxes) is taken when larger.
-``r_lo`` is the largest of the ball's, the cover's and the map's radii.
+the ball lies in its search box and meets none of its boxes) is taken when larger. Far
+from the sheets (``MAP_FROM``) the cover starts from the map's boxes instead of the cube
+(``map_search``): every point of the map's search box (``SMap.complete_box``) outside its
+boxes is proven free by the map, so the open boxes are the map's boxes within the reach
+(``SMap.boxes_near``, clipped to the region), refined best-first as above; ``r_lo`` is the
+distance to the nearest part not proven, at most the reach (``MAP_STOP`` of the float
+distance, and the faces of the map's search box inside the region). ``r_lo`` is the
+largest of the ball's, the cover's and the map's radii.
 """
 
 from __future__ import annotations
@@ -111,6 +117,19 @@ configurations, twice each; balls skipped there altogether): ``r_lo >= d'/2`` 59
 or without the balls, mean ``r_lo`` 0.1727 against 0.1741 rad, CPU median 14.8-15.0
 against 15.8-16.3 ms; but ``r_lo > 0`` for 97.2 % of 1,000 instead of 98.7 %, which the
 late balls restore."""
+MAP_FROM = 0.3
+"""[rad] With a map loaded, where the float distance to the nearest sign change is at least
+this, the cover refines the map's boxes near ``q`` (``map_search``) instead of the cube
+around ``q``: the map proves every point outside its boxes, so only their parts near ``q``
+are tried. On spatial6 with ``data/spatial6-full.h5`` (500 uniform configurations,
+``benchmarks/bench_certify.py``'s ``d'``): ``r_lo >= d'/2`` for 93.6 % (93.0 % from 0.2 rad
+on; the grid cover with the map's clearance as its floor: 74.7 %); nearer the sheets the
+cube's orthants, sized by that distance, prove more (0.1-0.2 rad: 96 % against 88 %)."""
+MAP_STOP = 0.6
+"""The map cover stops where its radius reaches this fraction of the float distance to the
+nearest sign change (the sheet lies about there: beyond, every box tried is nearer to it):
+where that distance is 0.4 rad or more, the same ``r_lo >= d'/2`` (94 %) in 6.1 ms instead
+of 11.6 ms (median; 0.75: the same; at 1: 14 ms)."""
 BALL_RANK = np.array([0.005, 0.015, 0.04])
 """[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),
 after the cover and only where it proved nothing: on spatial7 they give the same median
@@ -143,6 +162,7 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
     r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
     # the float guess only sizes the first box tried; a redundant arm has none (no sign)
     w0 = min(W0_MAX, W0_FRACTION * r_float) if not st.rank else W0_RANK
+    by_map = False  # the map's boxes refined gave r_lo
     if st.rank:  # the cover first; the balls only where it proves nothing (5 % of spatial7's configurations)
         r_box, tried = ball_search(st, q, max(budget - len(BALL_RANK), min(budget, 1)), floor=r_map, w0=w0)
         if r_box == 0.0:
@@ -152,11 +172,16 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         radii = np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS)) if budget else np.zeros(0)
         late = r_float >= BALL_SKIP  # far from the sheets: the balls only where the cover proves nothing
         r_ball, tried = ball_radius(st, q, radii) if not late else (0.0, 0)  # beside the budget: a few cubes, one call
-        r_box, more = ball_search(st, q, budget, floor=max(r_map, r_ball), w0=w0)
+        found = (map_search(st, q, budget, floor=max(r_map, r_ball), reach=min(R_CAP, MAP_STOP * r_float))
+                 if budget > 0 and r_float >= MAP_FROM else None)  # far from the sheets, with a map: its boxes refined
+        r_box, more = found if found is not None else ball_search(st, q, budget, floor=max(r_map, r_ball), w0=w0)
+        by_map = found is not None and found[0] > max(r_map, r_ball)
         if late and r_box == 0.0:
             r_ball, tried = ball_radius(st, q, radii)
         r_box, tried = max(r_box, r_ball), tried + more
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
+    if source == "boxes" and by_map:
+        source = "map and boxes"
     seconds = time.perf_counter() - start
     hi_text = "no singular configuration proven" if r_hi is None else f"a singular configuration within {r_hi:.4g} rad"
     if st.rank:
@@ -246,7 +271,7 @@ def _within(q: np.ndarray, lo: np.ndarray, hi: np.ndarray, S: np.ndarray, radius
 
 
 def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
-                r_cap: float = R_CAP, w0: float = W0_MAX) -> tuple[float, int]:
+                r_cap: float = R_CAP, w0: float = W0_MAX, reach: float = np.inf) -> tuple[float, int]:
     """Best-first cover of the ball around ``q`` (module docstring).
 
     Returns ``(r_lo, boxes tried)``; ``r_lo`` is rounded down. ``floor``: a radius already
@@ -262,6 +287,49 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
     inner = box_distance(q, lo, hi, S) == 0  # the inner cube: tried as its 2^k orthants
     olo, ohi = _orthants(q, lo[inner], hi[inner], S)
     lo, hi = np.concatenate([lo[~inner], olo]), np.concatenate([hi[~inner], ohi])
+    r, tried = _refine(st, q, lo, hi, budget, floor=floor, reach=min(face, r_cap, reach))
+    return float(down(r)), tried
+
+
+def map_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
+               reach: float = R_CAP) -> tuple[float, int] | None:
+    """Best-first refinement of the loaded map's boxes near ``q`` (module docstring): the
+    map certifies every point of its search box outside its boxes, so only the parts of its
+    boxes near ``q`` need a proof. Returns ``(r_lo, boxes tried)`` (``r_lo`` rounded down),
+    or None where the map cannot serve (it holds or does not search a coordinate this proof
+    varies, or ``q`` lies outside its search box)."""
+    smap, S = st.smap, st.searched
+    if smap is None or not S.any() or np.any(S & ~np.asarray(smap.searched)):
+        return None
+    held = np.asarray(smap.held)
+    m_lo, m_hi = smap.complete_box()
+    if np.any(held & (q != m_lo)) or np.any((q < m_lo) | (q > m_hi)):
+        return None
+    # beyond the faces of the map's search box inside the region, the map certifies nothing
+    faces = np.concatenate([(q - m_lo)[S & (m_lo > st.lo)], (m_hi - q)[S & (m_hi < st.hi)]])
+    reach = min(reach, float(faces.min()) if faces.size else np.inf)
+    idx = smap.boxes_near(q, reach)
+    lo, hi = smap.lower[idx], smap.upper[idx]
+    cut = np.asarray(smap.searched) & ~S  # coordinates the map searches and the region holds at q's value
+    meet = np.all(np.where(cut, (lo <= q) & (q <= hi), True), axis=1)
+    lo = np.where(S, np.maximum(lo[meet], st.lo), q)  # the parts inside the region, at q off the searched joints
+    hi = np.where(S, np.minimum(hi[meet], st.hi), q)
+    keep = np.all(np.where(S, lo <= hi, True), axis=1)
+    lo, hi = lo[keep], hi[keep]
+    at_q = np.all(np.where(S, (lo < q) & (q < hi), True), axis=1)  # a box holding q: tried as its orthants
+    if at_q.any():
+        olo, ohi = _orthants(q, lo[at_q], hi[at_q], S)
+        lo, hi = np.concatenate([lo[~at_q], olo]), np.concatenate([hi[~at_q], ohi])
+    r, tried = _refine(st, q, lo, hi, budget, floor=floor, reach=reach)
+    return float(down(r)), tried
+
+
+def _refine(st: Setting, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, budget: int, *,
+            floor: float, reach: float) -> tuple[float, int]:
+    """The best-first loop over the open boxes ``(B, n)``: every round tries the nearest
+    shell, a box not proven is bisected. Returns the float distance to the nearest box not
+    proven (at most ``reach``; not rounded down) and the boxes tried."""
+    S = st.searched
     if floor > 0:  # boxes inside the ball already certified need no proof
         keep = ~_within(q, lo, hi, S, floor)
         lo, hi = lo[keep], hi[keep]
@@ -273,8 +341,8 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         if len(lo) == 0 or tried >= budget:
             break
         d_min = float(dist.min())
-        if d_min >= stuck:
-            break  # the nearest open box lies beyond a box that cannot be refined
+        if d_min >= min(stuck, reach):
+            break  # the nearest open box lies beyond a box that cannot be refined, or beyond the reach
         shell = dist <= d_min + SHELL
         wide = shell & (width > st.attempt_width)
         if wide.any():  # bisect the wide boxes of the nearest shell, untried, then look again
@@ -307,8 +375,7 @@ def ball_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
         hi = np.concatenate([hi[~done], chi])
         dist = np.concatenate([dist[~done], box_distance(q, clo, chi, S)])
         width = np.concatenate([width[~done], _widest(clo, chi, S)[1]])
-    r = min(stuck, float(dist.min()) if dist.size else np.inf, face, r_cap)
-    return float(down(r)), tried
+    return min(stuck, float(dist.min()) if dist.size else np.inf, reach), tried
 
 
 def _ray_limit(st: Setting, q: np.ndarray, u: np.ndarray) -> np.ndarray:

@@ -206,7 +206,7 @@ def map_radius(st: Setting, q: np.ndarray) -> np.ndarray:
 
 def warm(robot: Any, smap: Any = None) -> None:
     """Load what the proofs run, once, outside their timing: the criterion's compiled
-    kernels on one small box, the float det J*, the proof of a sign, and the map's index."""
+    kernels on one small box, the float det J*, the proof of a sign, and the map's indexes."""
     st = setting(robot, None, smap)
     c = 0.5 * (st.lo + st.hi)
     w = np.where(st.searched, 1e-3, 0.0)
@@ -216,3 +216,4 @@ def warm(robot: Any, smap: Any = None) -> None:
         probes.point_det_sign(robot.model, c[None])
     if smap is not None:
         map_radius(st, c[None])
+        smap.boxes_near(c, 0.0)

@@ -223,7 +223,8 @@ class ClearanceCertificate:
     """Boxes the certificate was tried on (the work done)."""
     source: str
     """Which proof gave ``r_lo``: "boxes" (the certificates on a cover of the ball), "map"
-    (the loaded map's certified clearance) or "none"."""
+    (the loaded map's certified clearance), "map and boxes" (the map's boxes near ``q``
+    refined by the certificates: the map proves the rest) or "none"."""
     message: str
     """One line for a readout."""
     witness: tuple[np.ndarray, np.ndarray] | None = None

@@ -146,6 +146,7 @@ class SMap:
         self.region: tuple[np.ndarray, np.ndarray] | None = None
         """Set by ``read_region``: the sub-box the boxes were read for (None: all)."""
         self._index: BoxIndex | None = None
+        self._near: tuple[Any, float] | None = None
         self._sorted = bool(sort)
         self.format_version: int | None = None
         """The format version of the file the map was read from (None: not read from a file)."""
@@ -250,6 +251,34 @@ class SMap:
             self._index = BoxIndex.build(self.lower[:, sub], self.upper[:, sub])
         return self._index
 
+    def complete_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` (n,): the box inside which the map holds every box it was computed
+        with: the search box, cut to ``region`` when the map was read for one
+        (``read_region``: outside it, boxes are missing). Only there does a point outside
+        every box count as proven free."""
+        lo, hi = np.asarray(self.search_lower, float), np.asarray(self.search_upper, float)
+        if self.region is not None:
+            lo, hi = np.maximum(lo, self.region[0]), np.minimum(hi, self.region[1])
+        return lo, hi
+
+    def boxes_near(self, q: Any, radius: float) -> np.ndarray:
+        """Indices of every box within ``radius`` of ``q`` (n,) over the searched coordinates
+        (and a few farther: a superset, in no particular order), from a k-d tree of the box
+        centres (``scipy.spatial.cKDTree``, built on first use): a box within ``radius`` has
+        its centre within ``radius`` plus its half-diagonal, at most the largest one."""
+        qs, _ = self._project(np.asarray(q, dtype=np.float64).reshape(1, -1))
+        if len(self) == 0:
+            return np.zeros(0, dtype=np.int64)
+        if self._near is None:
+            from scipy.spatial import cKDTree  # lazy: scipy.spatial costs start-up time
+
+            sub = self.searched
+            self._near = (cKDTree(0.5 * (self.lower[:, sub] + self.upper[:, sub])), float(self.radius.max()))
+        tree, reach = self._near
+        # the tree's float distances and the half-diagonals' err far below this slack
+        r = (float(radius) + reach) * (1.0 + 1e-9) + 1e-12
+        return np.asarray(tree.query_ball_point(qs[0], r), dtype=np.int64)
+
     def _project(self, q: Any, name: str = "q") -> tuple[np.ndarray, tuple[int, ...]]:
         """Validate a configuration batch (*batch, n); return (B, k) searched part and batch shape."""
         try:
@@ -338,9 +367,10 @@ class SMap:
         """The certified clearance of ``q`` (*batch, n): a ``Clearance`` (value, gradient, flags).
 
         ``value = max(0, min(d, f) - margin)``, ``d`` the map distance (``method``) and
-        ``f`` the distance to the search box's faces over the *searched* joints: the
-        radius of a ball around ``q`` proven free of singular configurations.  Outside
-        the search box ``value`` is 0 and ``outside`` True: nothing is certified there.
+        ``f`` the distance to the search box's faces over the *searched* joints (the box
+        cut to ``region`` for a map read for one: ``complete_box``): the radius of a ball
+        around ``q`` proven free of singular configurations.  Outside that box ``value``
+        is 0 and ``outside`` True: nothing is certified there.
         Unlike ``distance`` (the paper's eq. 18-19 and the exact box distance), it never
         reaches beyond the region the map was computed for; see smap_core/maps/clearance.py.
         """
@@ -351,7 +381,8 @@ class SMap:
         qs, batch = self._project(q)
         d, idx, hs = self.index.distance(qs, method)
         sub = self.searched
-        value, gs, f, axis, side, outside = clearance_kernel(qs, d, hs, self.search_lower[sub], self.search_upper[sub])
+        lo, hi = self.complete_box()
+        value, gs, f, axis, side, outside = clearance_kernel(qs, d, hs, lo[sub], hi[sub])
         grad = np.zeros(batch + (self.n,))
         grad[..., sub] = gs.reshape(batch + (gs.shape[-1],))
         coords = np.flatnonzero(sub)
@@ -374,7 +405,8 @@ class SMap:
         """The certified verdict on the segments q_from -> q_to (*batch, n): a ``SegmentCheck``.
 
         ``hit`` is ``segment_hit``; ``leaves`` says that the segment leaves the search box
-        (``t_leave``, ``leave_axis``, ``leave_side`` say where), which no map certifies.
+        (cut to ``region`` for a map read for one: ``complete_box``; ``t_leave``,
+        ``leave_axis``, ``leave_side`` say where), which no map certifies.
         ``free`` holds only for a segment that meets no box and stays in the search box.
         """
         from smap_core.maps.clearance import SegmentCheck, leave_kernel  # lazy: see the imports
@@ -383,7 +415,8 @@ class SMap:
         a, _ = self._project(np.broadcast_to(np.asarray(q_from, dtype=np.float64), hit.shape + (self.n,)), "q_from")
         b, _ = self._project(np.broadcast_to(np.asarray(q_to, dtype=np.float64), hit.shape + (self.n,)), "q_to")
         sub = self.searched
-        leaves, t, axis, side = leave_kernel(a, b, self.search_lower[sub], self.search_upper[sub])
+        lo, hi = self.complete_box()
+        leaves, t, axis, side = leave_kernel(a, b, lo[sub], hi[sub])
         coords = np.flatnonzero(sub)
         axis_map = np.where(axis >= 0, coords[np.maximum(axis, 0)] if len(coords) else -1, -1)
         shape = hit.shape

@@ -141,3 +141,15 @@ def test_distance_rounding_against_mpmath():
         exact = mpmath.sqrt(sum(max(mpmath.mpf(lo[j]) - mpmath.mpf(q[j]), mpmath.mpf(q[j]) - mpmath.mpf(hi[j]), 0) ** 2
                                 for j in range(5) if searched[j]))
         assert mpmath.mpf(float(down(d))) <= exact <= mpmath.mpf(float(up(d)))
+
+
+def test_far_from_the_sheets_the_map_boxes_are_refined(robot):
+    """With the whole-robot map, far from the singular sheets ``r_lo`` comes from the map's
+    boxes refined (source "map and boxes") and reaches beyond both the map's own clearance
+    and the cover without a map."""
+    smap = smap_core.load_map(data_path("spatial6-full.h5"))
+    q = np.array([-0.73, -1.44, -1.09, 2.5, 0.76, 0.0])  # far from the sheets, the map's boxes near it
+    alone = certify_clearance(robot, q)
+    c = certify_clearance(robot, q, smap=smap)
+    assert c.source == "map and boxes" and 0 < c.boxes <= 96
+    assert c.r_lo > max(alone.r_lo, float(smap.clearance(q))) + 0.02

@@ -246,3 +246,63 @@ def test_inscribed_radius_ball_lies_in_the_ellipsoid():
             t = {j: Fraction(q[j]) + Fraction(rho) * v for j, v in dvec.items()}
             total = sum(((t.get(j, Fraction(q[j])) - c[j]) / h[j]) ** 2 for j in range(5))
             assert total <= 1, (q, r, rho)
+
+
+def test_map_cover_holds_no_pinocchio_sign_change(robot, ref):
+    """The whole-robot map's boxes refined around ``q`` (``ball.map_search``), let run to the
+    cube's half-width with a large budget (not stopped short of the sheet as
+    ``certify_clearance`` stops it): no pinocchio det J* sign change along rays from ``q``
+    within its radius, straight down the gradient of |det J*| and towards ``r_hi``'s
+    witness too, and never a radius beyond a proven singular configuration."""
+    from smap_core.certify.ball import R_CAP, map_search, singular_witness
+    from smap_core.certify.common import setting
+    from smap_core.resources import shipped
+
+    smap = smap_core.load_map(str(shipped("data") / "spatial6-full.h5"))
+    st = setting(robot, None, smap)
+    rng = np.random.default_rng(21)
+    checked = 0
+    for q in _configs(robot, 12, seed=8):
+        r_hi, witness, r_float = singular_witness(st, q)
+        if r_float < 0.3:
+            continue
+        r, tried = map_search(st, q, 300, reach=R_CAP)
+        assert tried <= 300
+        if r == 0.0:
+            continue
+        checked += 1
+        if r_hi is not None:
+            assert r < r_hi, f"the map cover's radius {r} reaches the proven singular configuration at {r_hi}"
+        d0 = ref.det_generalized_jacobian(q)
+        g = np.array([(ref.det_generalized_jacobian(q + 1e-6 * e) - d0) / 1e-6 for e in np.eye(robot.n)])
+        u = np.vstack([-np.sign(d0) * g, rng.normal(size=(30, robot.n))] + ([witness[0] - q] if witness else []))
+        u[:, ~S6] = 0.0
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        t = np.linspace(0.0, r, 14)
+        pts = q + t[None, :, None] * u[:, None, :]
+        pts[:, :, -1] = rng.uniform(robot.lower[-1], robot.upper[-1], (len(u), 1))
+        inside = np.all((pts >= robot.lower) & (pts <= robot.upper), axis=2)
+        signs = np.array([[np.sign(ref.det_generalized_jacobian(p)) if ok else np.sign(d0) for p, ok in zip(row, ins)]
+                          for row, ins in zip(pts, inside)])
+        assert np.all(signs == np.sign(d0)), f"a det J* sign change within the map cover's radius {r} of {q}"
+    assert checked >= 4, checked
+
+
+def test_map_cover_claims_nothing_beyond_a_read_region(robot):
+    """A map read for a region holds no box outside it: the map cover (and the map's own
+    clearance) stop at that region's faces inside the joint limits."""
+    from smap_core.certify.ball import map_search
+    from smap_core.certify.common import setting
+    from smap_core.maps.smap import SMap
+    from smap_core.resources import shipped
+
+    q = np.array([1.5, 0.9, -1.0, -1.2, 2.0, 0.0])  # far from the sheets (about 0.6 rad)
+    lo, hi = q - 0.15, q + 0.15
+    lo[-1], hi[-1] = robot.lower[-1], robot.upper[-1]
+    part = SMap.read_region(str(shipped("data") / "spatial6-full.h5"), lo, hi)
+    whole = smap_core.load_map(str(shipped("data") / "spatial6-full.h5"))
+    r_part, _ = map_search(setting(robot, None, part), q, 200)
+    r_whole, _ = map_search(setting(robot, None, whole), q, 200)
+    assert r_part <= 0.15 < r_whole
+    assert float(part.clearance(q)) <= 0.15 < float(whole.clearance(q)) + 0.15
+    assert not bool(part.segment_check(q, q + np.r_[0.3, 0, 0, 0, 0, 0]).free)
