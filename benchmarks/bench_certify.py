@@ -1,6 +1,6 @@
 """On-demand certificates (``smap_core.certify``): clearance at configurations, paths, the redundant arm.
 
-Usage: ``python benchmarks/bench_certify.py [--count 1000] [--budget N] [--paths 5] [--count7 200]``
+Usage: ``python benchmarks/bench_certify.py [--count 1000] [--budget N] [--full] [--paths 5] [--count7 200]``
 
 1. spatial6, ``--count`` configurations drawn uniformly over the full limits of
    panda_joint1, 2, 4, 5, 6 (panda_joint7 too; the singularities do not depend on it):
@@ -124,7 +124,7 @@ def _pct(values, p) -> float:
     return float(np.percentile(np.asarray(values), p))
 
 
-def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_map: bool) -> None:
+def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_map: bool, enough: dict) -> None:
     import smap_core
     from smap_core.certify.common import warm
     from smap_core.resources import shipped
@@ -135,9 +135,17 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
     rng = np.random.default_rng(seed)
     qs = rng.uniform(robot.lower, robot.upper, (count, robot.n))
     secs, cpu, r_lo, r_hi, est, boxes, near = [], [], [], [], [], [], []
+    m_secs, m_cpu, m_r_lo, m_boxes = [], [], [], []  # the same with the map as the proofs' cache
     for q in qs:
+        if smap is not None:
+            t = time.process_time()
+            c = smap_core.certify_clearance(robot, q, smap=smap, budget=budget, **enough)
+            m_cpu.append(time.process_time() - t)
+            m_secs.append(c.seconds)
+            m_r_lo.append(c.r_lo)
+            m_boxes.append(c.boxes)
         t = time.process_time()
-        c = smap_core.certify_clearance(robot, q, budget=budget)
+        c = smap_core.certify_clearance(robot, q, budget=budget, **enough)
         cpu.append(time.process_time() - t)
         secs.append(c.seconds)
         r_lo.append(c.r_lo)
@@ -147,7 +155,8 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
         near.append(nearest_on_sheet(robot, q, est[-1], rays, rng))
     secs, r_lo, r_hi, est, near = map(np.array, (secs, r_lo, r_hi, est, near))
     ratio = r_lo / est
-    print(f"spatial6, {count} uniform configurations, budget {budget if budget is not None else 'default'}")
+    print(f"spatial6, {count} uniform configurations, budget {budget if budget is not None else 'default'}, "
+          f"enough {enough['enough'] if enough else 'default'}")
     print(f"  certify_clearance    median {1e3 * np.median(secs):.2f} ms, p95 {1e3 * _pct(secs, 95):.2f} ms, "
           f"max {1e3 * secs.max():.1f} ms; boxes median {np.median(boxes):.0f}")
     print(f"  its CPU time         median {1e3 * np.median(cpu):.2f} ms, p95 {1e3 * _pct(cpu, 95):.2f} ms "
@@ -181,6 +190,18 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
         far = near >= 0.4
         print(f"  max(r_lo, map's) / d' >= 1/2: {np.mean(both >= 0.5):.1%} (where d' >= 0.4: {np.mean(both[far] >= 0.5):.1%}; "
               f"the map's alone there {np.mean(m[far] / near[far] >= 0.5):.1%})")
+        m_secs, m_r_lo = np.array(m_secs), np.array(m_r_lo)
+        print(f"  certify_clearance(..., smap=spatial6-full.h5), the map as the proofs' cache (far from the sheets its boxes refined):")
+        print(f"    time               median {1e3 * np.median(m_secs):.2f} ms, p95 {1e3 * _pct(m_secs, 95):.2f} ms; "
+              f"CPU median {1e3 * np.median(m_cpu):.2f} ms, p95 {1e3 * _pct(m_cpu, 95):.2f} ms; boxes median {np.median(m_boxes):.0f}")
+        print(f"    r_lo               median {np.median(m_r_lo):.3f} rad; r_lo > 0: {np.mean(m_r_lo > 0):.1%}; "
+              f"/ d >= 1/2: {np.mean(m_r_lo / est >= 0.5):.1%}; / d' >= 1/2: {np.mean(m_r_lo / near >= 0.5):.1%}; "
+              f"above 1: {np.mean(m_r_lo / near > 1):.1%}")
+        for lo_, hi_ in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, np.inf)):
+            sel = (near >= lo_) & (near < hi_)
+            if sel.any():
+                print(f"    d' in [{lo_:.1f}, {hi_:.1f}): r_lo / d' >= 1/2 for {np.mean(m_r_lo[sel] / near[sel] >= 0.5):.1%}, "
+                      f"median r_lo {np.median(m_r_lo[sel]):.3f} rad, median {1e3 * np.median(m_secs[sel]):.2f} ms")
 
 
 def _resample(path: np.ndarray, m: int) -> np.ndarray:
@@ -291,12 +312,14 @@ def main() -> None:
     ap.add_argument("--count7", type=int, default=200, help="spatial7 configurations (200)")
     ap.add_argument("--weyl", type=int, default=0, help="configurations for the Weyl-type lever's measurement (0: skip)")
     ap.add_argument("--no-map", action="store_true", help="skip the spatial6-full.h5 comparison")
+    ap.add_argument("--full", action="store_true",
+                    help="certify_clearance(enough=None): spend the whole budget (default: stop at the library's ENOUGH)")
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     if args.count:
-        bench_clearance(args.count, args.budget, args.rays, args.seed, not args.no_map)
+        bench_clearance(args.count, args.budget, args.rays, args.seed, not args.no_map, {"enough": None} if args.full else {})
     if args.paths:
         bench_paths(args.paths, args.seed + 1, None)
     if args.count7:

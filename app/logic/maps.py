@@ -120,6 +120,8 @@ class MapEntry:
         t0 = time.perf_counter()
         try:
             _ = self.smap.index
+            if len(self.smap) and not self.placeholder:  # the certificates' k-d tree of the box centres (their cache)
+                self.smap.boxes_near(self.smap.centre[0], 0.0)
         finally:
             self.index_seconds = time.perf_counter() - t0
             self._ready.set()

@@ -137,15 +137,29 @@ after the cover and only where it proved nothing: on spatial7 they give the same
 instead of 95 %."""
 
 
+ENOUGH = 0.55
+"""The proof stops once ``r_lo`` is at least this fraction of the float distance to the
+nearest sign change the ``r_hi`` search saw (``certify_clearance(enough=)``; None: the
+whole budget): beyond, each further step costs more and the interval ``[r_lo, r_hi]``
+already brackets the distance within about a factor 2. Near a sheet the balls prove it
+in their one call. On spatial6 with ``data/spatial6-full.h5`` as the cache (300 uniform
+configurations): median 3.2 ms instead of 12.2 ms, ``r_lo >= d'/2`` for 93.7 % either
+way (0.5: the same; 0.6: the balls reach it less often, 0.1-0.2 rad from a sheet 11.8
+ms instead of 3.4); without a map median 10.5 ms instead of 11.4 ms (62 % either way)."""
+
+
 def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = None,
-                      budget: int | None = None) -> ClearanceCertificate:
+                      budget: int | None = None, enough: float | None = ENOUGH) -> ClearanceCertificate:
     """A certified interval ``[r_lo, r_hi]`` of the distance from ``q`` to the nearest
     singular configuration (Euclidean over the searched joints, inside ``region``).
 
     ``q`` (n,): the robot's full joint vector; ``region`` ``(lo, hi)`` (n,) each, default
     the joint limits; ``smap`` a loaded map of this robot, used as a cache; ``budget`` the
     boxes the cover may try (default ``DEFAULT_BUDGET``; 0: the map only), beside the few
-    balls tried first (at most ``len(BALL_FRACTIONS)``, in one call; ``boxes`` counts both).
+    balls tried first (at most ``len(BALL_FRACTIONS)``, in one call; ``boxes`` counts both);
+    ``enough`` where the proof stops (``ENOUGH``: that fraction of the float distance to
+    the nearest sign change; None: it spends the budget; a redundant arm has no such
+    distance and always spends it).
     Outside the region nothing is certified (``inside`` False, ``r_lo`` 0). Bad input
     (shape, NaN or inf, a map of another robot, a bad budget) raises ``SmapError``.
     """
@@ -153,6 +167,7 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
     st = setting(robot, region, smap)
     q = check_q(robot, q, "q")
     budget = check_budget(budget, DEFAULT_BUDGET * 2 ** max(int(st.searched.sum()) - 5, 0))
+    enough = check_enough(enough)
     if not bool(st.inside(q)):
         i = int(np.flatnonzero((q < st.lo) | (q > st.hi))[0])
         msg = (f"outside the region: {robot.joint_names[i]} = {q[i]:.6g} is not in [{st.lo[i]:.6g}, {st.hi[i]:.6g}]; "
@@ -172,11 +187,16 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         radii = np.unique(np.minimum(BALL_FRACTIONS * r_float, BALL_CAPS)) if budget else np.zeros(0)
         late = r_float >= BALL_SKIP  # far from the sheets: the balls only where the cover proves nothing
         r_ball, tried = ball_radius(st, q, radii) if not late else (0.0, 0)  # beside the budget: a few cubes, one call
-        found = (map_search(st, q, budget, floor=max(r_map, r_ball), reach=min(R_CAP, MAP_STOP * r_float))
-                 if budget > 0 and r_float >= MAP_FROM else None)  # far from the sheets, with a map: its boxes refined
-        r_box, more = found if found is not None else ball_search(st, q, budget, floor=max(r_map, r_ball), w0=w0)
-        by_map = found is not None and found[0] > max(r_map, r_ball)
-        if late and r_box == 0.0:
+        goal = np.inf if enough is None else enough * r_float  # the proof stops there
+        floor = max(r_map, r_ball)
+        found = (map_search(st, q, budget, floor=floor, reach=min(R_CAP, MAP_STOP * r_float, goal))
+                 if budget > 0 and r_float >= MAP_FROM and floor < goal else None)  # far from the sheets, with a map
+        if floor >= goal:  # the balls or the map prove enough already
+            r_box, more = 0.0, 0
+        else:
+            r_box, more = found if found is not None else ball_search(st, q, budget, floor=floor, w0=w0, reach=goal)
+        by_map = found is not None and found[0] > floor
+        if late and r_box == 0.0 and floor < goal:
             r_ball, tried = ball_radius(st, q, radii)
         r_box, tried = max(r_box, r_ball), tried + more
     r_lo, source = (r_box, "boxes") if r_box >= r_map and r_box > 0 else (r_map, "map" if r_map > 0 else "none")
@@ -188,6 +208,16 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         hi_text = "no upper bound (a rank loss has no proof)"
     msg = f"certified clearance {r_lo:.4g} rad ({source}); {hi_text}; {tried} boxes, {1e3 * seconds:.1f} ms"
     return ClearanceCertificate(float(r_lo), r_hi, True, seconds, tried, source, msg, witness)
+
+
+def check_enough(enough: Any) -> float | None:
+    """``enough`` as a positive float or None; ``SmapError`` otherwise."""
+    if enough is None:
+        return None
+    if isinstance(enough, bool) or not isinstance(enough, (int, float, np.integer, np.floating)) or not (
+            np.isfinite(enough) and enough > 0):
+        raise SmapError(f"enough must be a positive number (a fraction of the float distance) or None, got {enough!r}")
+    return float(enough)
 
 
 def check_q(robot: Any, q: Any, what: str) -> np.ndarray:

@@ -2,7 +2,9 @@
 certificates computed where they are asked (``smap_core.certify``), no map needed.
 
 * ``--at Q``: the certified interval ``[r_lo, r_hi]`` of the distance from ``Q`` to the
-  nearest singular configuration.
+  nearest singular configuration; the proof stops once ``r_lo`` reaches
+  ``certify.ball.ENOUGH`` of the float distance to the nearest sign change (``--full``:
+  it spends the whole budget).
 * ``--configs FILE.csv``: the same for every row (a header names the robot's joints, in any
   order; one configuration per row).
 * ``--path FILE.csv --margin R``: the verdict on the polyline through the rows: free with
@@ -43,6 +45,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--margin", help="--path: the tube's radius [rad], a positive number")
     p.add_argument("--map", help="a map of this robot (.h5), used as a cache: its certified clearance counts")
     p.add_argument("--budget", type=int, help="boxes the proof may try (default: the library's)")
+    p.add_argument("--full", action="store_true",
+                   help="--at/--configs: spend the whole budget (a larger r_lo, slower) instead of stopping once r_lo "
+                        "reaches a fraction of the float distance to the nearest sign change")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
 
@@ -110,6 +115,8 @@ def run(args: argparse.Namespace) -> int:
     margin = _margin(args.margin) if args.path else None
     if args.margin is not None and not args.path:
         raise SmapError("--margin belongs to --path")
+    if args.full and args.path:
+        raise SmapError("--full belongs to --at and --configs")
     if args.at is not None:
         configs = parse_vector(args.at, "--at", robot.n)[None]
     else:
@@ -135,7 +142,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"proof        {c.boxes} boxes, {1e3 * c.seconds:.1f} ms")
         return {"free": FREE, "crosses": CROSSES}.get(c.verdict, UNDECIDED)
     for q in configs:
-        c = certify_clearance(robot, q, smap=smap, budget=args.budget)
+        c = certify_clearance(robot, q, smap=smap, budget=args.budget, **({"enough": None} if args.full else {}))
         if args.json:
             print(json.dumps({"q": q.tolist(), "r_lo": c.r_lo, "r_hi": _num(c.r_hi), "inside": c.inside,
                               "seconds": c.seconds, "boxes": c.boxes, "source": c.source, "message": c.message}))

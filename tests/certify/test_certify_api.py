@@ -149,7 +149,27 @@ def test_far_from_the_sheets_the_map_boxes_are_refined(robot):
     and the cover without a map."""
     smap = smap_core.load_map(data_path("spatial6-full.h5"))
     q = np.array([-0.73, -1.44, -1.09, 2.5, 0.76, 0.0])  # far from the sheets, the map's boxes near it
-    alone = certify_clearance(robot, q)
-    c = certify_clearance(robot, q, smap=smap)
+    alone = certify_clearance(robot, q, enough=None)
+    c = certify_clearance(robot, q, smap=smap, enough=None)
     assert c.source == "map and boxes" and 0 < c.boxes <= 96
     assert c.r_lo > max(alone.r_lo, float(smap.clearance(q))) + 0.02
+    # the default stops at ENOUGH of the float distance to the nearest sign change: sooner, still beyond both
+    quick = certify_clearance(robot, q, smap=smap)
+    assert quick.boxes <= c.boxes and max(alone.r_lo, float(smap.clearance(q))) < quick.r_lo <= c.r_lo
+
+
+@pytest.mark.parametrize("enough", [0, -0.5, float("nan"), float("inf"), "half", True])
+def test_bad_enough(robot, enough):
+    with pytest.raises(SmapError, match="enough must be"):
+        certify_clearance(robot, Q, enough=enough)
+
+
+def test_enough_stops_the_proof(robot):
+    """``enough`` bounds the work: the proof stops at that fraction of the float distance to
+    the nearest sign change (a smaller fraction, never more boxes), and None spends the budget."""
+    qs = np.random.default_rng(5).uniform(robot.lower, robot.upper, (6, robot.n))
+    for q in qs:
+        full = certify_clearance(robot, q, enough=None)
+        half = certify_clearance(robot, q, enough=0.3)
+        assert half.boxes <= full.boxes and half.r_lo <= full.r_lo + 1e-12
+    assert any(certify_clearance(robot, q, enough=0.3).boxes < certify_clearance(robot, q, enough=None).boxes for q in qs)

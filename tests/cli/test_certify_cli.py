@@ -37,6 +37,14 @@ def test_at_text_and_json(capsys):
     assert doc["r_lo"] > 0 and (doc["r_hi"] is None or doc["r_hi"] > doc["r_lo"])
 
 
+def test_full_spends_the_budget(capsys):
+    assert main(["certify", "spatial6", "--at", Q, "--json"]) == 0
+    quick = json.loads(capsys.readouterr().out)
+    assert main(["certify", "spatial6", "--at", Q, "--json", "--full"]) == 0
+    full = json.loads(capsys.readouterr().out)
+    assert quick["boxes"] <= full["boxes"] and quick["r_lo"] <= full["r_lo"]
+
+
 def test_configs_json_one_object_per_row(tmp_path, capsys):
     rows = [[0.3, -0.5, -1.5, 0.4, 1.2, 0.0], [0.3, -0.5, -1.5, 0.4, 1.2, 5.0]]  # the second: outside the limits
     # columns in another order than the robot's: matched by name
@@ -73,6 +81,7 @@ def test_path_exit_statuses(tmp_path, capsys):
     (["--at", "0.3,-0.5,-1.5,0.4,1.2,inf"], "NaN"),
     (["--at", Q, "--budget", "-3"], "--budget"),
     (["--at", Q, "--margin", "0.1"], "--margin belongs to --path"),
+    (["--path", "p.csv", "--margin", "0.1", "--full"], "--full belongs to --at"),
     (["--at", Q, "--map", str(shipped("data") / "spatial7.h5")], "another robot"),
 ])
 def test_bad_input(capsys, args, match):
