@@ -106,11 +106,12 @@ LOCAL_RADIUS = 0.5
 """[rad] The live proofs certify in the joint limits cut to ``q +- LOCAL_RADIUS`` and cap
 ``r_lo`` at it (sound: the ball of that radius inside the limits lies in the cut region);
 the cover then starts from a smaller cube (about 40 % less time). The live budget gives
-about 0.13 rad on spatial6, far below the cap. The map's certified clearance is
-taken beside it (``map_clearance``) rather than handed to the proof as its cache: on the
-whole-robot map the proof with a cache took up to 0.3-0.4 s where the map certifies a
-large ball (p95 319 ms against 11 ms without, one thread), the readout's budget allows
-tens of ms."""
+about 0.13 rad on spatial6, far below the cap. The loaded map is the proof's cache (far
+from the sheets its boxes near ``q`` are refined: ``smap_core.certify.ball.map_search``)
+and its certified clearance is taken beside it (``map_clearance``): on the whole-robot map
+(300 uniform configurations, one thread) ``r_lo`` is at least half the distance to the
+nearest point of the sheet for 84 % instead of 69 % with the map's clearance only taken
+beside the proof, median 5.2 ms against 6.0, p95 13 ms against 7 ms."""
 
 def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET,
                local: bool = True) -> CertifiedReadout:
@@ -123,7 +124,7 @@ def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LI
     source = None
     if local and inside:
         region = (np.maximum(q - LOCAL_RADIUS, lo), np.minimum(q + LOCAL_RADIUS, hi))
-        c = certify_clearance(robot, q, region=region, budget=int(budget))
+        c = certify_clearance(robot, q, region=region, smap=cache, budget=int(budget))
         r_lo = min(float(c.r_lo), LOCAL_RADIUS)
         r_map = map_clearance(cache, q, robot)
         if r_map > r_lo:

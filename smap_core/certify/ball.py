@@ -130,6 +130,10 @@ MAP_STOP = 0.6
 nearest sign change (the sheet lies about there: beyond, every box tried is nearer to it):
 where that distance is 0.4 rad or more, the same ``r_lo >= d'/2`` (94 %) in 6.1 ms instead
 of 11.6 ms (median; 0.75: the same; at 1: 14 ms)."""
+MAP_REACH = 1.0
+"""[rad] The farthest the map cover looks (``SMap.boxes_near``): where no sign change was
+seen, the map's boxes within ``R_CAP`` are tens of thousands (tens of ms to fetch and
+clip); 1 rad holds about a tenth of them."""
 BALL_RANK = np.array([0.005, 0.015, 0.04])
 """[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),
 after the cover and only where it proved nothing: on spatial7 they give the same median
@@ -335,10 +339,15 @@ def map_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
     m_lo, m_hi = smap.complete_box()
     if np.any(held & (q != m_lo)) or np.any((q < m_lo) | (q > m_hi)):
         return None
-    # beyond the faces of the map's search box inside the region, the map certifies nothing
+    # beyond the faces of the map's search box inside the region, the map certifies nothing;
+    # beyond the region's farthest corner there is nothing left to prove
     faces = np.concatenate([(q - m_lo)[S & (m_lo > st.lo)], (m_hi - q)[S & (m_hi < st.hi)]])
-    reach = min(reach, float(faces.min()) if faces.size else np.inf)
-    idx = smap.boxes_near(q, reach)
+    corner = float(up(np.sqrt(np.sum(np.where(S, np.maximum(q - st.lo, st.hi - q), 0.0) ** 2))))
+    reach = min(reach, MAP_REACH, float(faces.min()) if faces.size else np.inf)
+    if corner < reach:  # every box meeting the region is fetched: the region itself bounds r_lo
+        idx, reach = smap.boxes_near(q, corner), R_CAP
+    else:
+        idx = smap.boxes_near(q, reach)
     lo, hi = smap.lower[idx], smap.upper[idx]
     cut = np.asarray(smap.searched) & ~S  # coordinates the map searches and the region holds at q's value
     meet = np.all(np.where(cut, (lo <= q) & (q <= hi), True), axis=1)
