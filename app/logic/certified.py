@@ -116,7 +116,9 @@ beside the proof, median 5.2 ms against 6.0, p95 13 ms against 7 ms."""
 def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET,
                local: bool = True) -> CertifiedReadout:
     """``certify_clearance`` at ``q`` with ``cache`` (a map or None), in the joint limits (cut to
-    ``q +- LOCAL_RADIUS`` with ``r_lo`` capped at it when ``local``: the live readout)."""
+    ``q +- LOCAL_RADIUS`` with ``r_lo`` capped at it when ``local``: the live readout, which
+    stops at ``ENOUGH`` of the float distance to the nearest sign change; otherwise, at rest,
+    the proof spends its whole budget)."""
     q = np.asarray(q, dtype=np.float64).copy()
     lo, hi = np.asarray(robot.lower, dtype=np.float64), np.asarray(robot.upper, dtype=np.float64)
     budget = int(budget) * 2 ** max(len(lo) - 1 - 5, 0)  # the orthants of 6 searched joints (spatial7) are 64
@@ -130,7 +132,7 @@ def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LI
         if r_map > r_lo:
             r_lo, source = r_map, "map"
     else:
-        c = certify_clearance(robot, q, smap=cache, budget=int(budget))
+        c = certify_clearance(robot, q, smap=cache, budget=int(budget), enough=None)  # at rest: the whole budget
         r_lo = float(c.r_lo)
     return CertifiedReadout(q, r_lo, None if c.r_hi is None else float(c.r_hi), bool(c.inside),
                             float(c.seconds), int(c.boxes), source or str(c.source), int(budget), str(c.message))

@@ -121,19 +121,26 @@ MAP_FROM = 0.3
 """[rad] With a map loaded, where the float distance to the nearest sign change is at least
 this, the cover refines the map's boxes near ``q`` (``map_search``) instead of the cube
 around ``q``: the map proves every point outside its boxes, so only their parts near ``q``
-are tried. On spatial6 with ``data/spatial6-full.h5`` (500 uniform configurations,
+are tried. On spatial6 with ``data/spatial6-full.h5`` (500 uniform configurations, the whole budget,
 ``benchmarks/bench_certify.py``'s ``d'``): ``r_lo >= d'/2`` for 93.6 % (93.0 % from 0.2 rad
 on; the grid cover with the map's clearance as its floor: 74.7 %); nearer the sheets the
 cube's orthants, sized by that distance, prove more (0.1-0.2 rad: 96 % against 88 %)."""
 MAP_STOP = 0.6
 """The map cover stops where its radius reaches this fraction of the float distance to the
-nearest sign change (the sheet lies about there: beyond, every box tried is nearer to it):
+nearest sign change (the sheet lies about there: beyond, every box tried is nearer to it); with the whole budget,
 where that distance is 0.4 rad or more, the same ``r_lo >= d'/2`` (94 %) in 6.1 ms instead
 of 11.6 ms (median; 0.75: the same; at 1: 14 ms)."""
 MAP_REACH = 1.0
 """[rad] The farthest the map cover looks (``SMap.boxes_near``): where no sign change was
 seen, the map's boxes within ``R_CAP`` are tens of thousands (tens of ms to fetch and
 clip); 1 rad holds about a tenth of them."""
+MAP_WIDTH = 0.18
+"""[rad] The map cover bisects the map's boxes wider than this before trying them (the cube's
+cells: ``ATTEMPT_WIDTH``): a map keeps the boxes its criterion could not prove, near a
+sheet, so at their full width (up to 0.44 rad on the whole-robot map) the first rounds
+prove almost none of them. On spatial6 with ``data/spatial6-full.h5`` (500 uniform
+configurations): 0.2-0.4 rad from a sheet median 11.8 ms instead of 15.8 ms, p95 18.4 ms
+instead of 20.3 ms, the same ``r_lo >= d'/2`` (93 %; 0.12: 12.3 ms)."""
 BALL_RANK = np.array([0.005, 0.015, 0.04])
 """[rad] The balls tried for a redundant arm (no float guess: a rank loss has no sign),
 after the cover and only where it proved nothing: on spatial7 they give the same median
@@ -359,12 +366,12 @@ def map_search(st: Setting, q: np.ndarray, budget: int, *, floor: float = 0.0,
     if at_q.any():
         olo, ohi = _orthants(q, lo[at_q], hi[at_q], S)
         lo, hi = np.concatenate([lo[~at_q], olo]), np.concatenate([hi[~at_q], ohi])
-    r, tried = _refine(st, q, lo, hi, budget, floor=floor, reach=reach)
+    r, tried = _refine(st, q, lo, hi, budget, floor=floor, reach=reach, widest=MAP_WIDTH)
     return float(down(r)), tried
 
 
 def _refine(st: Setting, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, budget: int, *,
-            floor: float, reach: float) -> tuple[float, int]:
+            floor: float, reach: float, widest: float | None = None) -> tuple[float, int]:
     """The best-first loop over the open boxes ``(B, n)``: every round tries the nearest
     shell, a box not proven is bisected. Returns the float distance to the nearest box not
     proven (at most ``reach``; not rounded down) and the boxes tried."""
@@ -383,7 +390,7 @@ def _refine(st: Setting, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, budget: 
         if d_min >= min(stuck, reach):
             break  # the nearest open box lies beyond a box that cannot be refined, or beyond the reach
         shell = dist <= d_min + SHELL
-        wide = shell & (width > st.attempt_width)
+        wide = shell & (width > (st.attempt_width if widest is None else widest))
         if wide.any():  # bisect the wide boxes of the nearest shell, untried, then look again
             clo, chi = bisect(lo[wide], hi[wide], S)
             lo, hi = np.concatenate([lo[~wide], clo]), np.concatenate([hi[~wide], chi])
