@@ -183,7 +183,7 @@ def first_readout(map_path: str | None, robot_name: str | None = None, pages: in
 def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 20.0, *, churn: float = 0.0,
                      sample_s: float = 10.0, map_path: str | None = None, process: bool = False) -> dict[str, Any]:
     """Like ``multi_client`` with websocket clients speaking viser's protocol (no rendering:
-    ``tests/app/helpers/scripted.py``).
+    ``tests/app/helpers/scripted.py``); ``map_path`` "none": spatial6 without a map.
 
     Each client sends ``GuiUpdateMessage``s for its own panda_joint4 slider at ``rate_hz``
     (a browser slider sends at most about 20 per second), the value swept back and forth.
@@ -196,7 +196,10 @@ def scripted_clients(clients: int = 5, seconds: float = 20.0, rate_hz: float = 2
     real clients do, so the server's process (whose RSS is then the server's alone) does
     only the server's work; else they share this process and its interpreter lock.
     """
-    entry, robot = prepare(map_path or str(DATA_DIR / "spatial6.h5"), None)
+    if map_path == "none":  # no map: the robot alone, every readout certified on demand
+        entry, robot = prepare(None, "spatial6")
+    else:
+        entry, robot = prepare(map_path or str(DATA_DIR / "spatial6.h5"), None)
     entry.wait_ready()  # the dragging, not the start: a large map's distance index is built first
     ex = Explorer(entry, robot, host="127.0.0.1", port=0)
     latencies: list = []

@@ -153,10 +153,12 @@ ENOUGH = 0.55
 nearest sign change the ``r_hi`` search saw (``certify_clearance(enough=)``; None: the
 whole budget): beyond, each further step costs more and the interval ``[r_lo, r_hi]``
 already brackets the distance within about a factor 2. Near a sheet the balls prove it
-in their one call. On spatial6 with ``data/spatial6-full.h5`` as the cache (300 uniform
-configurations): median 3.2 ms instead of 12.2 ms, ``r_lo >= d'/2`` for 93.7 % either
-way (0.5: the same; 0.6: the balls reach it less often, 0.1-0.2 rad from a sheet 11.8
-ms instead of 3.4); without a map median 10.5 ms instead of 11.4 ms (62 % either way)."""
+in their one call, far from the sheets the map. On spatial6 with ``data/spatial6-full.h5``
+as the cache (1,000 uniform configurations, ``benchmarks/bench_certify.py`` against
+``--full``): median 2.9 ms instead of 10.0 ms, p95 15.8 ms instead of 16.7 ms,
+``r_lo >= d'/2`` for 94.2 % instead of 94.4 %; without a map median 9.2 ms instead of
+10.2 ms (62.4 % either way). 0.5 gives about the same; at 0.6 the balls reach it less
+often (0.1-0.2 rad from a sheet 11.8 ms instead of 3.4, 300 configurations)."""
 
 
 def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = None,
