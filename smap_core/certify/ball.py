@@ -56,7 +56,7 @@ from typing import Any
 import numpy as np
 
 from smap_core.certify.common import (Setting, box_distance, bracket_sign_change, check_budget,
-                                      down, inscribed_radius, map_radius, prove_crossing, setting, up)
+                                      down, inscribed_radius, map_radius_at, prove_crossing, setting, up)
 from smap_core.engine.search import _widest, bisect
 from smap_core.errors import SmapError
 from smap_core.maps.clearance import ClearanceCertificate
@@ -186,7 +186,7 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         msg = (f"outside the region: {robot.joint_names[i]} = {q[i]:.6g} is not in [{st.lo[i]:.6g}, {st.hi[i]:.6g}]; "
                "nothing is certified")
         return ClearanceCertificate(0.0, None, False, time.perf_counter() - start, 0, "none", msg)
-    r_map = float(map_radius(st, q[None])[0])
+    r_map = map_radius_at(st, q)
     r_hi, witness, r_float = (None, None, np.inf) if st.rank else singular_witness(st, q)
     # the float guess only sizes the first box tried; a redundant arm has none (no sign)
     w0 = min(W0_MAX, W0_FRACTION * r_float) if not st.rank else W0_RANK

@@ -204,9 +204,44 @@ def map_radius(st: Setting, q: np.ndarray) -> np.ndarray:
     return np.where(np.asarray(c.outside), 0.0, np.asarray(c.value, dtype=float))
 
 
-def warm(robot: Any, smap: Any = None) -> None:
+NEAR_STEPS = (0.25, 0.5, 1.0, 2.0)
+"""[rad] The radii ``map_radius_at`` fetches the map's boxes within, in turn, until one is found."""
+
+
+def map_radius_at(st: Setting, q: np.ndarray) -> float:
+    """``map_radius`` at one configuration ``q`` (n,) from the map's k-d tree
+    (``SMap.boxes_near``) instead of its distance index, which a large map builds in about a
+    second (the whole-robot map: 1.1 s) and a proof at one configuration does not need: the
+    same certified clearance (``SMap.certified_clearance``: ``min(d, f)`` less the rounding
+    margin, ``d`` the distance to the nearest box over the map's searched coordinates, ``f``
+    to the faces of ``SMap.complete_box``), except that beyond 2 rad of boxes ``d`` counts as
+    2 rad (a lower bound). 0 where ``map_radius`` gives 0. Where the index is built already
+    (``SMap.indexed``: the explorer, ``warm``) it answers, in a tenth of the time."""
+    smap = st.smap
+    if smap is None or np.any(np.asarray(smap.held) & st.searched):
+        return 0.0
+    sub = np.asarray(smap.searched)
+    if smap.indexed or not sub.any():
+        return float(map_radius(st, q[None])[0])
+    m_lo, m_hi = smap.complete_box()
+    f = float(np.min(np.minimum(q[sub] - m_lo[sub], m_hi[sub] - q[sub])))
+    if f < 0:
+        return 0.0  # outside the map's search box: it certifies nothing here
+    d = NEAR_STEPS[-1]
+    for reach in NEAR_STEPS:
+        idx = smap.boxes_near(q, reach)
+        near = box_distance(q, smap.lower[idx], smap.upper[idx], sub) if idx.size else np.zeros(0)
+        if near.size and float(near.min()) <= reach:
+            d = float(near.min())
+            break
+    c = min(d, f)
+    return float(max(c - clearance_margin(c), 0.0))
+
+
+def warm(robot: Any, smap: Any = None, *, index: bool = True) -> None:
     """Load what the proofs run, once, outside their timing: the criterion's compiled
-    kernels on one small box, the float det J*, the proof of a sign, and the map's indexes."""
+    kernels on one small box, the float det J*, the proof of a sign, and the map's k-d tree
+    and (``index``: for ``certify_path``) its distance index."""
     st = setting(robot, None, smap)
     c = 0.5 * (st.lo + st.hi)
     w = np.where(st.searched, 1e-3, 0.0)
@@ -215,5 +250,6 @@ def warm(robot: Any, smap: Any = None) -> None:
         robot.det_generalized_jacobian(c)
         probes.point_det_sign(robot.model, c[None])
     if smap is not None:
-        map_radius(st, c[None])
         smap.boxes_near(c, 0.0)
+        if index:
+            map_radius(st, c[None])

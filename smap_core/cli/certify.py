@@ -127,7 +127,7 @@ def run(args: argparse.Namespace) -> int:
 
         smap = load_map(args.map)
         check_map(robot, smap)
-    warm(robot, smap)  # start-up, not the proofs' time
+    warm(robot, smap, index=bool(args.path))  # start-up, not the proofs' time (a path's map check uses the index)
     if args.path:
         if len(configs) < 2:
             raise SmapError(f"{args.path}: a path needs at least 2 waypoints, got {len(configs)}")

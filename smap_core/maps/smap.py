@@ -279,6 +279,11 @@ class SMap:
         r = (float(radius) + reach) * (1.0 + 1e-9) + 1e-12
         return np.asarray(tree.query_ball_point(qs[0], r), dtype=np.int64)
 
+    @property
+    def indexed(self) -> bool:
+        """Whether the distance index (``index``) is built already."""
+        return self._index is not None
+
     def _project(self, q: Any, name: str = "q") -> tuple[np.ndarray, tuple[int, ...]]:
         """Validate a configuration batch (*batch, n); return (B, k) searched part and batch shape."""
         try:

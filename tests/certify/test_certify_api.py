@@ -173,3 +173,18 @@ def test_enough_stops_the_proof(robot):
         half = certify_clearance(robot, q, enough=0.3)
         assert half.boxes <= full.boxes and half.r_lo <= full.r_lo + 1e-12
     assert any(certify_clearance(robot, q, enough=0.3).boxes < certify_clearance(robot, q, enough=None).boxes for q in qs)
+
+
+def test_map_radius_without_the_index_is_the_maps_clearance(robot):
+    """``map_radius_at`` from the map's k-d tree (no distance index built) gives the map's
+    certified clearance (``SMap.certified_clearance``, from the index) at every configuration."""
+    from smap_core.certify.common import map_radius_at, setting
+
+    fresh = smap_core.load_map(data_path("spatial6-full.h5"))
+    st = setting(robot, None, fresh)
+    qs = np.random.default_rng(9).uniform(robot.lower, robot.upper, (200, robot.n))
+    tree = np.array([map_radius_at(st, q) for q in qs])
+    assert not fresh.indexed  # the k-d tree answered
+    value = fresh.certified_clearance(qs).value
+    assert fresh.indexed and np.array_equal(tree, value) and np.count_nonzero(value) > 100
+    assert np.array_equal([map_radius_at(st, q) for q in qs[:20]], value[:20])  # the index answers now
