@@ -110,8 +110,8 @@ about 0.13 rad on spatial6, far below the cap. The loaded map is the proof's cac
 from the sheets its boxes near ``q`` are refined: ``smap_core.certify.ball.map_search``)
 and its certified clearance is taken beside it (``map_clearance``): on the whole-robot map
 (300 uniform configurations, one thread) ``r_lo`` is at least half the distance to the
-nearest point of the sheet for 84 % instead of 69 % with the map's clearance only taken
-beside the proof, median 5.2 ms against 6.0, p95 13 ms against 7 ms."""
+nearest point of the sheet for 85.7 % instead of 69.0 % with the map's clearance only
+taken beside the proof, median 3.8 ms against 4.8 ms, p95 8.2 ms against 5.4 ms."""
 
 def certify_at(robot: Any, q: np.ndarray, *, cache: Any = None, budget: int = LIVE_BUDGET,
                local: bool = True) -> CertifiedReadout:

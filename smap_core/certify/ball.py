@@ -153,12 +153,16 @@ ENOUGH = 0.55
 nearest sign change the ``r_hi`` search saw (``certify_clearance(enough=)``; None: the
 whole budget): beyond, each further step costs more and the interval ``[r_lo, r_hi]``
 already brackets the distance within about a factor 2. Near a sheet the balls prove it
-in their one call, far from the sheets the map. On spatial6 with ``data/spatial6-full.h5``
-as the cache (1,000 uniform configurations, ``benchmarks/bench_certify.py`` against
-``--full``): median 2.9 ms instead of 10.0 ms, p95 15.8 ms instead of 16.7 ms,
-``r_lo >= d'/2`` for 94.2 % instead of 94.4 %; without a map median 9.2 ms instead of
-10.2 ms (62.4 % either way). 0.5 gives about the same; at 0.6 the balls reach it less
-often (0.1-0.2 rad from a sheet 11.8 ms instead of 3.4, 300 configurations)."""
+in their one call, far from the sheets the map. The cube's cover stops sooner, at its
+first cube's half-width ``w0``, where that goal lies beyond it: the cells around the first
+cube are proven a few at a time and the rest of the budget seldom moves ``r_lo``. On
+spatial6 (1,000 uniform configurations, ``benchmarks/bench_certify.py`` against ``--full``):
+with ``data/spatial6-full.h5`` as the cache median 2.9 ms instead of 10.0 ms, p95 12.9 ms
+instead of 16.7 ms, ``r_lo >= d'/2`` for 94.2 % instead of 94.4 %; without a map median
+4.5 ms instead of 10.2 ms, p95 14.0 ms instead of 16.1 ms, 62.4 % either way (the cube's
+cover run on to the goal: median 9.2 ms, 62.4 %). 0.5 gives about the same; at 0.6 the
+balls reach it less often (0.1-0.2 rad from a sheet 11.8 ms instead of 3.4, 300
+configurations)."""
 
 
 def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = None,
@@ -207,7 +211,8 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         if floor >= goal:  # the balls or the map prove enough already
             r_box, more = 0.0, 0
         else:
-            r_box, more = found if found is not None else ball_search(st, q, budget, floor=floor, w0=w0, reach=goal)
+            r_box, more = found if found is not None else ball_search(st, q, budget, floor=floor, w0=w0,
+                                                                      reach=goal if enough is None else min(goal, w0))
         by_map = found is not None and found[0] > floor
         if late and r_box == 0.0 and floor < goal:
             r_ball, tried = ball_radius(st, q, radii)
@@ -389,7 +394,7 @@ def _refine(st: Setting, q: np.ndarray, lo: np.ndarray, hi: np.ndarray, budget: 
         if len(lo) == 0 or tried >= budget:
             break
         d_min = float(dist.min())
-        if d_min >= min(stuck, reach):
+        if d_min >= min(stuck, reach) * (1.0 - 1e-9):  # (a cut at q +- w0 lies w0 away only to rounding)
             break  # the nearest open box lies beyond a box that cannot be refined, or beyond the reach
         shell = dist <= d_min + SHELL
         wide = shell & (width > (st.attempt_width if widest is None else widest))

@@ -35,11 +35,12 @@ def test_clearance_result(robot):
 def test_budget_bounds_the_work(robot):
     from smap_core.certify.ball import BALL_FRACTIONS
 
-    small = certify_clearance(robot, Q, budget=1)
-    big = certify_clearance(robot, Q, budget=300)
+    small = certify_clearance(robot, Q, budget=1, enough=None)
+    big = certify_clearance(robot, Q, budget=300, enough=None)  # the whole budget: no stop short of it
     balls = len(BALL_FRACTIONS)  # tried first, beside the cover's budget
     assert small.boxes <= 1 + balls and 300 < big.boxes <= 300 + balls
     assert big.r_lo >= small.r_lo
+    assert certify_clearance(robot, Q, budget=300).boxes <= big.boxes  # by default the proof may stop sooner
     none = certify_clearance(robot, Q, budget=0)
     assert none.boxes == 0 and none.r_lo == 0.0 and none.source == "none"
 
