@@ -18,7 +18,9 @@ rank test ``pr2`` for a redundant arm: ``smap_core.engine.certificates``). A pro
 is done; a box not proven is bisected along its widest searched side (cut at ``q`` on
 every side when it holds ``q`` inside). A box wider than the setting's attempt width is bisected
 untried. Boxes outside the region are dropped (nothing is claimed there), and with a
-map, boxes inside the ball the map already certifies. When the budget is spent,
+map, boxes inside the ball the map already certifies. When the budget is spent, or the
+nearest open box lies at the goal (``ENOUGH`` of the float distance to the nearest sign
+change; the first cube's half-width where that lies beyond it),
 
     r_lo = min(distance from q to the nearest box not proven, the cube's unclipped faces),
 
