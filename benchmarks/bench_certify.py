@@ -171,11 +171,7 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
           f"median {np.median(near):.3f} rad, d'/d median {np.median(near[np.isfinite(est)] / est[np.isfinite(est)]):.2f}")
     print(f"  r_lo / d'            median {np.median(rn):.2f}; >= 1/2: {np.mean(rn >= 0.5):.1%}; >= 1/4: {np.mean(rn >= 0.25):.1%}; "
           f"above 1: {np.mean(rn > 1):.1%}")
-    for lo_, hi_ in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, np.inf)):
-        sel = (near >= lo_) & (near < hi_)
-        if sel.any():
-            print(f"    d' in [{lo_:.1f}, {hi_:.1f}): {np.mean(sel):.1%} of them, r_lo / d' >= 1/2 for {np.mean(rn[sel] >= 0.5):.1%}, "
-                  f"median r_lo {np.median(r_lo[sel]):.3f} rad")
+    _print_bands(near, r_lo, share=True)
     have = np.isfinite(r_hi)
     print(f"  r_hi                 proven for {np.mean(have):.1%}; r_hi / d median {np.median(r_hi[have] / est[have]):.2f}")
     if smap is not None:
@@ -197,11 +193,19 @@ def bench_clearance(count: int, budget: int | None, rays: int, seed: int, use_ma
         print(f"    r_lo               median {np.median(m_r_lo):.3f} rad; r_lo > 0: {np.mean(m_r_lo > 0):.1%}; "
               f"/ d >= 1/2: {np.mean(m_r_lo / est >= 0.5):.1%}; / d' >= 1/2: {np.mean(m_r_lo / near >= 0.5):.1%}; "
               f"above 1: {np.mean(m_r_lo / near > 1):.1%}")
-        for lo_, hi_ in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, np.inf)):
-            sel = (near >= lo_) & (near < hi_)
-            if sel.any():
-                print(f"    d' in [{lo_:.1f}, {hi_:.1f}): r_lo / d' >= 1/2 for {np.mean(m_r_lo[sel] / near[sel] >= 0.5):.1%}, "
-                      f"median r_lo {np.median(m_r_lo[sel]):.3f} rad, median {1e3 * np.median(m_secs[sel]):.2f} ms")
+        _print_bands(near, m_r_lo, m_secs)
+
+
+def _print_bands(near: np.ndarray, r_lo: np.ndarray, secs: np.ndarray | None = None, *, share: bool = False) -> None:
+    """``r_lo / d' >= 1/2`` and the median ``r_lo`` by band of ``d'`` (with ``share``, the
+    configurations' share in each; with ``secs``, the median proof time)."""
+    for lo_, hi_ in ((0, 0.1), (0.1, 0.2), (0.2, 0.4), (0.4, np.inf)):
+        sel = (near >= lo_) & (near < hi_)
+        if sel.any():
+            head = f"{np.mean(sel):.1%} of them, " if share else ""
+            tail = f", median {1e3 * np.median(secs[sel]):.2f} ms" if secs is not None else ""
+            print(f"    d' in [{lo_:.1f}, {hi_:.1f}): {head}r_lo / d' >= 1/2 for {np.mean(r_lo[sel] / near[sel] >= 0.5):.1%}, "
+                  f"median r_lo {np.median(r_lo[sel]):.3f} rad{tail}")
 
 
 def _resample(path: np.ndarray, m: int) -> np.ndarray:

@@ -121,7 +121,7 @@ class MapEntry:
         try:
             _ = self.smap.index
             if len(self.smap) and not self.placeholder:  # the certificates' k-d tree of the box centres (their cache)
-                self.smap.boxes_near(self.smap.centre[0], 0.0)
+                self.smap.boxes_near(self.smap.lower[0], 0.0)
         finally:
             self.index_seconds = time.perf_counter() - t0
             self._ready.set()

@@ -208,11 +208,12 @@ def certify_clearance(robot: Any, q: Any, *, region: Any = None, smap: Any = Non
         r_ball, tried = ball_radius(st, q, radii) if not late else (0.0, 0)  # beside the budget: a few cubes, one call
         goal = np.inf if enough is None else enough * r_float  # the proof stops there
         floor = max(r_map, r_ball)
-        found = (map_search(st, q, budget, floor=floor, reach=min(R_CAP, MAP_STOP * r_float, goal))
-                 if budget > 0 and r_float >= MAP_FROM and floor < goal else None)  # far from the sheets, with a map
+        found = None
         if floor >= goal:  # the balls or the map prove enough already
             r_box, more = 0.0, 0
         else:
+            if budget > 0 and r_float >= MAP_FROM:  # far from the sheets, with a map: its boxes refined
+                found = map_search(st, q, budget, floor=floor, reach=min(R_CAP, MAP_STOP * r_float, goal))
             r_box, more = found if found is not None else ball_search(st, q, budget, floor=floor, w0=w0,
                                                                       reach=goal if enough is None else min(goal, w0))
         by_map = found is not None and found[0] > floor

@@ -20,7 +20,7 @@ from smap_core.arith import rounding as rnd
 from smap_core.engine import certificates as cert
 from smap_core.engine import probes
 from smap_core.errors import SmapError
-from smap_core.maps.clearance import clearance_margin
+from smap_core.maps.clearance import clearance_kernel, clearance_margin
 
 ATTEMPT_WIDTH = 0.36
 """[rad] Boxes wider than this on a searched side are bisected without a certification
@@ -223,10 +223,6 @@ def map_radius_at(st: Setting, q: np.ndarray) -> float:
     sub = np.asarray(smap.searched)
     if smap.indexed or not sub.any():
         return float(map_radius(st, q[None])[0])
-    m_lo, m_hi = smap.complete_box()
-    f = float(np.min(np.minimum(q[sub] - m_lo[sub], m_hi[sub] - q[sub])))
-    if f < 0:
-        return 0.0  # outside the map's search box: it certifies nothing here
     d = NEAR_STEPS[-1]
     for reach in NEAR_STEPS:
         idx = smap.boxes_near(q, reach)
@@ -234,8 +230,10 @@ def map_radius_at(st: Setting, q: np.ndarray) -> float:
         if near.size and float(near.min()) <= reach:
             d = float(near.min())
             break
-    c = min(d, f)
-    return float(max(c - clearance_margin(c), 0.0))
+    m_lo, m_hi = smap.complete_box()
+    qs = q[sub][None]
+    value = clearance_kernel(qs, np.array([d]), np.zeros_like(qs), m_lo[sub], m_hi[sub])[0]  # the map's own formula
+    return float(value[0])
 
 
 def warm(robot: Any, smap: Any = None, *, index: bool = True) -> None:

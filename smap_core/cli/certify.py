@@ -106,6 +106,7 @@ def _num(v: float | None) -> float | None:
 
 def run(args: argparse.Namespace) -> int:
     from smap_core.certify import certify_clearance, certify_path
+    from smap_core.certify.ball import ENOUGH
     from smap_core.certify.common import check_map, warm
     from smap_core.robot.robot import load_robot
 
@@ -142,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"proof        {c.boxes} boxes, {1e3 * c.seconds:.1f} ms")
         return {"free": FREE, "crosses": CROSSES}.get(c.verdict, UNDECIDED)
     for q in configs:
-        c = certify_clearance(robot, q, smap=smap, budget=args.budget, **({"enough": None} if args.full else {}))
+        c = certify_clearance(robot, q, smap=smap, budget=args.budget, enough=None if args.full else ENOUGH)
         if args.json:
             print(json.dumps({"q": q.tolist(), "r_lo": c.r_lo, "r_hi": _num(c.r_hi), "inside": c.inside,
                               "seconds": c.seconds, "boxes": c.boxes, "source": c.source, "message": c.message}))
